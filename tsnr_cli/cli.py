@@ -1,0 +1,220 @@
+"""The `tsnr` command line. Heavy imports (CasADi, matplotlib, h5py) happen inside commands."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from tsnr_cli.errors import TsnrError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Reproduce and extend observer-embedded distributed Lyapunov MPC for tethered space net robots.",
+)
+
+SET_HELP = "Override a config value, dotted.key=value (value parsed as YAML); repeatable."
+
+
+def _fail(message: str, code: int = 2) -> None:
+    typer.echo(f"tsnr: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def handles_errors(fn):
+    """Turn TsnrError into one line on stderr with exit status 2, never a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except TsnrError as exc:
+            _fail(str(exc))
+
+    return wrapper
+
+
+@app.command()
+@handles_errors
+def run(
+    config: Path = typer.Argument(..., help="Experiment YAML, e.g. configs/f3.yaml"),
+    set_: List[str] = typer.Option([], "--set", help=SET_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Result file (or directory when the config declares several runs)"),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing result files"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes for a config with several runs"),
+):
+    """Run an experiment (every run it declares) and store each result as HDF5."""
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.runner import execute, execute_many, output_path
+
+    specs = load_study(config, set_)
+    multi = len(specs) > 1
+    paths = [output_path(s, out, multi) for s in specs]
+    if not multi:
+        spec, path = specs[0], paths[0]
+        if path.exists() and not force:
+            raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file)")
+        try:
+            if quiet:
+                execute(spec, path, force)
+            else:
+                with _progress(spec) as progress:
+                    execute(spec, path, force, progress)
+        except KeyboardInterrupt:
+            typer.echo(f"tsnr: interrupted; the steps computed so far are in {path} (marked incomplete)", err=True)
+            raise typer.Exit(130)
+        if not quiet:
+            _print_headline(path)
+        typer.echo(str(path))
+        return
+    if not quiet:
+        typer.echo(f"{len(specs)} runs from {config} ({jobs} job{'s' if jobs > 1 else ''}):", err=True)
+
+    def done(p, err):
+        if not quiet:
+            typer.echo(f"  {'FAILED ' + err if err else 'done'}: {p}", err=True)
+
+    results = execute_many(specs, paths, force, jobs, done)
+    for p, err in results:
+        typer.echo(p)
+    failed = [r for r in results if r[1]]
+    if failed:
+        _fail(f"{len(failed)} of {len(results)} runs failed; first: {failed[0][0]}: {failed[0][1]}", code=1)
+
+
+class _progress:
+    """A rich progress bar over control steps showing simulated time, rate and ETA."""
+
+    def __init__(self, spec):
+        self.spec = spec
+
+    def __enter__(self):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.dt = self.spec.config.simulation.dt_s
+        self.bar = Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("t = {task.fields[sim_t]:7.1f} s"), TextColumn("{task.fields[rate]:6.0f} steps/s"),
+            TimeRemainingColumn(), transient=False,
+        )
+        self.bar.__enter__()
+        self.task = self.bar.add_task(self.spec.name, total=None, sim_t=0.0, rate=0.0)
+        import time
+
+        self.time = time
+        self.t0 = time.perf_counter()
+        return self
+
+    def __call__(self, k, total):
+        if k % 10 and k != total:
+            return
+        elapsed = max(self.time.perf_counter() - self.t0, 1e-9)
+        self.bar.update(self.task, completed=k, total=total, sim_t=k * self.dt, rate=k / elapsed)
+
+    def __exit__(self, *exc):
+        self.bar.__exit__(*exc)
+        return False
+
+
+def _print_headline(path: Path) -> None:
+    from tsnr_cli.metrics import summary
+    from tsnr_cli.store import load_result
+
+    s = summary(load_result(path))
+    line = (f"centre RMS {s['centre_rms_m']:.4g} m, formation RMS {s['formation_rms_m']:.4g} m, "
+            f"distance [{s['min_distance_m']:.3f}, {s['max_distance_m']:.3f}] m")
+    if "fallback_count" in s:
+        line += f", fallbacks {s['fallback_count']}"
+    typer.echo(line, err=True)
+
+
+@app.command()
+@handles_errors
+def validate(
+    configs: List[Path] = typer.Argument(..., help="One or more experiment YAML files"),
+    set_: List[str] = typer.Option([], "--set", help=SET_HELP),
+    full: bool = typer.Option(False, "--full", help="Print the whole resolved config as YAML"),
+):
+    """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
+    from tsnr_cli.config.loading import dump_config, load_study
+
+    for config in configs:
+        for spec in load_study(config, set_):
+            c = spec.config
+            emb, con, aux = c.controller.resolved_flags()
+            typer.echo(
+                f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
+                f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
+                f"disturbance {c.disturbance.kind} (fbar {c.disturbance.resolved_fbar(c.n_agents):.4g} m/s^2), "
+                f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {'on' if emb else 'off'}, "
+                f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
+            )
+            if full:
+                typer.echo(dump_config(c))
+
+
+@app.command()
+def schema():
+    """Print the JSON Schema of an experiment config (for editor validation of the YAML)."""
+    import json
+
+    from tsnr_cli.config.schema import ExperimentConfig
+
+    sch = ExperimentConfig.model_json_schema()
+    sch["properties"]["extends"] = {"type": "string", "description": "Parent config, relative to this file"}
+    sch["properties"]["runs"] = {"type": "array", "description": "Several runs: [{name: ..., set: {dotted.key: value}}]"}
+    sch["properties"]["grid"] = {"type": "object", "description": "Cartesian product of dotted.key: [values]"}
+    typer.echo(json.dumps(sch, indent=2))
+
+
+@app.command()
+@handles_errors
+def show(
+    results: List[Path] = typer.Argument(..., help="Result files (.h5)"),
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON"),
+    window: float = typer.Option(0.3, help="Steady-state window: the last fraction of the run"),
+):
+    """Print what a stored run was, whether it completed, and its headline metrics."""
+    import json
+
+    from tsnr_cli.metrics import summary
+    from tsnr_cli.store import load_result
+
+    out = {}
+    for path in results:
+        res = load_result(path)
+        s = summary(res, window)
+        out[str(path)] = {"name": res.attrs.get("name"), "status": res.attrs.get("status"), **s}
+        if json_out:
+            continue
+        a = res.attrs
+        typer.echo(f"{path}: {a.get('name')}  [{a.get('status')}]  {res.n_steps} steps")
+        typer.echo(f"  variant {a.get('variant')}, plant {a.get('plant')}, seed {a.get('seed')}, "
+                   f"started {a.get('started')}, wall {a.get('wall_time_s', float('nan')):.2f} s, commit {a.get('git_commit') or '-'}")
+        typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
+        typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
+        typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
+                   f"violations {s['violation_samples']} samples (largest {s['violation_max_m']:.4g} m)")
+        typer.echo(f"  fuel (delta-v)   total {s['fuel_total_mps']:.4g} m/s   per spacecraft "
+                   + ", ".join(f"{v:.4g}" for v in s["fuel_mps"]))
+        if "solve_ms_median" in s:
+            typer.echo(f"  solver wall time median {s['solve_ms_median']:.3f} ms   p95 {s['solve_ms_p95']:.3f} ms   "
+                       f"max {s['solve_ms_max']:.3f} ms")
+            typer.echo(f"  paths: optimal {s['optimal_count']}, relaxed {s['relaxed_count']}, auxiliary {s['auxiliary_count']} "
+                       f"(fallbacks {s['fallback_count']}); largest constraint violation {s['solver_violation_max']:.3g}")
+    if json_out:
+        typer.echo(json.dumps(out, indent=2, default=float))
+
+
+def main() -> None:  # pragma: no cover - console entry point alias
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

@@ -1,0 +1,111 @@
+"""Whole-scenario checks run before the first step (they need more than one field)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tsnr_cli.config.schema import ExperimentConfig, as_matrix
+
+
+def neighbour_pairs(adjacency) -> list[tuple[int, int]]:
+    """Unordered agent pairs (0-based, i < j) joined by a link in either direction."""
+    a = np.asarray(adjacency)
+    m = a.shape[0] - 1
+    return [(i, j) for i in range(m) for j in range(i + 1, m) if a[i + 1, j + 1] or a[j + 1, i + 1]]
+
+
+def observer_matrices(cfg: ExperimentConfig, a: np.ndarray):
+    o = cfg.observer
+    return (as_matrix(o.a_psi, 6), as_matrix(o.b_psi, 6), as_matrix(o.c_psi, 6), as_matrix(o.d_psi, 6, a=a))
+
+
+def chi_matrix(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
+    """A_chi = [[A + D_psi, C_psi], [B_psi, A_psi]] (SPEC 5)."""
+    return np.block([[a + d_psi, c_psi], [b_psi, a_psi]])
+
+
+def _radius(m: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(m))))
+
+
+def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
+    """The first problem found as (dotted field, message), or None when the scenario is sound."""
+    from tsnr_cli.dynamics import discretise
+
+    m = cfg.n_agents
+    adj = cfg.topology.adjacency
+    if m < 1:
+        return "formation.offsets_m", "needs at least one agent; valid example: offsets_m: [[0, -6, 6], [0, 6, 6]]"
+    if len(adj) != m + 1 or any(len(row) != m + 1 for row in adj):
+        shape = f"{len(adj)}x{max((len(r) for r in adj), default=0)}"
+        return "topology.adjacency", (f"must be {m + 1}x{m + 1} (leader + {m} agents from formation.offsets_m), "
+                                      f"got {shape}; valid example: adjacency: [[0,0,0],[1,0,0],[0,1,0]] for 2 agents")
+    a = np.asarray(adj)
+    for i in range(m + 1):
+        if a[i, i]:
+            return f"topology.adjacency.{i}", f"a_{i}{i} = 1 but the diagonal must be 0 (no self-loops)"
+    if a[0].any():
+        return "topology.adjacency.0", "the leader (row 0) receives from nobody: row 0 must be all zeros"
+    # information flows j -> i when a_ij = 1; every agent must hear the leader eventually
+    reached, frontier = {0}, [0]
+    while frontier:
+        j = frontier.pop()
+        for i in range(1, m + 1):
+            if a[i, j] and i not in reached:
+                reached.add(i)
+                frontier.append(i)
+    lost = sorted(set(range(1, m + 1)) - reached)
+    if lost:
+        return "topology.adjacency", (f"agent {lost[0]} cannot be reached from the leader (node 0); "
+                                      "give some agent a_i0 = 1 and connect the rest, e.g. the paper's chain")
+    f = cfg.formation
+    if len(f.initial_positions_m) != m:
+        return "formation.initial_positions_m", f"has {len(f.initial_positions_m)} entries but there are {m} agents (offsets_m)"
+    if f.initial_velocities_mps is not None and len(f.initial_velocities_mps) != m:
+        return "formation.initial_velocities_mps", f"has {len(f.initial_velocities_mps)} entries but there are {m} agents"
+    const = cfg.disturbance.constant.value_mps2
+    if const and isinstance(const[0], list) and len(const) != m:
+        return "disturbance.constant.value_mps2", f"has {len(const)} vectors but there are {m} agents (or give one 3-vector)"
+    if cfg.disturbance.kind == "sum" and not cfg.disturbance.components:
+        return "disturbance.components", "kind sum needs components; valid example: components: [f2, constant]"
+    r = cfg.reference
+    if r.name != "custom" and (r.x or r.y or r.z):
+        return "reference.name", f"is {r.name!r} but custom terms are given; set name: custom to use them"
+    sim = cfg.simulation
+    steps = sim.duration_s / sim.dt_s
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        return "simulation.duration_s", (f"{sim.duration_s:g} s is not a multiple of dt_s = {sim.dt_s:g} s; "
+                                         f"valid example: duration_s: {round(steps) * sim.dt_s:g}")
+    s = cfg.safety
+    if s.r_min_m >= s.r_max_m:
+        return "safety.r_min_m", f"R_min = {s.r_min_m:g} m must be below R_max = {s.r_max_m:g} m; valid example: r_min_m: 10.0"
+    p0 = np.asarray(f.initial_positions_m, dtype=float)
+    for i, j in neighbour_pairs(a):
+        dist = float(np.linalg.norm(p0[i] - p0[j]))
+        if not s.r_min_m <= dist <= s.r_max_m:
+            return "formation.initial_positions_m", (
+                f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside "
+                f"[R_min, R_max] = [{s.r_min_m:g}, {s.r_max_m:g}] m")
+    if sim.plant == "net" and m != 4:
+        return "simulation.plant", f"the net plant tows a square net with 4 spacecraft, got {m}; use plant: continuous"
+    c = cfg.controller
+    for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
+        mat = as_matrix(getattr(c, key), n)
+        if not np.allclose(mat, mat.T, atol=1e-12 * max(1.0, np.abs(mat).max())):
+            return f"controller.{key}", f"is not symmetric; valid example: {key}: 5.0 (= 5 I)"
+        lam = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
+        if lam <= 0:
+            return f"controller.{key}", f"is not positive definite (smallest eigenvalue {lam:.3g}); valid example: {key}: 1.0"
+    a_d, b_d = discretise(sim.orbit_rate_radps, sim.dt_s)
+    emb, con, aux = c.resolved_flags()
+    a_chi = chi_matrix(a_d, b_d, *observer_matrices(cfg, a_d))
+    rad = _radius(a_chi)
+    if rad >= 1.0:
+        return "observer.a_psi", (f"the observer error matrix A_chi is not Schur (spectral radius {rad:.4f} >= 1); "
+                                  "valid example: a_psi: 0.5 with c_psi: -0.75 and d_psi: '-A'")
+    a_e = a_d - b_d @ c.gain()
+    rad = _radius(a_e)
+    if rad >= 1.0:
+        return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur (spectral radius "
+                                            f"{rad:.4f} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
+    return None

@@ -1,0 +1,402 @@
+"""YAML experiments: line tracking, ``extends``, ``--set`` overrides, multi-run studies, errors.
+
+Every problem ends in one :class:`~tsnr_cli.errors.ConfigError` whose message names the
+file, the line where known, the dotted field, the bad value and a valid example.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import itertools
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, get_args, get_origin
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from tsnr_cli.config.schema import ExperimentConfig
+from tsnr_cli.errors import ConfigError
+
+# keys that belong to the file, not to one experiment
+STUDY_KEYS = ("extends", "runs", "grid")
+
+Source = tuple[str, int | None]  # (file or "--set ...", 1-based line)
+
+
+@dataclass
+class RawConfig:
+    """A merged, not yet validated config: the data and where each key came from."""
+
+    data: dict
+    sources: dict[tuple, Source] = field(default_factory=dict)
+    files: list[str] = field(default_factory=list)
+    texts: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class RunSpec:
+    """One validated run of a study."""
+
+    name: str
+    label: str  # what distinguishes it inside its study ("" for a single run)
+    overrides: dict[str, Any]  # the dotted keys this run sets (study + command line)
+    config: ExperimentConfig
+    config_file: str
+    texts: dict[str, str]
+
+
+# --------------------------------------------------------------------------- YAML
+
+
+def _line_map(node, prefix: tuple, out: dict, file: str) -> None:
+    if isinstance(node, yaml.MappingNode):
+        for key, value in node.value:
+            path = prefix + (key.value,)
+            out[path] = (file, key.start_mark.line + 1)
+            _line_map(value, path, out, file)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, value in enumerate(node.value):
+            path = prefix + (i,)
+            out[path] = (file, value.start_mark.line + 1)
+            _line_map(value, path, out, file)
+
+
+def _read_yaml(path: Path) -> tuple[dict, dict, str]:
+    label = str(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{label}: no such config file (example: tsnr run configs/f3.yaml)") from None
+    except OSError as exc:
+        raise ConfigError(f"{label}: cannot read the config file ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+        node = yaml.compose(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{label}:{mark.line + 1}" if mark else label
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{where}: YAML syntax error: {problem}") from None
+    if data is None:
+        data, node = {}, None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{label}:1: the top level must be a mapping of sections (example: 'simulation: {{duration_s: 10}}')")
+    lines: dict = {}
+    if node is not None:
+        _line_map(node, (), lines, label)
+    return data, lines, text
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_raw(path: str | Path, _chain: tuple = ()) -> RawConfig:
+    """Read a config file and everything it ``extends`` (relative, chainable, no cycles)."""
+    path = Path(path)
+    resolved = path.resolve()
+    if resolved in _chain:
+        cycle = " -> ".join(str(p.name) for p in (*_chain, resolved))
+        raise ConfigError(f"{path}: extends forms a cycle ({cycle}); remove one of the extends lines")
+    data, lines, text = _read_yaml(path)
+    parent_ref = data.pop("extends", None)
+    if parent_ref is None:
+        return RawConfig(data, lines, [str(path)], {str(path): text})
+    if not isinstance(parent_ref, str):
+        line = lines.get(("extends",), (str(path), None))[1]
+        raise ConfigError(f"{path}:{line}: extends: must be one relative file name (example: extends: base.yaml)")
+    parent_path = path.parent / parent_ref
+    if not parent_path.exists():
+        line = lines.get(("extends",), (str(path), None))[1]
+        raise ConfigError(f"{path}:{line}: extends: {parent_ref!r} not found next to {path.name} (example: extends: base.yaml)")
+    parent = load_raw(parent_path, (*_chain, resolved))
+    for key in ("runs", "grid"):  # a study's runs are its own, not inherited
+        parent.data.pop(key, None)
+    sources = {**parent.sources, **lines}  # the file that set a key last is where it is
+    return RawConfig(_merge(parent.data, data), sources, parent.files + [str(path)], {**parent.texts, str(path): text})
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def _parse_path(dotted: str) -> tuple:
+    parts = dotted.split(".")
+    if not dotted or any(p == "" for p in parts):
+        raise ConfigError(f"--set {dotted!r}: expected dotted.key=value (example: --set simulation.duration_s=10)")
+    return tuple(int(p) if p.isdigit() else p for p in parts)
+
+
+def set_dotted(data: dict, path: tuple, value: Any, origin: str) -> None:
+    """Set ``data[path]``, creating mappings on the way; list items by integer index."""
+    node = data
+    for i, part in enumerate(path[:-1]):
+        nxt = path[i + 1]
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                raise ConfigError(f"{origin}: {'.'.join(map(str, path[:i + 1]))}: no list item {part} to set")
+            node = node[part]
+            continue
+        if not isinstance(node, dict):
+            raise ConfigError(f"{origin}: {'.'.join(map(str, path[:i]))} is not a section")
+        if part not in node or node[part] is None:
+            node[part] = [] if isinstance(nxt, int) else {}
+        node = node[part]
+    last = path[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise ConfigError(f"{origin}: {'.'.join(map(str, path))}: no list item {last} to set")
+        node[last] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise ConfigError(f"{origin}: {'.'.join(map(str, path[:-1]))} is not a section")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"a.b=value"`` -> (``"a.b"``, YAML-parsed value)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected dotted.key=value (example: --set simulation.duration_s=10)")
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        raise ConfigError(f"--set {text!r}: the value is not valid YAML (example: --set controller.Q=[5,5,5,1,1,1])") from None
+    _parse_path(key)
+    return key, value
+
+
+def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str = "--set") -> RawConfig:
+    data = copy.deepcopy(raw.data)
+    sources = dict(raw.sources)
+    for key, value in overrides.items():
+        path = _parse_path(key)
+        where = f"{origin} {key}={value!r}" if origin == "--set" else origin
+        set_dotted(data, path, value, where)
+        for k in [k for k in sources if k[: len(path)] == path]:
+            del sources[k]
+        sources[path] = (where, None)
+    return RawConfig(data, sources, raw.files, raw.texts)
+
+
+# --------------------------------------------------------------------------- validation errors
+
+
+def _model_fields_at(loc: tuple):
+    """The field names and model class of the schema section at ``loc`` (None when unknown)."""
+    model = ExperimentConfig
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fld = model.model_fields.get(part)
+        if fld is None:
+            return None
+        ann = fld.annotation
+        model = _first_model(ann)
+        if model is None:
+            return None
+    return model
+
+
+def _first_model(ann):
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    for arg in get_args(ann):
+        found = _first_model(arg)
+        if found is not None:
+            return found
+    if get_origin(ann) is list:
+        return _first_model(get_args(ann)[0])
+    return None
+
+
+def _example(loc: tuple) -> str:
+    keys = [p for p in loc if not isinstance(p, int)]
+    model = _model_fields_at(tuple(keys[:-1]))
+    if model is None or not keys:
+        return "see `tsnr schema`"
+    fld = model.model_fields.get(keys[-1])
+    if fld is None:
+        return "see `tsnr schema`"
+    default = fld.get_default(call_default_factory=True)
+    if isinstance(default, BaseModel):
+        default = default.model_dump(mode="json")
+    if default is None:
+        args = [a for a in get_args(fld.annotation) if a is not type(None)]
+        desc = fld.description or ""
+        return f"{keys[-1]}: <{desc or args}>"
+    shown = yaml.safe_dump(default, default_flow_style=True, width=10_000).strip()
+    if shown.endswith("..."):
+        shown = shown[:-3].strip()
+    if len(shown) > 120:
+        shown = shown[:117] + "..."
+    return f"{keys[-1]}: {shown}"
+
+
+def _where(sources: dict, loc: tuple, fallback: str) -> str:
+    for n in range(len(loc), 0, -1):
+        src = sources.get(tuple(loc[:n]))
+        if src is not None:
+            file, line = src
+            return f"{file}:{line}" if line else file
+    return fallback
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str) -> str:
+    errors = exc.errors()
+    err = errors[0]
+    loc = _clean_loc(err["loc"])
+    dotted = ".".join(map(str, loc)) or "(top level)"
+    where = _where(raw.sources, loc, fallback)
+    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
+    if err["type"] == "extra_forbidden":
+        model = _model_fields_at(tuple(p for p in loc[:-1]))
+        known = list(model.model_fields) if model else []
+        if len(loc) == 1:
+            known += ["extends", "runs", "grid"]
+        guess = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
+        hint = f"did you mean '{guess[0]}'?" if guess else f"valid keys here: {', '.join(known)}"
+        return f"{where}: {dotted}: unknown key; {hint}{more}"
+    msg = err["msg"]
+    msg = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
+    value = err.get("input")
+    shown = "" if err["type"] == "missing" else f" (got {_short(value)})"
+    return f"{where}: {dotted}: {msg}{shown}; valid example: {_example(loc)}{more}"
+
+
+def _clean_loc(loc) -> tuple:
+    """Drop pydantic's union-branch tags such as 'float' or 'literal[...]' from a location."""
+    out = []
+    model = ExperimentConfig
+    for part in loc:
+        if isinstance(part, int):
+            out.append(part)
+            continue
+        if model is not None and part in model.model_fields:
+            out.append(part)
+            model = _first_model(model.model_fields[part].annotation)
+        elif model is None or not out:
+            if model is None:
+                continue
+            out.append(part)
+        else:
+            # not a field of the current model: an extra key, or a union tag
+            if _is_union_tag(part):
+                continue
+            out.append(part)
+            model = None
+    return tuple(out)
+
+
+_TAG = re.compile(r"^(float|int|str|bool|list|dict|literal\[.*\]|function-.*|union\[.*\]|.*\[.*\])$")
+
+
+def _is_union_tag(part: str) -> bool:
+    return bool(_TAG.match(part))
+
+
+# --------------------------------------------------------------------------- public
+
+
+def validate(raw: RawConfig, config_file: str, name: str | None = None) -> ExperimentConfig:
+    """Validate a merged raw config with the schema and the scenario checks."""
+    from tsnr_cli.config.checks import check_scenario
+
+    data = {k: v for k, v in raw.data.items() if k not in STUDY_KEYS}
+    try:
+        cfg = ExperimentConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, raw, config_file)) from None
+    problem = check_scenario(cfg)
+    if problem is not None:
+        loc, msg = problem
+        path = tuple(int(p) if p.isdigit() else p for p in loc.split("."))
+        raise ConfigError(f"{_where(raw.sources, path, config_file)}: {loc}: {msg}")
+    if cfg.name is None:
+        cfg = cfg.model_copy(update={"name": name or Path(config_file).stem})
+    return cfg
+
+
+def _label_value(value: Any) -> str:
+    text = yaml.safe_dump(value, default_flow_style=True, width=10_000).strip()
+    text = text[:-3].strip() if text.endswith("...") else text
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", text).strip("_")
+
+
+def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
+    """(label, dotted overrides) of each run a file declares; one unlabelled run when none."""
+    runs = raw.data.get("runs")
+    grid = raw.data.get("grid")
+    if runs is None and grid is None:
+        return [("", {})]
+    out: list[tuple[str, dict]] = []
+    if runs is not None:
+        if not isinstance(runs, list) or not runs:
+            raise ConfigError(f"{_where(raw.sources, ('runs',), config_file)}: runs: must be a non-empty list "
+                              "(example: runs: [{name: proposed, set: {controller.variant: dlmpc}}])")
+        for i, item in enumerate(runs):
+            if not isinstance(item, dict) or set(item) - {"name", "set"} or not isinstance(item.get("set", {}), dict):
+                raise ConfigError(f"{_where(raw.sources, ('runs', i), config_file)}: runs.{i}: each run is "
+                                  "{name: ..., set: {dotted.key: value}} (example: {name: dmpc, set: {controller.variant: dmpc}})")
+            sets = item.get("set", {}) or {}
+            label = str(item.get("name") or "_".join(f"{k.split('.')[-1]}-{_label_value(v)}" for k, v in sets.items()) or f"run{i}")
+            out.append((label, dict(sets)))
+    if grid is not None:
+        if not isinstance(grid, dict) or not grid or not all(isinstance(v, list) and v for v in grid.values()):
+            raise ConfigError(f"{_where(raw.sources, ('grid',), config_file)}: grid: must map dotted keys to "
+                              "non-empty lists (example: grid: {communication.delay_steps: [0, 2]})")
+        keys = list(grid)
+        base = out or [("", {})]
+        out = []
+        for label0, sets0 in base:
+            for combo in itertools.product(*(grid[k] for k in keys)):
+                sets = {**sets0, **dict(zip(keys, combo))}
+                parts = [label0] if label0 else []
+                parts += [f"{k.split('.')[-1]}-{_label_value(v)}" for k, v in zip(keys, combo)]
+                out.append(("_".join(parts), sets))
+    labels = [label for label, _ in out]
+    dupes = {x for x in labels if labels.count(x) > 1}
+    if dupes:
+        raise ConfigError(f"{config_file}: runs: two runs share the name {sorted(dupes)[0]!r}; give each a distinct name")
+    return out
+
+
+def load_study(path: str | Path, overrides: list[str] | None = None) -> list[RunSpec]:
+    """Every validated run a config file declares, command-line ``--set`` applied last."""
+    path = Path(path)
+    raw = load_raw(path)
+    cli = dict(parse_override(o) for o in overrides or [])
+    specs = []
+    for label, sets in _study_runs(raw, str(path)):
+        origin = f"{path}: runs[{label}]" if label else "--set"
+        r = apply_overrides(raw, sets, origin=origin) if sets else raw
+        r = apply_overrides(r, cli) if cli else r
+        stem = raw.data.get("name") or path.stem
+        name = f"{stem}-{label}" if label else None
+        cfg = validate(r, str(path), name=name)
+        specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts))
+    return specs
+
+
+def load_experiment(path: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:
+    """The single experiment of a config file (the first run when it declares several)."""
+    return load_study(path, overrides)[0].config
+
+
+def dump_config(cfg: ExperimentConfig) -> str:
+    """The resolved config as YAML (every field, defaults included)."""
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False, width=120)

@@ -1,0 +1,329 @@
+"""Pydantic schemas of an experiment. Defaults are the paper's values (SPEC 2; Wang et al. 2026, sec. 4.1).
+
+Units are in the field names (``_m``, ``_s``, ``_mps2``...) or the descriptions. Unknown keys
+are errors everywhere (``extra="forbid"``). Cross-field checks that need the dynamics
+(Schur stability, initial distances...) live in :mod:`tsnr_cli.config.checks`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+# --------------------------------------------------------------------------- matrices
+
+MatrixSpec = Union[float, str, list[float], list[list[float]]]
+
+
+def _matrix_checker(n_rows: int, n_cols: int | None = None, allow_minus_a: bool = False):
+    n_cols = n_rows if n_cols is None else n_cols
+
+    def check(value):
+        if isinstance(value, str):
+            if allow_minus_a and value.replace(" ", "") in ("-A", "A"):
+                return value.replace(" ", "")
+            raise ValueError("a string is allowed only as '-A' (the plant's A) for d_psi")
+        if isinstance(value, (int, float)):
+            if n_rows != n_cols:
+                raise ValueError(f"a scalar needs a square matrix; give a {n_rows}x{n_cols} list of lists")
+            return value
+        if value and all(isinstance(v, (int, float)) for v in value):
+            if len(value) != n_rows or n_rows != n_cols:
+                raise ValueError(f"a diagonal needs {n_rows} numbers, got {len(value)}")
+            return value
+        if len(value) != n_rows or any(len(row) != n_cols for row in value):
+            raise ValueError(f"needs shape {n_rows}x{n_cols}")
+        return value
+
+    return AfterValidator(check)
+
+
+def as_matrix(spec, n_rows: int, n_cols: int | None = None, a: np.ndarray | None = None) -> np.ndarray:
+    """Materialise a matrix field: scalar -> s I, list -> diag, list of lists -> itself, '-A' -> -A."""
+    n_cols = n_rows if n_cols is None else n_cols
+    if isinstance(spec, str):
+        return (-1.0 if spec.startswith("-") else 1.0) * np.asarray(a, dtype=float)
+    if isinstance(spec, (int, float)):
+        return float(spec) * np.eye(n_rows)
+    arr = np.asarray(spec, dtype=float)
+    return np.diag(arr) if arr.ndim == 1 else arr
+
+
+def Matrix(n: int, description: str, m: int | None = None, minus_a: bool = False):
+    return Annotated[MatrixSpec, _matrix_checker(n, m, minus_a), Field(description=description)]
+
+
+# --------------------------------------------------------------------------- sections
+
+
+class SimulationConfig(Strict):
+    dt_s: float = Field(0.1, gt=0, description="Control sampling period T [s]")
+    duration_s: float = Field(100.0, gt=0, description="Simulated duration [s]; a multiple of dt_s")
+    seed: int = Field(0, ge=0, description="Seed of every random draw of the run (f1, message drops)")
+    plant: Literal["discrete", "continuous", "net"] = Field(
+        "discrete", description="discrete: SPEC 1 exactly; continuous: ZOH-integrated Hill ODE; net: spacecraft + lumped-mass net"
+    )
+    orbit_rate_radps: float = Field(7.2388e-5, ge=0, description="Mean motion w0 of the reference orbit [rad/s]")
+    substeps: int = Field(20, ge=1, description="RK4 sub-steps per control step of the continuous plant")
+
+
+PAPER_ADJACENCY = [
+    [0, 0, 0, 0, 0],
+    [0, 0, 1, 0, 0],
+    [0, 1, 0, 1, 0],
+    [0, 0, 1, 0, 1],
+    [1, 0, 0, 1, 0],
+]
+
+
+class TopologyConfig(Strict):
+    adjacency: list[list[int]] = Field(
+        default_factory=lambda: [row[:] for row in PAPER_ADJACENCY],
+        description="(M+1)x(M+1) adjacency, node 0 = virtual leader; a_ij = 1 when i receives from j",
+    )
+
+    @field_validator("adjacency")
+    @classmethod
+    def _binary(cls, value):
+        for row in value:
+            for v in row:
+                if v not in (0, 1):
+                    raise ValueError(f"entries must be 0 or 1, got {v}")
+        return value
+
+
+class FormationConfig(Strict):
+    offsets_m: list[Vec3] = Field(
+        default_factory=lambda: [[0, -6, 6], [0, -6, -6], [0, 6, -6], [0, 6, 6]],
+        description="Offset d_i of each agent from the virtual leader [m]",
+    )
+    initial_positions_m: list[Vec3] = Field(
+        default_factory=lambda: [[0, -6, 5], [0, -5, -5.5], [0, 6, -5], [0.5, 5, 5]],
+        description="Initial position of each agent [m]",
+    )
+    initial_velocities_mps: list[Vec3] | None = Field(
+        None, description="Initial velocity of each agent [m/s]; omitted = at rest"
+    )
+
+
+class ReferenceTerm(Strict):
+    kind: Literal["poly", "sin", "cos"] = Field(description="poly: sum coeffs[p] t^p; sin/cos: amplitude trig(omega t + phase)")
+    coeffs: list[float] = Field(default_factory=list, description="Polynomial coefficients, constant first [m, m/s, m/s^2...]")
+    amplitude_m: float = Field(0.0, description="Amplitude of a sin/cos term [m]")
+    omega_radps: float = Field(0.0, description="Angular frequency of a sin/cos term [rad/s]")
+    phase_rad: float = Field(0.0, description="Phase of a sin/cos term [rad]")
+
+
+class ReferenceConfig(Strict):
+    name: Literal["trajectory1", "trajectory2", "custom"] = Field(
+        "trajectory1", description="trajectory1 (figs 3-13), trajectory2 (fig 14), or custom (axes below)"
+    )
+    x: list[ReferenceTerm] = Field(default_factory=list, description="Custom reference terms of the x axis")
+    y: list[ReferenceTerm] = Field(default_factory=list, description="Custom reference terms of the y axis")
+    z: list[ReferenceTerm] = Field(default_factory=list, description="Custom reference terms of the z axis")
+
+
+class F1Params(Strict):
+    amplitude_mps2: float = Field(0.005, ge=0, description="Half-width of the uniform draw per axis [m/s^2]")
+
+
+class F2Params(Strict):
+    scale: float = Field(1.0, ge=0, description="Multiplies the whole f2 profile of SPEC 4")
+
+
+class F3Params(Strict):
+    scale: float = Field(1.0, ge=0, description="Multiplies the clipped f3 profile of SPEC 4")
+    clip_mps2: float = Field(0.01, gt=0, description="Each component is clipped to +-clip before scaling [m/s^2]")
+
+
+class ConstantParams(Strict):
+    value_mps2: Union[Vec3, list[Vec3]] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0], description="Constant acceleration, one 3-vector or one per agent [m/s^2]"
+    )
+
+
+DisturbanceKind = Literal["f1", "f2", "f3", "constant"]
+
+
+class DisturbanceConfig(Strict):
+    kind: Literal["none", "f1", "f2", "f3", "constant", "sum"] = Field(
+        "f3", description="Environment disturbance; sum adds the kinds listed in components"
+    )
+    components: list[DisturbanceKind] = Field(default_factory=list, description="Kinds summed when kind = sum")
+    fbar_mps2: Union[float, Literal["auto"]] = Field(
+        "auto", description="Design bound on ||f||_2 used by the controller [m/s^2]; auto = the scenario's own bound"
+    )
+    f1: F1Params = Field(default_factory=F1Params)
+    f2: F2Params = Field(default_factory=F2Params)
+    f3: F3Params = Field(default_factory=F3Params)
+    constant: ConstantParams = Field(default_factory=ConstantParams)
+
+    @field_validator("fbar_mps2")
+    @classmethod
+    def _nonneg(cls, value):
+        if value != "auto" and value < 0:
+            raise ValueError("must be >= 0 or 'auto'")
+        return value
+
+    def active_kinds(self) -> list[str]:
+        if self.kind == "none":
+            return []
+        if self.kind == "sum":
+            return list(dict.fromkeys(self.components))
+        return [self.kind]
+
+    def resolved_fbar(self, n_agents: int) -> float:
+        """fbar_mps2, or with ``auto`` the sum of the active components' sup-norm bounds (SPEC 4)."""
+        if self.fbar_mps2 != "auto":
+            return float(self.fbar_mps2)
+        from tsnr_cli.disturbances import F2_AXIS_BOUND
+
+        s3 = math.sqrt(3.0)
+        total = 0.0
+        for kind in self.active_kinds():
+            if kind == "f1":
+                total += self.f1.amplitude_mps2 * s3
+            elif kind == "f2":
+                total += self.f2.scale * F2_AXIS_BOUND * s3
+            elif kind == "f3":
+                total += self.f3.scale * self.f3.clip_mps2 * s3
+            elif kind == "constant":
+                c = np.broadcast_to(np.asarray(self.constant.value_mps2, dtype=float), (n_agents, 3))
+                total += float(np.linalg.norm(c, axis=1).max())
+        return total
+
+
+class ObserverConfig(Strict):
+    a_psi: Matrix(6, "A_psi: scalar gamma (gamma I6), diagonal or 6x6") = 0.5
+    b_psi: Matrix(6, "B_psi: scalar, diagonal or 6x6") = 0.1
+    c_psi: Matrix(6, "C_psi: scalar, diagonal or 6x6 (SPEC 12: -0.75 I6)") = -0.75
+    d_psi: Matrix(6, "D_psi: '-A' (SPEC 12), scalar, diagonal or 6x6", minus_a=True) = "-A"
+
+
+VARIANT_PRESETS = {
+    # variant: (observer embedding, contraction, state used by uhat)
+    "dlmpc": (True, "worst_case", "observer"),
+    "dlmpc-nominal": (False, "nominal", "measured"),
+    "dmpc": (False, "off", "observer"),
+    "auxiliary": (True, "off", "observer"),
+}
+
+
+class ControllerConfig(Strict):
+    variant: Literal["dlmpc", "dlmpc-nominal", "dmpc", "auxiliary"] = Field(
+        "dlmpc", description="Preset of embedding / contraction / aux_state (SPEC 8)"
+    )
+    embedding: bool | None = Field(None, description="Observer embedding in the prediction; null = the variant's preset")
+    contraction: Literal["worst_case", "nominal", "off"] | None = Field(
+        None, description="Lyapunov contraction constraint; null = the variant's preset"
+    )
+    aux_state: Literal["observer", "measured"] | None = Field(
+        None, description="State the auxiliary law uses (x_o or x); null = the variant's preset"
+    )
+    horizon: int = Field(6, ge=1, le=200, description="Prediction horizon N [steps]")
+    gain_position: float = Field(9.4, description="Auxiliary gain on position error, K = [kp I3, kv I3]")
+    gain_velocity: float = Field(10.4, description="Auxiliary gain on velocity error")
+    gain_matrix: list[list[float]] | None = Field(None, description="Full 3x6 gain K; overrides the two scalars")
+    Q: Matrix(6, "Tracking weight Q") = 5.0
+    R: Matrix(3, "Input weight R") = 1.0
+    P: Matrix(6, "Neighbour weight P (not given in the paper; default 5 I6)") = 5.0
+    Q_e: Matrix(6, "Lyapunov weight on the tracking error") = 1.0
+    Q_chi: Matrix(12, "Lyapunov weight on the observer error") = 1.0
+    u_max_mps2: float = Field(0.02, gt=0, description="Input bound ||u||_inf [m/s^2]")
+    solver: str = Field("auto", description="Back-end of the per-agent problem; auto = the verified fastest")
+    on_infeasible: Literal["relax-contraction", "auxiliary"] = Field(
+        "relax-contraction", description="What to do when the problem has no solution (SPEC 7)"
+    )
+    relax_penalty: float = Field(1e5, gt=0, description="Exact L1 penalty on the scaled contraction slack")
+
+    @field_validator("gain_matrix")
+    @classmethod
+    def _gain_shape(cls, value):
+        if value is not None and (len(value) != 3 or any(len(r) != 6 for r in value)):
+            raise ValueError("needs shape 3x6")
+        return value
+
+    def resolved_flags(self) -> tuple[bool, str, str]:
+        """(embedding, contraction, aux_state) after applying the variant preset."""
+        emb, con, aux = VARIANT_PRESETS[self.variant]
+        return (
+            emb if self.embedding is None else self.embedding,
+            con if self.contraction is None else self.contraction,
+            aux if self.aux_state is None else self.aux_state,
+        )
+
+    def gain(self) -> np.ndarray:
+        if self.gain_matrix is not None:
+            return np.asarray(self.gain_matrix, dtype=float)
+        return np.hstack([self.gain_position * np.eye(3), self.gain_velocity * np.eye(3)])
+
+
+class SafetyConfig(Strict):
+    r_min_m: float = Field(10.0, gt=0, description="Minimum neighbour distance R_min [m]")
+    r_max_m: float = Field(15.0, gt=0, description="Maximum neighbour distance R_max [m]")
+    tightening: Union[Literal["none", "theorem1"], Annotated[float, Field(ge=0)]] = Field(
+        "none", description="rho_ij: none, theorem1 (SPEC 11) or a margin in metres"
+    )
+
+
+class CommunicationConfig(Strict):
+    delay_steps: int = Field(0, ge=0, description="Communication delay D [control steps]")
+    drop_probability: float = Field(0.0, ge=0, lt=1, description="Probability that one message on one link is lost")
+
+
+class NetConfig(Strict):
+    side_m: float = Field(8.0, gt=0, description="Side of the square net [m]")
+    mesh_m: float = Field(1.0, gt=0, description="Mesh size l0 [m]; side/mesh must be a whole number")
+    cable_length_m: float = Field(3.0, gt=0, description="Towing cable length [m]")
+    cable_segments: int = Field(1, ge=1, description="Lumped elements per towing cable")
+    density_kgpm3: float = Field(1440.0, gt=0, description="Cable density [kg/m^3]")
+    youngs_modulus_pa: float = Field(124e9, gt=0, description="Young's modulus [Pa]")
+    radius_m: float = Field(0.005, gt=0, description="Cable radius [m]")
+    damping_ratio: float = Field(0.1, ge=0, description="Kelvin-Voigt damping ratio xi")
+    spacecraft_mass_kg: float = Field(20.0, gt=0, description="Spacecraft mass m_sc (not in the paper) [kg]")
+    substep_s: float | None = Field(None, gt=0, description="Integrator sub-step [s]; null = chosen automatically")
+    substep_safety: float = Field(0.5, gt=0, le=1, description="Fraction of the stability limit the automatic sub-step uses")
+    record_every: int = Field(1, ge=1, description="Store net node states every n control steps")
+
+    @field_validator("mesh_m")
+    @classmethod
+    def _mesh(cls, value, info):
+        side = info.data.get("side_m")
+        if side is not None and abs(side / value - round(side / value)) > 1e-9:
+            raise ValueError(f"side_m / mesh_m = {side / value:g} must be a whole number")
+        return value
+
+
+class OutputConfig(Strict):
+    path: str | None = Field(None, description="Result file; null = results/<config name>.h5")
+    record_prediction: bool = Field(True, description="Store the broadcast predictions (K x M x N x 6)")
+
+
+class ExperimentConfig(Strict):
+    name: str | None = Field(None, description="Run name; null = the config file's stem")
+    description: str = Field("", description="What this experiment reproduces (cite the paper's figure)")
+    simulation: SimulationConfig = Field(default_factory=SimulationConfig)
+    topology: TopologyConfig = Field(default_factory=TopologyConfig)
+    formation: FormationConfig = Field(default_factory=FormationConfig)
+    reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
+    disturbance: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
+    observer: ObserverConfig = Field(default_factory=ObserverConfig)
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    communication: CommunicationConfig = Field(default_factory=CommunicationConfig)
+    net: NetConfig = Field(default_factory=NetConfig)
+    output: OutputConfig = Field(default_factory=OutputConfig)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.formation.offsets_m)

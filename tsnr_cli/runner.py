@@ -1,0 +1,130 @@
+"""Execute validated runs into HDF5 files: provenance, interruption safety, parallel jobs."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+import signal
+import time
+from pathlib import Path
+
+from tsnr_cli.config.loading import RunSpec, dump_config
+from tsnr_cli.errors import SimulationError, TsnrError
+
+
+def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = False) -> Path:
+    """Where a run is written: ``--out`` (a directory when several runs), output.path, or results/NAME.h5."""
+    name = re.sub(r"[^A-Za-z0-9._+-]+", "_", spec.name)
+    if out is not None:
+        out = Path(out)
+        return out / f"{name}.h5" if multi or out.suffix not in (".h5", ".hdf5") else out
+    if spec.config.output.path:
+        p = Path(spec.config.output.path)
+        return p.with_name(f"{p.stem}-{spec.label}{p.suffix}") if spec.label else p
+    return Path("results") / f"{name}.h5"
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C so the file is closed as incomplete."""
+
+
+def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
+    """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
+    from tsnr_cli import __version__
+    from tsnr_cli.simulate import build_scenario, run_loop, static_records
+    from tsnr_cli.store import RunWriter, provenance
+
+    path = Path(path)
+    if path.exists() and not force:
+        raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file)")
+    sc = build_scenario(spec.config)
+    cfg = spec.config
+    attrs = {
+        "name": spec.name,
+        "label": spec.label,
+        "config_file": spec.config_file,
+        "config_resolved": dump_config(cfg),
+        "config_sources": json.dumps(spec.texts),
+        "overrides": json.dumps(spec.overrides, default=str),
+        "seed": cfg.simulation.seed,
+        "variant": cfg.controller.variant,
+        "plant": cfg.simulation.plant,
+        "tsnr_version": __version__,
+        "fbar_resolved_mps2": sc.disturbance.fbar,
+        "started": _now(),
+        "status": "running",
+        **provenance(),
+    }
+    writer = RunWriter(path, attrs)
+    writer.write_static(static_records(sc))
+    t0 = time.perf_counter()
+    status, complete = "interrupted", False
+
+    def on_term(signum, frame):
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
+    try:
+        run_loop(sc, writer.append, progress)
+        status, complete = "complete", True
+    except SimulationError as exc:
+        status = f"failed: {exc}"
+        raise
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    except Exception as exc:
+        status = f"failed: {type(exc).__name__}: {exc}"
+        raise
+    finally:
+        writer.close(complete=complete, status=status, finished=_now(), wall_time_s=time.perf_counter() - t0)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return path
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _worker(args):
+    spec, path, force = args
+    try:
+        execute(spec, path, force)
+        return str(path), None
+    except TsnrError as exc:
+        return str(path), str(exc)
+    except Exception as exc:  # a bug in one run must not take the others down
+        return str(path), f"{type(exc).__name__}: {exc}"
+
+
+def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None) -> list[tuple[str, str | None]]:
+    """Run several experiments in ``jobs`` processes; failures are collected, not fatal."""
+    for p in paths:
+        if Path(p).exists() and not force:
+            raise TsnrError(f"{p} exists; pass --force to overwrite it (or --out another directory)")
+    results = []
+    if jobs <= 1 or len(specs) == 1:
+        for spec, p in zip(specs, paths):
+            results.append(_worker((spec, p, force)))
+            if on_done:
+                on_done(*results[-1])
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(_worker, (s, p, force)) for s, p in zip(specs, paths)]
+        for fut in as_completed(futures):
+            results.append(fut.result())
+            if on_done:
+                on_done(*results[-1])
+    order = {str(p): i for i, p in enumerate(paths)}
+    return sorted(results, key=lambda r: order[r[0]])

@@ -1,0 +1,267 @@
+"""Build a scenario from a validated config and run the synchronous closed loop (SPEC 10).
+
+No file I/O here: every step's records go to a ``sink`` callable (the store, or a list
+in tests). Plants and controllers plug in through small interfaces:
+
+* plant: ``step(k, t, x, u, f_held) -> (x_next, f_applied)``, ``records()``, ``static()``;
+* controller: ``compute(k, x, u_hat, zeta, tau_seq, u_n_seq, neighbour_traj) -> StepSolution``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from tsnr_cli.config.checks import neighbour_pairs, observer_matrices
+from tsnr_cli.config.schema import ExperimentConfig, as_matrix
+from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
+from tsnr_cli.disturbances import Disturbance, build_disturbance
+from tsnr_cli.dynamics import NAMED_REFERENCES, Reference, Term, discretise, reference_inputs, reference_states
+from tsnr_cli.errors import SimulationError
+from tsnr_cli.observer import Observer
+
+
+def build_reference(cfg: ExperimentConfig) -> Reference:
+    r = cfg.reference
+    if r.name != "custom":
+        return NAMED_REFERENCES[r.name]
+
+    def terms(axis):
+        return tuple(Term(t.kind, tuple(t.coeffs), t.amplitude_m, t.omega_radps, t.phase_rad) for t in axis)
+
+    return Reference((terms(r.x), terms(r.y), terms(r.z)))
+
+
+def initial_state(cfg: ExperimentConfig) -> np.ndarray:
+    f = cfg.formation
+    p = np.asarray(f.initial_positions_m, dtype=float)
+    v = np.zeros_like(p) if f.initial_velocities_mps is None else np.asarray(f.initial_velocities_mps, dtype=float)
+    return np.hstack([p, v])
+
+
+def build_plant(cfg: ExperimentConfig, disturbance: Disturbance, x0: np.ndarray):
+    sim = cfg.simulation
+    if sim.plant == "discrete":
+        from tsnr_cli.plants.hill import DiscretePlant
+
+        return DiscretePlant(sim.orbit_rate_radps, sim.dt_s, disturbance)
+    if sim.plant == "continuous":
+        from tsnr_cli.plants.hill import ContinuousPlant
+
+        return ContinuousPlant(sim.orbit_rate_radps, sim.dt_s, disturbance, sim.substeps)
+    from tsnr_cli.plants.net import NetPlant
+
+    return NetPlant(cfg.net, sim.orbit_rate_radps, sim.dt_s, x0, disturbance)
+
+
+def neighbours_of(adjacency, i: int) -> list[int]:
+    """0-based neighbours N_i of 0-based agent i (those it receives from)."""
+    a = np.asarray(adjacency)
+    return [j - 1 for j in range(1, a.shape[0]) if a[i + 1, j]]
+
+
+def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
+    """rho_ij for every ordered agent pair (M, M) [m] (SPEC 11)."""
+    m = cfg.n_agents
+    t = cfg.safety.tightening
+    if t == "none":
+        return np.zeros((m, m))
+    if t == "theorem1":
+        from tsnr_cli.theory import scenario_rho
+
+        rho_i = scenario_rho(cfg, a, b)
+        return rho_i[:, None] + rho_i[None, :]
+    return np.full((m, m), float(t))
+
+
+def build_controllers(cfg: ExperimentConfig, a, b, rho):
+    c = cfg.controller
+    embedding, contraction, _ = c.resolved_flags()
+    k_gain = c.gain()
+    if c.variant == "auxiliary":
+        return [AuxiliaryController(a, b, k_gain, c.u_max_mps2, embedding) for _ in range(cfg.n_agents)]
+    from tsnr_cli.controllers.dlmpc import DLMPCController, settings_from_config
+
+    settings = settings_from_config(cfg)
+    adj = np.asarray(cfg.topology.adjacency, dtype=float)
+    d = np.asarray(cfg.formation.offsets_m, dtype=float)
+    out = []
+    for i in range(cfg.n_agents):
+        nb = neighbours_of(adj, i)
+        d_ij = np.zeros((len(nb), 6))
+        d_ij[:, :3] = d[i] - d[nb] if nb else np.zeros((0, 3))
+        out.append(DLMPCController(a, b, k_gain, settings, float(adj[i + 1, 0]),
+                                   adj[i + 1, [j + 1 for j in nb]], rho[i, nb], d_ij))
+    return out
+
+
+@dataclass
+class Scenario:
+    """Everything the loop needs, built once from a config."""
+
+    cfg: ExperimentConfig
+    a: np.ndarray
+    b: np.ndarray
+    k_gain: np.ndarray
+    q_e: np.ndarray
+    q_chi: np.ndarray
+    n_steps: int
+    horizon: int
+    tau: np.ndarray  # (K+N+1, M, 6)
+    u_n: np.ndarray  # (K+N, M, 3)
+    x0: np.ndarray
+    disturbance: Disturbance
+    plant: object
+    observer: Observer
+    controllers: list
+    mailbox: object
+    neighbours: list[list[int]]
+    pairs: list[tuple[int, int]]
+    aux_uses_observer: bool
+    embedding: bool
+
+
+def build_scenario(cfg: ExperimentConfig) -> Scenario:
+    sim = cfg.simulation
+    a, b = discretise(sim.orbit_rate_radps, sim.dt_s)
+    n_steps = int(round(sim.duration_s / sim.dt_s))
+    horizon = cfg.controller.horizon
+    times = np.arange(n_steps + horizon + 1) * sim.dt_s
+    tau = reference_states(build_reference(cfg), np.asarray(cfg.formation.offsets_m, dtype=float), times)
+    u_n = reference_inputs(a, b, tau)
+    x0 = initial_state(cfg)
+    disturbance = build_disturbance(cfg.disturbance, cfg.n_agents, sim.seed)
+    plant = build_plant(cfg, disturbance, x0)
+    observer = Observer(a, b, *observer_matrices(cfg, a), x0)
+    rho = tightening(cfg, a, b)
+    controllers = build_controllers(cfg, a, b, rho)
+    embedding, _, aux_state = cfg.controller.resolved_flags()
+    mailbox = None
+    if cfg.controller.variant != "auxiliary":
+        from tsnr_cli.communication import Mailbox
+
+        drop_seed = int(np.random.SeedSequence([sim.seed, 1]).generate_state(1)[0])
+        mailbox = Mailbox(a, x0, horizon, cfg.communication.delay_steps, cfg.communication.drop_probability, drop_seed)
+    return Scenario(
+        cfg, a, b, cfg.controller.gain(), as_matrix(cfg.controller.Q_e, 6), as_matrix(cfg.controller.Q_chi, 12),
+        n_steps, horizon, tau, u_n, x0, disturbance, plant, observer, controllers, mailbox,
+        [neighbours_of(cfg.topology.adjacency, i) for i in range(cfg.n_agents)],
+        neighbour_pairs(cfg.topology.adjacency), aux_state == "observer", embedding,
+    )
+
+
+def _distances(x: np.ndarray, pairs) -> np.ndarray:
+    if not pairs:
+        return np.zeros(0)
+    i, j = np.array(pairs).T
+    return np.linalg.norm(x[i, :3] - x[j, :3], axis=1)
+
+
+def static_records(sc: Scenario) -> dict:
+    """Datasets written once before the loop."""
+    out = {
+        "distance_pairs": np.array(sc.pairs, dtype=int).reshape(-1, 2) + 1,  # 1-based agent numbers
+        "adjacency": np.asarray(sc.cfg.topology.adjacency, dtype=int),
+        "offsets": np.asarray(sc.cfg.formation.offsets_m, dtype=float),
+        "model/A": sc.a,
+        "model/B": sc.b,
+        "model/K": sc.k_gain,
+        "fbar": sc.disturbance.fbar,
+    }
+    out.update(sc.plant.static())
+    return out
+
+
+def sample_record(sc: Scenario, k: int, x: np.ndarray) -> dict:
+    """Per-sample datasets at sample k (length K+1 in the file)."""
+    x_e, _ = sc.observer.correction(x)
+    return {
+        "time": k * sc.cfg.simulation.dt_s,
+        "state": x,
+        "reference": sc.tau[k],
+        "distance": _distances(x, sc.pairs),
+        "observer/x_o": sc.observer.x_o.copy(),
+        "observer/psi": sc.observer.psi.copy(),
+        "observer/x_e": x_e,
+    }
+
+
+def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callable[[int, int], None] | None = None) -> None:
+    """Run the closed loop, calling ``sink(record, is_step)`` for the initial sample and each step."""
+    m, n_h, dt = sc.cfg.n_agents, sc.horizon, sc.cfg.simulation.dt_s
+    u_max = sc.cfg.controller.u_max_mps2
+    x = sc.x0.copy()
+    sink(sample_record(sc, 0, x), False)
+    record_prediction = sc.cfg.output.record_prediction
+    for k in range(sc.n_steps):
+        t = k * dt
+        x_e, zeta = sc.observer.correction(x)                       # 2
+        x_used = sc.observer.x_o if sc.aux_uses_observer else x
+        tau_k, u_n_k = sc.tau[k], sc.u_n[k]
+        u_hat = np.empty((m, 3))
+        for i in range(m):                                           # 3
+            u_hat[i] = auxiliary_input(sc.k_gain, tau_k[i], x_used[i], u_n_k[i], u_max)
+        u = np.empty((m, 3))
+        sols = []
+        for i in range(m):                                           # 4
+            nb = sc.neighbours[i]
+            traj = (np.stack([sc.mailbox.assumed(k, i, j) for j in nb]) if nb and sc.mailbox is not None
+                    else np.zeros((0, n_h, 6)))
+            sol = sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],
+                                            sc.u_n[k:k + n_h, i], traj)
+            u[i] = sol.u
+            sols.append(sol)
+        psi_k = sc.observer.psi.copy()
+        sc.observer.update(u, x_e, zeta)                             # 5
+        if sc.mailbox is not None:                                   # 6
+            for i in range(m):
+                sc.mailbox.broadcast(k, i, sols[i].x_pred)
+        x_next, f_applied = sc.plant.step(k, t, x, u, sc.disturbance.held(k))   # 7
+        if not np.all(np.isfinite(x_next)):
+            raise SimulationError(f"the state became non-finite at t = {t + dt:.3f} s (step {k + 1}); "
+                                  "the steps before it are stored")
+        chi = np.hstack([x_e, psi_k])
+        e = tau_k - x
+        lyapunov = 0.5 * np.einsum("ij,jk,ik->i", chi, sc.q_chi, chi) + 0.5 * np.einsum("ij,jk,ik->i", e, sc.q_e, e)
+        record = _step_record(sc, u, u_hat, f_applied, zeta, lyapunov, sols, record_prediction)
+        record.update(sc.plant.records())
+        x = x_next
+        record.update(sample_record(sc, k + 1, x))
+        sink(record, True)
+        if progress is not None:
+            progress(k + 1, sc.n_steps)
+
+
+def _step_record(sc: Scenario, u, u_hat, f_applied, zeta, lyapunov, sols, record_prediction) -> dict:
+    """Per-step datasets (length K in the file)."""
+    m = len(sols)
+    active_min = np.zeros((m, m), dtype=bool)
+    active_max = np.zeros((m, m), dtype=bool)
+    for i, sol in enumerate(sols):
+        nb = sc.neighbours[i]
+        if nb and sol.active_min.size:
+            active_min[i, nb] = sol.active_min
+            active_max[i, nb] = sol.active_max
+    rec = {
+        "input": u,
+        "input_aux": u_hat,
+        "disturbance": f_applied,
+        "lyapunov": lyapunov,
+        "observer/zeta": zeta,
+        "solver/path": [s.path for s in sols],
+        "solver/status": [s.status for s in sols],
+        "solver/fallback": np.array([s.path != "optimal" for s in sols]),
+        "solver/iterations": np.array([s.iterations for s in sols], dtype=np.int32),
+        "solver/solve_time_s": np.array([s.solve_time_s for s in sols]),
+        "solver/wall_time_s": np.array([s.wall_time_s for s in sols]),
+        "solver/objective": np.array([s.objective for s in sols]),
+        "solver/f_l": np.array([s.f_l for s in sols]),
+        "solver/violation": np.array([s.violation for s in sols]),
+        "solver/active_min": active_min,
+        "solver/active_max": active_max,
+    }
+    if record_prediction:
+        rec["prediction"] = np.stack([s.x_pred for s in sols])
+    return rec
