@@ -103,6 +103,16 @@ too (only the convergence of e needs ``a > 0``). We report rho_i* and the alphas
 edge, with ``a = 0``. When ``rho_i* lambda1 + fbar lambda2 = 0`` (no disturbance, or
 lambda1 = lambda2 = 0) rho_i does not depend on the alphas and we report the interior
 point of the sufficiency proof.
+
+What the paper's parameters give
+--------------------------------
+With w0 = 7.2388e-5, T = 0.1, K = [9.4 I, 10.4 I], Q_e = I6, Q_chi = I12 both A_e (radius
+0.905) and A_chi (0.274 for gamma = 0.1 and 0.5, 0.918 for gamma = 1) are Schur, yet
+Theorem 1 fails for every gamma and every fbar: ``delta1 = 1 - ||A_e||_2^2 = -0.796``
+(``||A_e||_2 = 1.34``) and ``delta2 ~ -0.98`` (``||B_e||_2^2 = ||B K||_2^2 = 1.97`` alone
+exceeds Q_chi = I). Schur stability does not make the identity a Lyapunov weight; the
+paper's claim that its set-up satisfies Theorem 1 is not borne out, and ``tsnr check``
+says so (unit test ``test_paper_parameters_fail_theorem1_and_say_so``).
 """
 
 from __future__ import annotations
