@@ -212,6 +212,33 @@ def show(
         typer.echo(json.dumps(out, indent=2, default=float))
 
 
+@app.command()
+@handles_errors
+def check(
+    config: Path = typer.Argument(..., help="Experiment YAML"),
+    set_: List[str] = typer.Option([], "--set", help=SET_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print the table as JSON"),
+):
+    """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
+    import json
+
+    from tsnr_cli.config.checks import neighbour_pairs, theorem1_results
+    from tsnr_cli.config.loading import load_experiment
+    from tsnr_cli.theory import check_to_dict, format_check_table, tighten_pairs
+
+    cfg = load_experiment(config, set_)
+    results = theorem1_results(cfg)
+    labels = [f"S{i + 1}" for i in range(cfg.n_agents)]
+    pairs = tighten_pairs({f"S{i + 1}": r.rho for i, r in enumerate(results)},
+                          [(f"S{i + 1}", f"S{j + 1}") for i, j in neighbour_pairs(cfg.topology.adjacency)],
+                          cfg.safety.r_min_m, cfg.safety.r_max_m)
+    if json_out:
+        typer.echo(json.dumps(check_to_dict(results, labels, pairs), indent=2, allow_nan=False))
+    else:
+        typer.echo(f"{config}: {cfg.name}, fbar = {results[0].fbar:.4g} m/s^2")
+        typer.echo(format_check_table(results, labels, pairs))
+
+
 def main() -> None:  # pragma: no cover - console entry point alias
     app()
 

@@ -63,15 +63,18 @@ def neighbours_of(adjacency, i: int) -> list[int]:
 
 
 def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
-    """rho_ij for every ordered agent pair (M, M) [m] (SPEC 11)."""
+    """rho_ij = rho_i + rho_j for every ordered agent pair (M, M) [m] (SPEC 11).
+
+    A number in ``safety.tightening`` is rho_ij itself, the same for every pair.
+    """
     m = cfg.n_agents
     t = cfg.safety.tightening
     if t == "none":
         return np.zeros((m, m))
     if t == "theorem1":
-        from tsnr_cli.theory import scenario_rho
+        from tsnr_cli.config.checks import theorem1_results
 
-        rho_i = scenario_rho(cfg, a, b)
+        rho_i = np.array([r.rho for r in theorem1_results(cfg)])
         return rho_i[:, None] + rho_i[None, :]
     return np.full((m, m), float(t))
 

@@ -19,13 +19,16 @@ def observer_matrices(cfg: ExperimentConfig, a: np.ndarray):
     return (as_matrix(o.a_psi, 6), as_matrix(o.b_psi, 6), as_matrix(o.c_psi, 6), as_matrix(o.d_psi, 6, a=a))
 
 
-def chi_matrix(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
-    """A_chi = [[A + D_psi, C_psi], [B_psi, A_psi]] (SPEC 5)."""
-    return np.block([[a + d_psi, c_psi], [b_psi, a_psi]])
+def theorem1_results(cfg: ExperimentConfig) -> list:
+    """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
+    from tsnr_cli.dynamics import discretise
+    from tsnr_cli.theory import theorem1
 
-
-def _radius(m: np.ndarray) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(m))))
+    a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
+    c = cfg.controller
+    res = theorem1(a, b, c.gain(), *observer_matrices(cfg, a), as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12),
+                   cfg.disturbance.resolved_fbar(cfg.n_agents))
+    return [res] * cfg.n_agents
 
 
 def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
@@ -96,16 +99,28 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         lam = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
         if lam <= 0:
             return f"controller.{key}", f"is not positive definite (smallest eigenvalue {lam:.3g}); valid example: {key}: 1.0"
+    from tsnr_cli.theory import auxiliary_error_matrices, observer_error_matrices, spectral_radius
+
     a_d, b_d = discretise(sim.orbit_rate_radps, sim.dt_s)
-    emb, con, aux = c.resolved_flags()
-    a_chi = chi_matrix(a_d, b_d, *observer_matrices(cfg, a_d))
-    rad = _radius(a_chi)
+    rad = spectral_radius(observer_error_matrices(a_d, b_d, *observer_matrices(cfg, a_d))[0])
     if rad >= 1.0:
         return "observer.a_psi", (f"the observer error matrix A_chi is not Schur (spectral radius {rad:.4f} >= 1); "
                                   "valid example: a_psi: 0.5 with c_psi: -0.75 and d_psi: '-A'")
-    a_e = a_d - b_d @ c.gain()
-    rad = _radius(a_e)
+    rad = spectral_radius(auxiliary_error_matrices(a_d, b_d, c.gain())[0])
     if rad >= 1.0:
         return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur (spectral radius "
                                             f"{rad:.4f} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
+    if s.tightening == "theorem1":
+        res = theorem1_results(cfg)[0]
+        if not res.feasible:
+            return "safety.tightening", (f"theorem1 needs Theorem 1's conditions, which fail here: {res.reason}; "
+                                         "valid example: tightening: none (or a margin in metres, e.g. 0.2)")
+        for i, j in neighbour_pairs(a):
+            lo, hi = s.r_min_m + 2 * res.rho, s.r_max_m - 2 * res.rho
+            if lo > hi:
+                return "safety.tightening", (f"theorem1 gives rho_ij = {2 * res.rho:.3f} m, which empties the safe "
+                                             f"set [{lo:.3f}, {hi:.3f}] m of pair {i + 1}-{j + 1}; use a number or none")
+    elif s.tightening != "none" and s.r_min_m + float(s.tightening) > s.r_max_m - float(s.tightening):
+        return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
+                                     f"[R_min + rho_ij, R_max - rho_ij]; valid example: tightening: 0.5")
     return None

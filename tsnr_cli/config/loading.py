@@ -227,7 +227,7 @@ def _example(loc: tuple) -> str:
     fld = model.model_fields.get(keys[-1])
     if fld is None:
         return "see `tsnr schema`"
-    default = fld.get_default(call_default_factory=True)
+    default = fld.examples[0] if fld.examples else fld.get_default(call_default_factory=True)
     if isinstance(default, BaseModel):
         default = default.model_dump(mode="json")
     if default is None:
@@ -258,11 +258,15 @@ def _short(value: Any) -> str:
 
 def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str) -> str:
     errors = exc.errors()
-    err = errors[0]
-    loc = _clean_loc(err["loc"])
+    by_loc: dict[tuple, list] = {}
+    for e in errors:  # a union reports one error per branch at the same place
+        by_loc.setdefault(_clean_loc(e["loc"]), []).append(e)
+    loc, errs = next(iter(by_loc.items()))
+    err = errs[0]
     dotted = ".".join(map(str, loc)) or "(top level)"
     where = _where(raw.sources, loc, fallback)
-    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})" if len(errors) > 1 else ""
+    n_more = len(by_loc) - 1
+    more = f" (and {n_more} more problem{'s' if n_more > 1 else ''})" if n_more else ""
     if err["type"] == "extra_forbidden":
         model = _model_fields_at(tuple(p for p in loc[:-1]))
         known = list(model.model_fields) if model else []
@@ -271,11 +275,14 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         guess = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
         hint = f"did you mean '{guess[0]}'?" if guess else f"valid keys here: {', '.join(known)}"
         return f"{where}: {dotted}: unknown key; {hint}{more}"
-    msg = err["msg"]
-    msg = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
-    value = err.get("input")
-    shown = "" if err["type"] == "missing" else f" (got {_short(value)})"
+    msgs = list(dict.fromkeys(_strip(e["msg"]) for e in errs))
+    msg = msgs[0] if len(msgs) == 1 else "; or ".join(msgs)
+    shown = "" if err["type"] == "missing" else f" (got {_short(err.get('input'))})"
     return f"{where}: {dotted}: {msg}{shown}; valid example: {_example(loc)}{more}"
+
+
+def _strip(msg: str) -> str:
+    return msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
 
 
 def _clean_loc(loc) -> tuple:

@@ -112,7 +112,8 @@ class FormationConfig(Strict):
         description="Initial position of each agent [m]",
     )
     initial_velocities_mps: list[Vec3] | None = Field(
-        None, description="Initial velocity of each agent [m/s]; omitted = at rest"
+        None, description="Initial velocity of each agent [m/s]; omitted = at rest",
+        examples=[[[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]],
     )
 
 
@@ -233,7 +234,10 @@ class ControllerConfig(Strict):
     horizon: int = Field(6, ge=1, le=200, description="Prediction horizon N [steps]")
     gain_position: float = Field(9.4, description="Auxiliary gain on position error, K = [kp I3, kv I3]")
     gain_velocity: float = Field(10.4, description="Auxiliary gain on velocity error")
-    gain_matrix: list[list[float]] | None = Field(None, description="Full 3x6 gain K; overrides the two scalars")
+    gain_matrix: list[list[float]] | None = Field(
+        None, description="Full 3x6 gain K; overrides the two scalars",
+        examples=[[[9.4, 0, 0, 10.4, 0, 0], [0, 9.4, 0, 0, 10.4, 0], [0, 0, 9.4, 0, 0, 10.4]]],
+    )
     Q: Matrix(6, "Tracking weight Q") = 5.0
     R: Matrix(3, "Input weight R") = 1.0
     P: Matrix(6, "Neighbour weight P (not given in the paper; default 5 I6)") = 5.0
@@ -272,7 +276,7 @@ class SafetyConfig(Strict):
     r_min_m: float = Field(10.0, gt=0, description="Minimum neighbour distance R_min [m]")
     r_max_m: float = Field(15.0, gt=0, description="Maximum neighbour distance R_max [m]")
     tightening: Union[Literal["none", "theorem1"], Annotated[float, Field(ge=0)]] = Field(
-        "none", description="rho_ij: none, theorem1 (SPEC 11) or a margin in metres"
+        "none", description="rho_ij: none, theorem1 (SPEC 11) or the margin rho_ij itself in metres"
     )
 
 
@@ -291,7 +295,8 @@ class NetConfig(Strict):
     radius_m: float = Field(0.005, gt=0, description="Cable radius [m]")
     damping_ratio: float = Field(0.1, ge=0, description="Kelvin-Voigt damping ratio xi")
     spacecraft_mass_kg: float = Field(20.0, gt=0, description="Spacecraft mass m_sc (not in the paper) [kg]")
-    substep_s: float | None = Field(None, gt=0, description="Integrator sub-step [s]; null = chosen automatically")
+    substep_s: float | None = Field(None, gt=0, description="Integrator sub-step [s]; null = chosen automatically",
+                                    examples=[2e-5])
     substep_safety: float = Field(0.5, gt=0, le=1, description="Fraction of the stability limit the automatic sub-step uses")
     record_every: int = Field(1, ge=1, description="Store net node states every n control steps")
 
@@ -305,12 +310,13 @@ class NetConfig(Strict):
 
 
 class OutputConfig(Strict):
-    path: str | None = Field(None, description="Result file; null = results/<config name>.h5")
+    path: str | None = Field(None, description="Result file; null = results/<config name>.h5",
+                             examples=["results/f3.h5"])
     record_prediction: bool = Field(True, description="Store the broadcast predictions (K x M x N x 6)")
 
 
 class ExperimentConfig(Strict):
-    name: str | None = Field(None, description="Run name; null = the config file's stem")
+    name: str | None = Field(None, description="Run name; null = the config file's stem", examples=["f3"])
     description: str = Field("", description="What this experiment reproduces (cite the paper's figure)")
     simulation: SimulationConfig = Field(default_factory=SimulationConfig)
     topology: TopologyConfig = Field(default_factory=TopologyConfig)

@@ -1,0 +1,37 @@
+"""Shared fixtures: a seeded generator, the repository's configs, a CLI runner."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "configs"
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20260412)
+
+
+@pytest.fixture
+def configs_dir() -> Path:
+    return CONFIGS
+
+
+@pytest.fixture
+def cli():
+    """Invoke the typer app in-process: cli(args...) -> (exit_code, stdout, stderr)."""
+    from typer.testing import CliRunner
+
+    from tsnr_cli.cli import app
+
+    runner = CliRunner()
+
+    def invoke(*args):
+        res = runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+        return res.exit_code, res.stdout, res.stderr
+
+    return invoke

@@ -1,0 +1,115 @@
+"""Bad input ends in one clear line naming file, line, field, value and a valid example; exit 2."""
+
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+BASE_LINES = None
+
+
+def write(tmp_path, configs_dir, body: str, name="bad.yaml"):
+    shutil.copy(configs_dir / "base.yaml", tmp_path / "base.yaml")
+    path = tmp_path / name
+    path.write_text("extends: base.yaml\n" + body)
+    return path
+
+
+CASES = [
+    # (id, yaml body, extra CLI args, substrings expected in the message)
+    ("misspelt-key", "controller:\n  horizn: 8\n", [], ["bad.yaml:3", "controller.horizn", "did you mean 'horizon'"]),
+    ("misspelt-section", "simulaton:\n  dt_s: 0.1\n", [], ["bad.yaml:2", "simulaton", "did you mean 'simulation'"]),
+    ("wrong-type", "simulation:\n  duration_s: long\n", [], ["bad.yaml:3", "simulation.duration_s", "'long'", "valid example: duration_s: 100.0"]),
+    ("negative-dt", "simulation:\n  dt_s: -0.1\n", [], ["simulation.dt_s", "greater than 0", "-0.1", "dt_s: 0.1"]),
+    ("duration-not-multiple", "simulation:\n  duration_s: 10.05\n", [], ["simulation.duration_s", "not a multiple", "duration_s: 10"]),
+    ("bad-variant", "controller:\n  variant: mpc\n", [], ["controller.variant", "'dlmpc'", "'mpc'", "variant: dlmpc"]),
+    ("adjacency-shape", "topology:\n  adjacency: [[0,0,0],[1,0,0],[0,1,0]]\n", [], ["topology.adjacency", "must be 5x5", "3x3"]),
+    ("adjacency-diagonal", "topology:\n  adjacency:\n  - [0,0,0,0,0]\n  - [0,1,1,0,0]\n  - [0,1,0,1,0]\n  - [0,0,1,0,1]\n  - [1,0,0,1,0]\n",
+     [], ["topology.adjacency.1", "diagonal must be 0"]),
+    ("unreachable-agent", "topology:\n  adjacency:\n  - [0,0,0,0,0]\n  - [0,0,0,0,0]\n  - [0,0,0,1,0]\n  - [0,0,1,0,1]\n  - [1,0,0,1,0]\n",
+     [], ["agent 1 cannot be reached from the leader"]),
+    ("count-mismatch", "formation:\n  initial_positions_m: [[0,-6,5],[0,-5,-5.5],[0,6,-5]]\n", [], ["formation.initial_positions_m", "3 entries", "4 agents"]),
+    ("initial-distance", "formation:\n  initial_positions_m: [[0,-6,5],[0,-5,-5.5],[0,6,-5],[0.5,2,-3]]\n", [],
+     ["neighbours 3 and 4 start", "m apart", "[10, 15]"]),
+    ("rmin-above-rmax", "safety:\n  r_min_m: 16.0\n", [], ["safety.r_min_m", "must be below R_max"]),
+    ("nonpositive-umax", "controller:\n  u_max_mps2: 0\n", [], ["controller.u_max_mps2", "greater than 0", "u_max_mps2: 0.02"]),
+    ("achi-not-schur", "observer:\n  a_psi: 1.2\n", [], ["observer.a_psi", "not Schur", "spectral radius"]),
+    ("ae-not-schur", "controller:\n  gain_position: -1.0\n", [], ["controller.gain_position", "A_e = A - B K is not Schur"]),
+    ("q-not-pd", "controller:\n  Q: -1.0\n", [], ["controller.Q", "not positive definite"]),
+    ("q-not-symmetric", "controller:\n  R: [[1,0.5,0],[0,1,0],[0,0,1]]\n", [], ["controller.R", "not symmetric"]),
+    ("q-bad-shape", "controller:\n  Q: [1, 2, 3]\n", [], ["controller.Q", "6 numbers"]),
+    ("set-bad-plant", "", ["--set", "simulation.plant=nett"], ["--set simulation.plant='nett'", "simulation.plant", "'discrete'"]),
+    ("set-unknown-key", "", ["--set", "controller.horizon_steps=3"], ["controller.horizon_steps", "did you mean 'horizon'"]),
+    ("set-malformed", "", ["--set", "controller.horizon"], ["expected dotted.key=value"]),
+    ("yaml-syntax", "controller:\n  horizon: [6\n", [], ["bad.yaml:", "YAML syntax error"]),
+    ("net-needs-four", "formation:\n  offsets_m: [[0,-6,6],[0,6,6]]\n  initial_positions_m: [[0,-6,5],[0,6,5]]\n"
+     "topology:\n  adjacency: [[0,0,0],[1,0,1],[0,1,0]]\nsimulation:\n  plant: net\n", [], ["simulation.plant", "4 spacecraft, got 2"]),
+    ("theorem1-infeasible", "safety:\n  tightening: theorem1\n", [], ["safety.tightening", "Theorem 1 fails", "delta1"]),
+    ("sum-without-components", "disturbance:\n  kind: sum\n", [], ["disturbance.components", "components: [f2, constant]"]),
+    ("tightening-empties-set", "safety:\n  tightening: 3.0\n", [], ["safety.tightening", "empties the safe set"]),
+    ("negative-delay", "communication:\n  delay_steps: -1\n", [], ["communication.delay_steps", "greater than or equal to 0"]),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_bad_config_is_one_clear_line(case, tmp_path, configs_dir, cli):
+    _, body, extra, expected = case
+    path = write(tmp_path, configs_dir, body)
+    code, out, err = cli("validate", path, *extra)
+    assert code == 2, (out, err)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    msg = lines[0]
+    assert msg.startswith("tsnr: error: ")
+    assert "Traceback" not in err
+    for piece in expected:
+        assert piece in msg, f"{piece!r} not in {msg!r}"
+
+
+def test_field_errors_name_the_file_and_line(tmp_path, configs_dir, cli):
+    path = write(tmp_path, configs_dir, "\n\ncontroller:\n  horizon: 0\n")
+    code, _, err = cli("validate", path)
+    assert code == 2
+    assert f"{path}:5: controller.horizon" in err
+    assert "valid example: horizon: 6" in err
+
+
+def test_extends_cycle_is_refused(tmp_path, cli):
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\n")
+    code, _, err = cli("validate", tmp_path / "a.yaml")
+    assert code == 2 and "cycle" in err and "a.yaml -> b.yaml -> a.yaml" in err
+
+
+def test_extends_missing_parent(tmp_path, cli):
+    (tmp_path / "a.yaml").write_text("extends: nowhere.yaml\n")
+    code, _, err = cli("validate", tmp_path / "a.yaml")
+    assert code == 2 and "a.yaml:1: extends: 'nowhere.yaml' not found" in err
+
+
+def test_missing_config_file(tmp_path, cli):
+    code, _, err = cli("run", tmp_path / "nope.yaml")
+    assert code == 2 and "no such config file" in err and "example: tsnr run configs/f3.yaml" in err
+
+
+def test_error_from_a_real_process_has_no_traceback(tmp_path, configs_dir):
+    path = write(tmp_path, configs_dir, "controller:\n  horizn: 8\n")
+    proc = subprocess.run([sys.executable, "-m", "tsnr_cli.cli", "run", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert "did you mean 'horizon'" in proc.stderr
+
+
+def test_chained_extends_and_set_override(tmp_path, configs_dir, cli):
+    shutil.copy(configs_dir / "base.yaml", tmp_path / "base.yaml")
+    (tmp_path / "mid.yaml").write_text("extends: base.yaml\ncontroller:\n  horizon: 9\ndisturbance:\n  kind: f2\n")
+    (tmp_path / "top.yaml").write_text("extends: mid.yaml\ncontroller:\n  variant: dmpc\n")
+    from tsnr_cli.config.loading import load_experiment
+
+    cfg = load_experiment(tmp_path / "top.yaml", ["disturbance.kind=f1", "formation.initial_positions_m.0=[0,-6,5.5]"])
+    assert cfg.controller.horizon == 9 and cfg.controller.variant == "dmpc"
+    assert cfg.disturbance.kind == "f1"
+    assert cfg.formation.initial_positions_m[0] == [0, -6, 5.5]
+    assert cfg.simulation.dt_s == 0.1  # from base
+    assert cfg.name == "top"

@@ -1,0 +1,86 @@
+"""f1 / f2 / f3 of SPEC 4 against hand-written formulas; the design bound fbar."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tsnr_cli.config.schema import DisturbanceConfig
+from tsnr_cli.disturbances import build_disturbance
+
+P3 = math.pi / 3
+
+
+def spec_f2(t, i):
+    return np.array([
+        0.006 * math.sin(0.5 * t + i * P3) + 0.002 * math.cos(1.2 * t),
+        0.005 * math.sin(0.8 * t + i * P3) + 0.003 * math.sin(2 * t),
+        0.007 * math.cos(0.4 * t + i * P3) + 0.001 * math.sin(1.5 * t),
+    ])
+
+
+def spec_f3(t, i, v):
+    xd, yd, zd = v
+    f = np.array([
+        xd * yd + 0.005 * math.sin(t + i * P3),
+        xd * yd * zd + 0.004 * math.cos(0.5 * t + i * P3) + 0.005,
+        (xd + yd * zd) + 0.006 * math.sin(0.8 * t + i * P3),
+    ])
+    return np.clip(f, -0.01, 0.01)
+
+
+@pytest.mark.parametrize("t", [0.0, 0.37, 12.0, 99.9])
+def test_f2_is_the_paper_profile(t, rng):
+    d = build_disturbance(DisturbanceConfig(kind="f2"), 4, 0)
+    vel = rng.normal(size=(4, 3))
+    got = d.continuous(t, vel)
+    assert np.allclose(got, [spec_f2(t, i) for i in range(1, 5)], atol=1e-15)
+    assert not d.held(0).any()
+
+
+@pytest.mark.parametrize("scale_v", [1e-3, 0.05, 0.3])
+def test_f3_is_the_clipped_state_dependent_profile(scale_v, rng):
+    d = build_disturbance(DisturbanceConfig(kind="f3"), 4, 0)
+    for t in (0.0, 3.3, 50.0):
+        vel = rng.normal(scale=scale_v, size=(4, 3))
+        got = d.continuous(t, vel)
+        assert np.allclose(got, [spec_f3(t, i, vel[i - 1]) for i in range(1, 5)], atol=1e-15)
+        assert np.all(np.abs(got) <= 0.01 + 1e-15)
+
+
+def test_f1_draws_follow_the_spec_order():
+    d = build_disturbance(DisturbanceConfig(kind="f1"), 3, seed=7)
+    ref = np.random.default_rng(7)
+    for k in range(5):
+        expect = np.array([ref.uniform(-0.005, 0.005, 3) for _ in range(3)])
+        assert np.array_equal(d.held(k), expect)
+    assert not d.continuous(1.0, np.ones((3, 3))).any()
+
+
+def test_sum_adds_components_and_bounds():
+    cfg = DisturbanceConfig(kind="sum", components=["f2", "constant"], constant={"value_mps2": [0.001, 0, 0]})
+    d = build_disturbance(cfg, 2, 0)
+    total = d.held(0) + d.continuous(2.0, np.zeros((2, 3)))
+    assert np.allclose(total, [spec_f2(2.0, i) + [0.001, 0, 0] for i in (1, 2)])
+    assert d.fbar == pytest.approx(0.008 * math.sqrt(3) + 0.001)
+
+
+@pytest.mark.parametrize("kind,expect", [
+    ("f1", 0.005 * math.sqrt(3)), ("f2", 0.008 * math.sqrt(3)), ("f3", 0.01 * math.sqrt(3)), ("none", 0.0),
+])
+def test_auto_fbar_is_the_scenario_bound(kind, expect):
+    assert DisturbanceConfig(kind=kind).resolved_fbar(4) == pytest.approx(expect)
+
+
+def test_f2_bound_holds_over_a_long_horizon():
+    d = build_disturbance(DisturbanceConfig(kind="f2"), 4, 0)
+    peak = max(np.abs(d.continuous(t, np.zeros((4, 3)))).max() for t in np.linspace(0, 500, 5001))
+    assert peak <= 0.008 + 1e-12
+    assert peak > 0.0079  # the bound is tight, not loose
+
+
+def test_explicit_fbar_and_scale():
+    cfg = DisturbanceConfig(kind="f3", fbar_mps2=0.02, f3={"scale": 2.0})
+    d = build_disturbance(cfg, 4, 0)
+    assert d.fbar == 0.02
+    assert np.all(np.abs(d.continuous(0.0, np.ones((4, 3)))) == pytest.approx(0.02))
