@@ -57,17 +57,19 @@ def critical_hw(xi: float) -> float:
     return 2.0 * (math.sqrt(1.0 + 4.0 * xi * xi) - 2.0 * xi)
 
 
-@njit(cache=True)
-def accelerations(t, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+@njit(cache=True, error_model="numpy")
+def accelerations(t, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, terms, comps, vel_act, cont_act, frc, acc, f_act):
     """Accelerations of all bodies at time ``t`` for ``pos``, ``vel`` (written into ``acc``).
 
+    ``free`` is 1.0 for a free body and 0.0 for a pinned one (inverse mass 0), which then
+    does not move, not even under the Hill terms. ``ea``, ``eb`` are unsigned so that the
+    compiled indexing needs no negative-index wrap-around (about a quarter of the cost).
     Side outputs: ``frc`` (n, 3) the element force on every body, ``f_act`` (n_act, 3) the
     element force on each actuated body, ``cont_act`` (n_act, 3) the continuous disturbance
-    acceleration on each actuated body. The force of element e on its end ``eb[e]`` is
-    ``-s d/l`` and on ``ea[e]`` ``+s d/l`` with ``d = pos[eb] - pos[ea]`` and
-    ``s = max(0, k (l - l0) + c ldot)`` when ``l > l0``, else 0: a cable can neither push
-    when slack nor be pushed by its own damper while it shortens quickly.
+    acceleration on each actuated body. Element e pulls its end ``ea[e]`` towards ``eb[e]``
+    and vice versa with ``s = max(0, k (l - l0) + c ldot)`` when ``l > l0``, else 0: a cable
+    neither pushes when slack nor is pushed by its own damper while it shortens quickly.
     """
     n = pos.shape[0]
     for i in range(n):
@@ -80,23 +82,20 @@ def accelerations(t, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scal
         dx = pos[b, 0] - pos[a, 0]
         dy = pos[b, 1] - pos[a, 1]
         dz = pos[b, 2] - pos[a, 2]
-        l2 = dx * dx + dy * dy + dz * dz
-        # compare squares first: most sub-steps of a slack element then skip the sqrt
-        if l2 <= l0[e] * l0[e]:
-            continue
-        ln = math.sqrt(l2)
-        inv_l = 1.0 / ln
-        nx = dx * inv_l
-        ny = dy * inv_l
-        nz = dz * inv_l
-        ldot = ((vel[b, 0] - vel[a, 0]) * nx + (vel[b, 1] - vel[a, 1]) * ny
-                + (vel[b, 2] - vel[a, 2]) * nz)
-        s = k[e] * (ln - l0[e]) + c[e] * ldot
-        if s <= 0.0:
-            continue
-        fx = s * nx
-        fy = s * ny
-        fz = s * nz
+        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        # selects instead of branches: whether an element is taut changes from sub-step to
+        # sub-step in a towed net, and mispredicted branches cost more than the arithmetic
+        inv_l = 1.0 / ln if ln > 0.0 else 0.0
+        stretch = ln - l0[e]
+        ldot = ((vel[b, 0] - vel[a, 0]) * dx + (vel[b, 1] - vel[a, 1]) * dy
+                + (vel[b, 2] - vel[a, 2]) * dz) * inv_l
+        s = k[e] * stretch + c[e] * ldot
+        s = s if stretch > 0.0 else 0.0
+        s = s if s > 0.0 else 0.0
+        g = s * inv_l
+        fx = g * dx
+        fy = g * dy
+        fz = g * dz
         frc[a, 0] += fx
         frc[a, 1] += fy
         frc[a, 2] += fz
@@ -106,15 +105,10 @@ def accelerations(t, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scal
     w2 = w0 * w0
     for i in range(n):
         im = inv_mass[i]
-        if im == 0.0:
-            # a pinned body does not move, not even under the Hill terms
-            acc[i, 0] = 0.0
-            acc[i, 1] = 0.0
-            acc[i, 2] = 0.0
-            continue
-        acc[i, 0] = frc[i, 0] * im + 3.0 * w2 * pos[i, 0] + 2.0 * w0 * vel[i, 1]
-        acc[i, 1] = frc[i, 1] * im - 2.0 * w0 * vel[i, 0]
-        acc[i, 2] = frc[i, 2] * im - w2 * pos[i, 2]
+        fr = free[i]
+        acc[i, 0] = frc[i, 0] * im + fr * (3.0 * w2 * pos[i, 0] + 2.0 * w0 * vel[i, 1])
+        acc[i, 1] = frc[i, 1] * im - fr * (2.0 * w0 * vel[i, 0])
+        acc[i, 2] = frc[i, 2] * im - fr * (w2 * pos[i, 2])
     n_act = act_idx.shape[0]
     for j in range(n_act):
         b = act_idx[j]
@@ -130,8 +124,8 @@ def accelerations(t, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scal
             f_act[j, d] = frc[b, d]
 
 
-@njit(cache=True)
-def advance(t0, h, nsub, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+@njit(cache=True, error_model="numpy")
+def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
             has_cont, terms, comps, f_act_avg, cont_avg):
     """Integrate ``nsub`` sub-steps of length ``h`` from ``t0``, ``ext`` held (ZOH).
 
@@ -149,12 +143,11 @@ def advance(t0, h, nsub, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_
     n_act = act_idx.shape[0]
     acc = np.empty((n, 3))
     frc = np.empty((n, 3))
-    vh = np.empty((n, 3))
     vp = np.empty((n, 3))
     vel_act = np.empty((n_act, 3))
     cont_act = np.empty((n_act, 3))
     f_act = np.empty((n_act, 3))
-    accelerations(t0, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+    accelerations(t0, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, terms, comps, vel_act, cont_act, frc, acc, f_act)
     for j in range(n_act):
         for d in range(3):
@@ -166,15 +159,15 @@ def advance(t0, h, nsub, pos, vel, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_
             for d in range(3):
                 a = acc[i, d]
                 v_half = vel[i, d] + hh * a
-                vh[i, d] = v_half
+                vel[i, d] = v_half
                 pos[i, d] += h * v_half
                 vp[i, d] = v_half + hh * a
         t1 = t0 + (s + 1) * h
-        accelerations(t1, pos, vp, inv_mass, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+        accelerations(t1, pos, vp, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                       has_cont, terms, comps, vel_act, cont_act, frc, acc, f_act)
         for i in range(n):
             for d in range(3):
-                vel[i, d] = vh[i, d] + hh * acc[i, d]
+                vel[i, d] += hh * acc[i, d]
         # trapezoid: inner sub-step ends count twice, the two ends of the call once
         wgt = 0.5 if s == nsub - 1 else 1.0
         for j in range(n_act):
