@@ -395,6 +395,8 @@ def load_study(path: str | Path, overrides: list[str] | None = None) -> list[Run
         stem = raw.data.get("name") or path.stem
         name = f"{stem}-{label}" if label else None
         cfg = validate(r, str(path), name=name)
+        if name is not None:
+            cfg = cfg.model_copy(update={"name": name})
         specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts))
     return specs
 
