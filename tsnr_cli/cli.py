@@ -239,6 +239,105 @@ def check(
         typer.echo(format_check_table(results, labels, pairs))
 
 
+@app.command()
+@handles_errors
+def sweep(
+    sweep_file: Path = typer.Argument(..., help="Sweep YAML: a config with runs / zip / grid / monte_carlo"),
+    set_: List[str] = typer.Option([], "--set", help=SET_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory (default results/sweeps/NAME)"),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local processes (or LocalCluster workers)"),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"),
+    cluster: Optional[str] = typer.Option(None, help="'local': start a Dask LocalCluster with --jobs workers"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
+):
+    """Run a sweep (resumable: complete runs of the same config are reused) and write its index.csv."""
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.sweep import run_sweep, write_index
+
+    specs = load_study(sweep_file, set_)  # every run is validated before anything runs
+    out = out or Path("results") / "sweeps" / sweep_file.stem
+    counts = {"complete": 0, "reused": 0, "failed": 0}
+    failures = []
+    bar = None
+    if not quiet:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("{task.fields[note]}"), TimeRemainingColumn())
+        bar.start()
+        task = bar.add_task("sweep", total=len(specs), note="")
+
+    def on_done(oc):
+        counts["failed" if oc.error else oc.status] += 1
+        if oc.error:
+            failures.append(oc)
+        if bar is not None:
+            bar.update(task, advance=1, note=f"{counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed")
+
+    try:
+        outcomes = run_sweep(specs, out, jobs, scheduler, cluster, on_done)
+    finally:
+        if bar is not None:
+            bar.stop()
+    index = write_index(specs, outcomes, out)
+    typer.echo(f"{len(specs)} runs: {counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed; index {index}")
+    for oc in failures:
+        typer.echo(f"  failed: {oc.path.name}: {oc.error}", err=True)
+    if failures:
+        raise typer.Exit(1)
+
+
+@app.command()
+@handles_errors
+def reproduce(
+    quick: bool = typer.Option(False, "--quick", help=f"Shorter runs (same physics) for CI"),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes"),
+    out: Path = typer.Option(Path("reports/paper"), "--out", "-o", help="Directory for results and reports"),
+    configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
+    json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number"),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents"),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
+    force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
+    update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
+):
+    """Run the paper's study, evaluate its nine claims and compare with the recorded baseline."""
+    import json
+
+    from tsnr_cli import reproduce as rp
+    from tsnr_cli.claims import evaluate
+
+    mode = "quick" if quick else "full"
+    results_dir = out / "results"
+    log = (lambda msg: typer.echo(msg, err=True))
+    studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
+    sens = rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
+    outcomes = rp.run_studies(studies + sens, jobs, force, log)
+    failed = [o for o in outcomes if o[1]]
+    if failed:
+        raise TsnrError(f"{len(failed)} runs failed; first: {failed[0][0]}: {failed[0][1]}")
+    runs = rp.load_runs(studies)
+    verdicts = evaluate(runs)
+    baseline = rp.read_baseline(configs)
+    if update_baseline:
+        baseline[mode] = rp.baseline_entry(verdicts)
+        (configs / rp.BASELINE_FILE).write_text(json.dumps(baseline, indent=2) + "\n")
+        log(f"baseline for mode {mode!r} written to {configs / rp.BASELINE_FILE}")
+    changes = rp.compare_with_baseline(verdicts, baseline, mode)
+    if not no_report:
+        from tsnr_cli.reproduce_report import write_documents
+
+        written = write_documents(studies, sens, verdicts, changes, out, mode, pdf)
+        log(f"summary: {written}")
+    if json_out:
+        typer.echo(json.dumps({str(v.number): v.to_dict() for v in verdicts}, indent=2))
+    else:
+        typer.echo(rp.format_table(verdicts))
+    if changes:
+        for c in changes:
+            typer.echo(f"tsnr: verdict changed: {c}", err=True)
+        raise typer.Exit(1)
+
+
 def main() -> None:  # pragma: no cover - console entry point alias
     app()
 

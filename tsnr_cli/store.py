@@ -180,6 +180,20 @@ class Result:
         return key in self.data
 
 
+def read_attrs(path: str | Path) -> dict:
+    """Only the root attributes of a result file (cheap: for resuming and indexing)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: _attr(v) for k, v in f.attrs.items()}
+    except (OSError, KeyError, ValueError) as exc:
+        raise ResultFileError(f"{path}: cannot read the result file ({exc})") from None
+    if attrs.get("format") != FORMAT_NAME:
+        raise ResultFileError(f"{path}: not a tsnr result file (no format={FORMAT_NAME!r} attribute)")
+    return attrs
+
+
 def load_result(path: str | Path) -> Result:
     """Read a result file, truncating per-sample datasets to the steps actually done."""
     path = Path(path)

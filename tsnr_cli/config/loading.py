@@ -21,7 +21,7 @@ from tsnr_cli.config.schema import ExperimentConfig
 from tsnr_cli.errors import ConfigError
 
 # keys that belong to the file, not to one experiment
-STUDY_KEYS = ("extends", "runs", "grid")
+STUDY_KEYS = ("extends", "runs", "zip", "grid", "monte_carlo")
 
 Source = tuple[str, int | None]  # (file or "--set ...", 1-based line)
 
@@ -119,7 +119,7 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> RawConfig:
         line = lines.get(("extends",), (str(path), None))[1]
         raise ConfigError(f"{path}:{line}: extends: {parent_ref!r} not found next to {path.name} (example: extends: base.yaml)")
     parent = load_raw(parent_path, (*_chain, resolved))
-    for key in ("runs", "grid"):  # a study's runs are its own, not inherited
+    for key in STUDY_KEYS[1:]:  # a study's runs are its own, not inherited
         parent.data.pop(key, None)
     sources = {**parent.sources, **lines}  # the file that set a key last is where it is
     return RawConfig(_merge(parent.data, data), sources, parent.files + [str(path)], {**parent.texts, str(path): text})
@@ -271,7 +271,7 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         model = _model_fields_at(tuple(p for p in loc[:-1]))
         known = list(model.model_fields) if model else []
         if len(loc) == 1:
-            known += ["extends", "runs", "grid"]
+            known += list(STUDY_KEYS)
         guess = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
         hint = f"did you mean '{guess[0]}'?" if guess else f"valid keys here: {', '.join(known)}"
         return f"{where}: {dotted}: unknown key; {hint}{more}"
@@ -344,37 +344,81 @@ def _label_value(value: Any) -> str:
     return re.sub(r"[^A-Za-z0-9.+-]+", "_", text).strip("_")
 
 
+def _axis_label(key: str, value: Any) -> str:
+    return f"{key.split('.')[-1]}-{_label_value(value)}"
+
+
+def _study_error(raw: RawConfig, config_file: str, key: tuple, message: str) -> ConfigError:
+    return ConfigError(f"{_where(raw.sources, key, config_file)}: {'.'.join(map(str, key))}: {message}")
+
+
+def _combine(base: list[tuple[str, dict]], extra: list[tuple[str, dict]]) -> list[tuple[str, dict]]:
+    return [("_".join(p for p in (l0, l1) if p), {**s0, **s1}) for l0, s0 in base for l1, s1 in extra]
+
+
+def _draw(rng, spec, where) -> Any:
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise where("each draw is one of {uniform: [lo, hi]}, {normal: [mean, std]}, {integers: [lo, hi]}, {choice: [...]}")
+    (kind, args), = spec.items()
+    if kind == "choice" and isinstance(args, list) and args:
+        return args[int(rng.integers(len(args)))]
+    if not (isinstance(args, list) and len(args) == 2 and all(isinstance(a, (int, float)) for a in args)):
+        raise where(f"{kind} takes two numbers (example: {{{kind}: [0.0, 1.0]}})")
+    if kind == "uniform":
+        return float(rng.uniform(args[0], args[1]))
+    if kind == "normal":
+        return float(rng.normal(args[0], args[1]))
+    if kind == "integers":
+        return int(rng.integers(int(args[0]), int(args[1]) + 1))
+    raise where(f"unknown draw {kind!r}; use uniform, normal, integers or choice")
+
+
 def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
-    """(label, dotted overrides) of each run a file declares; one unlabelled run when none."""
-    runs = raw.data.get("runs")
-    grid = raw.data.get("grid")
-    if runs is None and grid is None:
-        return [("", {})]
-    out: list[tuple[str, dict]] = []
+    """(label, dotted overrides) of each run a file declares; one unlabelled run when none.
+
+    ``runs`` (named override sets), ``zip`` (paired lists), ``grid`` (cartesian product)
+    and ``monte_carlo`` (seeded draws) multiply in that order.
+    """
+    data = raw.data
+    out: list[tuple[str, dict]] = [("", {})]
+    runs = data.get("runs")
     if runs is not None:
         if not isinstance(runs, list) or not runs:
-            raise ConfigError(f"{_where(raw.sources, ('runs',), config_file)}: runs: must be a non-empty list "
-                              "(example: runs: [{name: proposed, set: {controller.variant: dlmpc}}])")
+            raise _study_error(raw, config_file, ("runs",), "must be a non-empty list "
+                               "(example: runs: [{name: proposed, set: {controller.variant: dlmpc}}])")
+        named = []
         for i, item in enumerate(runs):
             if not isinstance(item, dict) or set(item) - {"name", "set"} or not isinstance(item.get("set", {}), dict):
-                raise ConfigError(f"{_where(raw.sources, ('runs', i), config_file)}: runs.{i}: each run is "
-                                  "{name: ..., set: {dotted.key: value}} (example: {name: dmpc, set: {controller.variant: dmpc}})")
+                raise _study_error(raw, config_file, ("runs", i), "each run is {name: ..., set: {dotted.key: value}} "
+                                   "(example: {name: dmpc, set: {controller.variant: dmpc}})")
             sets = item.get("set", {}) or {}
-            label = str(item.get("name") or "_".join(f"{k.split('.')[-1]}-{_label_value(v)}" for k, v in sets.items()) or f"run{i}")
-            out.append((label, dict(sets)))
+            label = str(item.get("name") or "_".join(_axis_label(k, v) for k, v in sets.items()) or f"run{i}")
+            named.append((label, dict(sets)))
+        out = named
+    zipped = data.get("zip")
+    if zipped is not None:
+        if not isinstance(zipped, dict) or not zipped or not all(isinstance(v, list) and v for v in zipped.values()):
+            raise _study_error(raw, config_file, ("zip",), "must map dotted keys to non-empty lists of equal length "
+                               "(example: zip: {disturbance.kind: [f1, f2], simulation.seed: [1, 2]})")
+        lengths = {len(v) for v in zipped.values()}
+        if len(lengths) != 1:
+            raise _study_error(raw, config_file, ("zip",), f"lists have different lengths {sorted(lengths)}; zip pairs them one to one")
+        keys = list(zipped)
+        rows = [("_".join(_axis_label(k, zipped[k][i]) for k in keys), {k: zipped[k][i] for k in keys})
+                for i in range(lengths.pop())]
+        out = _combine(out, rows)
+    grid = data.get("grid")
     if grid is not None:
         if not isinstance(grid, dict) or not grid or not all(isinstance(v, list) and v for v in grid.values()):
-            raise ConfigError(f"{_where(raw.sources, ('grid',), config_file)}: grid: must map dotted keys to "
-                              "non-empty lists (example: grid: {communication.delay_steps: [0, 2]})")
+            raise _study_error(raw, config_file, ("grid",), "must map dotted keys to non-empty lists "
+                               "(example: grid: {communication.delay_steps: [0, 2]})")
         keys = list(grid)
-        base = out or [("", {})]
-        out = []
-        for label0, sets0 in base:
-            for combo in itertools.product(*(grid[k] for k in keys)):
-                sets = {**sets0, **dict(zip(keys, combo))}
-                parts = [label0] if label0 else []
-                parts += [f"{k.split('.')[-1]}-{_label_value(v)}" for k, v in zip(keys, combo)]
-                out.append(("_".join(parts), sets))
+        combos = [("_".join(_axis_label(k, v) for k, v in zip(keys, combo)), dict(zip(keys, combo)))
+                  for combo in itertools.product(*(grid[k] for k in keys))]
+        out = _combine(out, combos)
+    mc = data.get("monte_carlo")
+    if mc is not None:
+        out = _combine(out, _monte_carlo(raw, config_file, mc))
     labels = [label for label, _ in out]
     dupes = {x for x in labels if labels.count(x) > 1}
     if dupes:
@@ -382,11 +426,43 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
     return out
 
 
+def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, dict]]:
+    """Seeded draws: sample j uses numpy default_rng([seed, j]) and draws the keys in file order."""
+    import numpy as np
+
+    key = ("monte_carlo",)
+    allowed = {"samples", "seed", "vary_seed", "draws"}
+    if not isinstance(mc, dict) or set(mc) - allowed or not isinstance(mc.get("samples"), int) or mc["samples"] < 1:
+        raise _study_error(raw, config_file, key, "needs samples (a positive integer) and optionally seed, vary_seed, draws "
+                           "(example: monte_carlo: {samples: 20, seed: 1, vary_seed: true, "
+                           "draws: {disturbance.f3.scale: {uniform: [0.5, 1.5]}}})")
+    draws = mc.get("draws") or {}
+    if not isinstance(draws, dict):
+        raise _study_error(raw, config_file, key + ("draws",), "must map dotted keys to draws (example: {simulation.seed: {integers: [0, 99]}})")
+    seed = int(mc.get("seed", 0))
+    width = len(str(mc["samples"] - 1))
+    rows = []
+    for j in range(mc["samples"]):
+        rng = np.random.default_rng([seed, j])
+        sets: dict[str, Any] = {"simulation.seed": j} if mc.get("vary_seed", False) else {}
+        for dotted, spec in draws.items():
+            def where(msg, dotted=dotted):
+                return _study_error(raw, config_file, key + ("draws", dotted), msg)
+            sets[dotted] = _draw(rng, spec, where)
+        rows.append((f"mc{j:0{width}d}", sets))
+    return rows
+
+
 def load_study(path: str | Path, overrides: list[str] | None = None) -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last."""
     path = Path(path)
     raw = load_raw(path)
     cli = dict(parse_override(o) for o in overrides or [])
+    # overrides of the study itself (grid.*, monte_carlo.samples ...) change the expansion
+    study_sets = {k: v for k, v in cli.items() if k.split(".")[0] in STUDY_KEYS}
+    cli = {k: v for k, v in cli.items() if k not in study_sets}
+    if study_sets:
+        raw = apply_overrides(raw, study_sets)
     specs = []
     for label, sets in _study_runs(raw, str(path)):
         origin = f"{path}: runs[{label}]" if label else "--set"

@@ -1,0 +1,154 @@
+"""Sweeps: local pool and Dask LocalCluster agree, resume skips finished runs, dispersions are applied."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from tsnr_cli.config.loading import load_study
+from tsnr_cli.store import load_result
+from tsnr_cli.sweep import run_path, run_sweep, write_index
+
+SWEEP = """\
+extends: {base}
+simulation:
+  duration_s: {duration}
+controller:
+  variant: auxiliary
+grid:
+  disturbance.kind: [f1, f2]
+monte_carlo:
+  samples: 4
+  seed: 5
+  vary_seed: true
+  draws:
+    formation.initial_positions_m.3.0: {{uniform: [0.0, 1.0]}}
+    disturbance.f1.amplitude_mps2: {{normal: [0.004, 0.0005]}}
+    communication.delay_steps: {{integers: [0, 3]}}
+"""
+
+
+@pytest.fixture
+def sweep_file(tmp_path, configs_dir):
+    def make(duration=1.0):
+        p = tmp_path / f"sweep{duration:g}.yaml"
+        p.write_text(SWEEP.format(base=configs_dir / "f3.yaml", duration=duration))
+        return p
+    return make
+
+
+def _get(cfg: dict, dotted: str):
+    node = cfg
+    for part in dotted.split("."):
+        node = node[int(part)] if part.isdigit() else node[part]
+    return node
+
+
+def test_sweep_expands_and_applies_every_dispersion(sweep_file, tmp_path):
+    specs = load_study(sweep_file())
+    assert len(specs) == 8
+    outcomes = run_sweep(specs, tmp_path / "out", jobs=1)
+    assert [o.status for o in outcomes] == ["complete"] * 8
+    seeds = set()
+    for spec, oc in zip(specs, outcomes):
+        res = load_result(oc.path)
+        asked = res.attrs["overrides"]
+        import json
+
+        asked = json.loads(asked)
+        resolved = res.config
+        for key, value in asked.items():  # what was asked is what the run used
+            assert _get(resolved, key) == value, key
+        # ... and it reached the physics, not only the record
+        assert res["state"][0, 3, 0] == asked["formation.initial_positions_m.3.0"]
+        assert 0.0 <= asked["formation.initial_positions_m.3.0"] <= 1.0
+        assert asked["communication.delay_steps"] in (0, 1, 2, 3)
+        seeds.add(resolved["simulation"]["seed"])
+        if resolved["disturbance"]["kind"] == "f1":
+            amp = asked["disturbance.f1.amplitude_mps2"]
+            assert np.abs(res["disturbance"]).max() <= amp
+            assert np.abs(res["disturbance"]).max() > 0.5 * amp
+    assert seeds == {0, 1, 2, 3}
+    index = write_index(specs, outcomes, tmp_path / "out")
+    with index.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 8 and all(r["status"] == "complete" for r in rows)
+    assert float(rows[0]["formation.initial_positions_m.3.0"]) == load_study(sweep_file())[0].overrides["formation.initial_positions_m.3.0"]
+
+
+def test_draws_are_reproducible_and_differ_between_samples(sweep_file):
+    a = [s.overrides for s in load_study(sweep_file())]
+    b = [s.overrides for s in load_study(sweep_file())]
+    assert a == b
+    draws = [o["formation.initial_positions_m.3.0"] for o in a[:4]]
+    assert len(set(draws)) == 4
+
+
+def test_local_pool_and_dask_cluster_give_identical_results(sweep_file, tmp_path):
+    pytest.importorskip("distributed")
+    specs = load_study(sweep_file())
+    local = run_sweep(specs, tmp_path / "local", jobs=2)
+    dask = run_sweep(specs, tmp_path / "dask", jobs=2, cluster="local")
+    for a, b in zip(local, dask):
+        assert a.status == b.status == "complete"
+        ra, rb = load_result(a.path), load_result(b.path)
+        for key in ("state", "input", "disturbance", "observer/x_e", "distance"):
+            assert np.array_equal(ra[key], rb[key]), (a.path.name, key)
+
+
+def test_resume_after_kill_reruns_only_what_is_missing(sweep_file, tmp_path):
+    path = sweep_file(duration=20.0)
+    out = tmp_path / "resume"
+    cmd = [sys.executable, "-m", "tsnr_cli.cli", "sweep", str(path), "--out", str(out), "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    done = []
+    while time.time() < deadline and len(done) < 2:
+        time.sleep(0.2)
+        done = []
+        for f in out.glob("*.h5") if out.exists() else []:
+            try:
+                with h5py.File(f, "r", locking=False) as h:
+                    if h.attrs.get("complete"):
+                        done.append(f)
+            except OSError:
+                pass
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert 2 <= len(done) < 8, "the sweep should have been killed midway"
+    mtimes = {f: f.stat().st_mtime_ns for f in done}
+    specs = load_study(path)
+    outcomes = run_sweep(specs, out, jobs=1)
+    statuses = [o.status for o in outcomes]
+    assert statuses.count("reused") == len(done)
+    assert statuses.count("complete") == 8 - len(done)
+    for f, t in mtimes.items():
+        assert f.stat().st_mtime_ns == t  # not rewritten
+    assert all(load_result(o.path).complete for o in outcomes)
+
+
+def test_changed_config_never_reuses_old_results(sweep_file, tmp_path):
+    specs = load_study(sweep_file())[:1]
+    first = run_sweep(specs, tmp_path / "o", jobs=1)
+    changed = load_study(sweep_file(), ["controller.gain_position=9.0"])[:1]
+    assert run_path(changed[0], tmp_path / "o") != first[0].path
+    again = run_sweep(changed, tmp_path / "o", jobs=1)
+    assert again[0].status == "complete"
+
+
+def test_bad_axis_fails_before_anything_runs(tmp_path, configs_dir, cli):
+    p = tmp_path / "bad.yaml"
+    p.write_text(f"extends: {configs_dir / 'f3.yaml'}\ngrid:\n  controller.horizn: [4, 6]\n")
+    code, _, err = cli("sweep", p, "--out", tmp_path / "never")
+    assert code == 2 and "controller.horizn" in err and "did you mean 'horizon'" in err
+    assert not (tmp_path / "never").exists()
+    p.write_text(f"extends: {configs_dir / 'f3.yaml'}\ngrid:\n  controller.horizon: [4, -1]\n")
+    code, _, err = cli("sweep", p, "--out", tmp_path / "never")
+    assert code == 2 and "controller.horizon" in err and "greater than or equal to 1" in err
+    assert not (tmp_path / "never").exists()

@@ -1,0 +1,171 @@
+"""The paper's nine claims (its section 4) as small functions of stored runs with stated thresholds.
+
+Each claim takes the loaded results of the figure configs it needs (a dict from run name
+to :class:`~tsnr_cli.store.Result`) and returns a :class:`Verdict`. The thresholds are
+ours (the paper gives none) and are stated with every verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from tsnr_cli.metrics import steady_window, summary, tracking_errors
+from tsnr_cli.store import Result
+
+#: "small neighbourhood" of claims 2 and 9: steady-state RMS below this [m]
+SMALL_ERROR_M = 0.1
+#: "bounded" of claim 7: steady-state max tracking error below this [m]
+BOUNDED_ERROR_M = 1.0
+#: "within a few seconds" of claim 3
+FEW_SECONDS_S = 5.0
+#: "only slightly" of claim 5: delayed / undelayed steady-state tracking RMS at most this
+SLIGHT_RATIO = 1.25
+
+
+@dataclass
+class Verdict:
+    number: int
+    claim: str
+    measured: str
+    threshold: str
+    reproduced: bool
+    value: float  # the headline number (for golden comparisons)
+    runs: list[str]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _tracking_rms(res: Result, window: float = 0.3) -> float:
+    e = tracking_errors(res)[steady_window(res, window)]
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=-1))))
+
+
+def estimation_error_norm(res: Result) -> np.ndarray:
+    """Largest position estimation error over the spacecraft, ||p - p_o||, per sample [m]."""
+    return np.linalg.norm(res["observer/x_e"][..., :3], axis=-1).max(axis=1)
+
+
+def convergence_time(res: Result, window: float = 0.3) -> float:
+    """First time after which the estimation error stays below twice its steady-state peak level.
+
+    The steady level is the largest error in the last ``window`` of the run; the error has
+    converged once it no longer leaves ``2 x`` that level (plus 1 um to ignore round-off).
+    """
+    err = estimation_error_norm(res)
+    level = 2.0 * float(err[steady_window(res, window)].max()) + 1e-6
+    above = np.nonzero(err > level)[0]
+    t = res["time"]
+    return float(t[0]) if above.size == 0 else float(t[min(above[-1] + 1, t.size - 1)])
+
+
+def oscillation(res: Result, window: float = 0.3) -> float:
+    """Steady-state RMS of the estimation error's step-to-step change [m] (how much it rings)."""
+    err = res["observer/x_e"][steady_window(res, window), :, :3]
+    return float(np.sqrt(np.mean(np.sum(np.diff(err, axis=0) ** 2, axis=-1))))
+
+
+def _find(runs: dict[str, Result], prefix: str, contains: str = "") -> list[str]:
+    return sorted(n for n in runs if n.startswith(prefix) and contains in n)
+
+
+def claim1(runs):
+    name = _find(runs, "fig03-07")[0]
+    s = summary(runs[name])
+    ok = s["violation_samples"] == 0
+    return Verdict(1, "under f3 with the net, all neighbour distances stay inside [R_min, R_max] (figs 3-6)",
+                   f"distance in [{s['min_distance_m']:.3f}, {s['max_distance_m']:.3f}] m, {s['violation_samples']} "
+                   f"violating samples (largest {s['violation_max_m']:.3f} m)",
+                   "0 violating samples", ok, float(s["violation_samples"]), [name])
+
+
+def claim2(runs):
+    name = _find(runs, "fig03-07")[0]
+    s = summary(runs[name])
+    worst = max(s["centre_rms_m"], s["formation_rms_m"])
+    return Verdict(2, "centre and formation errors converge to a small neighbourhood (figs 5-6)",
+                   f"steady-state RMS: centre {s['centre_rms_m']:.4f} m, formation {s['formation_rms_m']:.4f} m",
+                   f"both < {SMALL_ERROR_M} m", worst < SMALL_ERROR_M, worst, [name])
+
+
+def claim3(runs):
+    name = _find(runs, "fig03-07")[0]
+    t = convergence_time(runs[name])
+    return Verdict(3, "the observer estimation error converges within a few seconds (fig 7)",
+                   f"estimation error settles after {t:.1f} s", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t, [name])
+
+
+def claim4(runs):
+    on, off = _find(runs, "fig08", "embedding-on")[0], _find(runs, "fig08", "embedding-off")[0]
+    r_on, r_off = _tracking_rms(runs[on]), _tracking_rms(runs[off])
+    ratio = r_on / r_off
+    return Verdict(4, "with observer embedding the steady-state tracking error is smaller than without (fig 8)",
+                   f"tracking RMS {r_on:.4f} m with, {r_off:.4f} m without (ratio {ratio:.3f})", "ratio < 1",
+                   ratio < 1.0, ratio, [on, off])
+
+
+def claim5(runs):
+    d0, d2 = _find(runs, "fig09", "delay_steps-0")[0], _find(runs, "fig09", "delay_steps-2")[0]
+    r0, r2 = _tracking_rms(runs[d0]), _tracking_rms(runs[d2])
+    ratio = r2 / r0
+    return Verdict(5, "a 2-step delay degrades tracking only slightly (fig 9)",
+                   f"tracking RMS {r2:.4f} m with D = 2, {r0:.4f} m with D = 0 (ratio {ratio:.3f})",
+                   f"ratio <= {SLIGHT_RATIO}", ratio <= SLIGHT_RATIO, ratio, [d0, d2])
+
+
+def claim6(runs):
+    names = _find(runs, "fig10")
+    gammas = [float(n.rsplit("-", 1)[1]) for n in names]
+    order = np.argsort(gammas)
+    names = [names[i] for i in order]
+    gammas = [gammas[i] for i in order]
+    t = [convergence_time(runs[n]) for n in names]
+    osc = [oscillation(runs[n]) for n in names]
+    faster = all(a <= b for a, b in zip(t, t[1:]))
+    rings_more = all(a >= b for a, b in zip(osc, osc[1:]))
+    measured = ", ".join(f"gamma {g:g}: settles {ti:.1f} s, oscillation {o:.2e} m" for g, ti, o in zip(gammas, t, osc))
+    return Verdict(6, "smaller gamma converges faster but oscillates more (fig 10)", measured,
+                   "settling time non-decreasing and oscillation non-increasing in gamma", faster and rings_more,
+                   float(faster) + float(rings_more), names)
+
+
+def claim7(runs):
+    names = _find(runs, "fig11-12")
+    maxes = {n: summary(runs[n])["centre_max_m"] for n in names}
+    track = {n: float(np.max(np.linalg.norm(tracking_errors(runs[n])[steady_window(runs[n])], axis=-1))) for n in names}
+    worst = max(track.values())
+    measured = ", ".join(f"{n.rsplit('-', 1)[1]}: max {track[n]:.3f} m" for n in names)
+    return Verdict(7, "errors stay bounded under f1, f2 and f3 (figs 11-12)", measured + " (steady-state, per spacecraft)",
+                   f"all < {BOUNDED_ERROR_M} m and finite", bool(np.isfinite(worst) and worst < BOUNDED_ERROR_M and all(np.isfinite(list(maxes.values())))),
+                   worst, names)
+
+
+def claim8(runs):
+    names = _find(runs, "fig13")
+    rms = {n.rsplit("variant-", 1)[1]: _tracking_rms(runs[n]) for n in names}
+    prop = rms["dlmpc"]
+    ratios = {k: prop / v for k, v in rms.items() if k != "dlmpc"}
+    measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" (dlmpc tracking RMS {prop:.4f} m)"
+    return Verdict(8, "the proposed method beats standard DLMPC, DMPC and the auxiliary law (fig 13)",
+                   "ratio of tracking RMS " + measured, "every ratio < 1", all(r < 1.0 for r in ratios.values()),
+                   max(ratios.values()), names)
+
+
+def claim9(runs):
+    name = _find(runs, "fig14")[0]
+    s = summary(runs[name])
+    ok = s["violation_samples"] == 0 and s["centre_rms_m"] < SMALL_ERROR_M
+    return Verdict(9, "trajectory 2 is tracked with the constraints held (fig 14)",
+                   f"centre RMS {s['centre_rms_m']:.4f} m, {s['violation_samples']} violating samples, distance in "
+                   f"[{s['min_distance_m']:.3f}, {s['max_distance_m']:.3f}] m",
+                   f"centre RMS < {SMALL_ERROR_M} m and 0 violations", ok, s["centre_rms_m"], [name])
+
+
+CLAIMS = (claim1, claim2, claim3, claim4, claim5, claim6, claim7, claim8, claim9)
+
+
+def evaluate(runs: dict[str, Result]) -> list[Verdict]:
+    """Every claim's verdict from the loaded runs of the figure configs."""
+    return [claim(runs) for claim in CLAIMS]

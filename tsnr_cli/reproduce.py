@@ -1,0 +1,134 @@
+"""`tsnr reproduce`: run every figure's config, evaluate the nine claims, compare with the baseline.
+
+The figure configs live in ``configs/paper``; ``--quick`` shortens every run to
+:data:`QUICK_DURATION_S` (same physics) so that CI can afford the whole study. The recorded
+verdicts (``configs/paper/baseline.json``, one set per mode) say which claims reproduced
+when the baseline was last updated; a change of verdict either way fails the command,
+because it means the model changed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from tsnr_cli.errors import TsnrError
+
+FIGURE_CONFIGS = (
+    "fig03-07_proposed.yaml",
+    "fig08_embedding.yaml",
+    "fig09_delay.yaml",
+    "fig10_gamma.yaml",
+    "fig11-12_disturbances.yaml",
+    "fig13_variants.yaml",
+    "fig14_trajectory2.yaml",
+)
+SENSITIVITY_CONFIGS = (
+    "sensitivity_horizon.yaml",
+    "sensitivity_umax.yaml",
+    "sensitivity_amplitude.yaml",
+    "sensitivity_plant.yaml",
+)
+QUICK_DURATION_S = 30.0
+BASELINE_FILE = "baseline.json"
+
+
+@dataclass
+class Study:
+    """The runs of one config file and where their results go."""
+
+    config: Path
+    specs: list
+    paths: list[Path]
+
+
+def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[Study]:
+    from tsnr_cli.config.loading import load_study
+
+    studies = []
+    for name in names:
+        path = configs_dir / name
+        if not path.exists():
+            raise TsnrError(f"{path}: figure config not found; run from the repository root or pass --configs DIR")
+        specs = load_study(path, [f"simulation.duration_s={QUICK_DURATION_S}"] if quick else [])
+        studies.append(Study(path, specs, [out_dir / f"{s.name}.h5" for s in specs]))
+    return studies
+
+
+def is_current(path: Path, spec) -> bool:
+    """True when ``path`` holds a complete run of exactly this resolved config."""
+    from tsnr_cli.config.loading import dump_config
+    from tsnr_cli.errors import ResultFileError
+    from tsnr_cli.store import read_attrs
+
+    if not path.exists():
+        return False
+    try:
+        attrs = read_attrs(path)
+    except ResultFileError:
+        return False
+    return bool(attrs.get("complete")) and attrs.get("config_resolved") == dump_config(spec.config)
+
+
+def run_studies(studies: list[Study], jobs: int, force: bool, log=print) -> list[tuple[str, str | None]]:
+    """Run every study's runs that are not already stored with the same config."""
+    from tsnr_cli.runner import execute_many
+
+    todo = [(s, p) for st in studies for s, p in zip(st.specs, st.paths) if force or not is_current(p, s)]
+    skipped = sum(len(st.specs) for st in studies) - len(todo)
+    if skipped:
+        log(f"{skipped} runs already stored with the same config: reused")
+    if not todo:
+        return []
+    log(f"running {len(todo)} runs with {jobs} job(s)")
+
+    def done(path, err):
+        log(f"  {'FAILED: ' + err if err else 'done'}  {path}")
+
+    return execute_many([s for s, _ in todo], [p for _, p in todo], True, jobs, done)
+
+
+def load_runs(studies: list[Study]) -> dict:
+    from tsnr_cli.store import load_result
+
+    return {s.name: load_result(p) for st in studies for s, p in zip(st.specs, st.paths)}
+
+
+def read_baseline(configs_dir: Path) -> dict:
+    path = configs_dir / BASELINE_FILE
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise TsnrError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+
+
+def compare_with_baseline(verdicts, baseline: dict, mode: str) -> list[str]:
+    """Messages for every claim whose verdict differs from the recorded one."""
+    recorded = baseline.get(mode, {})
+    changes = []
+    for v in verdicts:
+        old = recorded.get(str(v.number))
+        if old is None:
+            changes.append(f"claim {v.number}: no recorded verdict for mode {mode!r}")
+        elif bool(old["reproduced"]) != v.reproduced:
+            was = "reproduced" if old["reproduced"] else "did not reproduce"
+            now = "reproduces" if v.reproduced else "does not reproduce"
+            changes.append(f"claim {v.number} {was} in the baseline and now {now} ({v.measured})")
+    return changes
+
+
+def baseline_entry(verdicts) -> dict:
+    return {str(v.number): {"reproduced": v.reproduced, "value": v.value, "measured": v.measured} for v in verdicts}
+
+
+def format_table(verdicts) -> str:
+    """Claim, measured value, threshold and verdict, one block per claim (nothing truncated)."""
+    lines = []
+    for v in verdicts:
+        lines.append(f"{v.number}  {'reproduced    ' if v.reproduced else 'NOT reproduced'}  {v.claim}")
+        lines.append(f"   measured:  {v.measured}")
+        lines.append(f"   threshold: {v.threshold}")
+    return "\n".join(lines)
