@@ -169,8 +169,9 @@ class LumpedSystem:
     def kinetic_energy(self, bodies: np.ndarray | slice = slice(None)) -> float:
         """Kinetic energy [J] of the free bodies selected (relative to the Hill frame)."""
         m = self.mass[bodies]
-        v2 = np.sum(self.vel[bodies] ** 2, axis=1)
-        return 0.5 * float(np.sum(np.where(np.isinf(m), 0.0, m * v2)))
+        free = np.isfinite(m)
+        v2 = np.sum(self.vel[bodies][free] ** 2, axis=1)
+        return 0.5 * float(np.sum(m[free] * v2))
 
     def momentum(self) -> np.ndarray:
         """Total linear momentum of the free bodies [kg m/s]."""
@@ -426,10 +427,19 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
     )
 
 
-def choose_substep(h_limit: float, dt: float, substep_s: float | None, safety: float) -> tuple[float, int]:
+# Below this smallest element damping ratio the automatic sub-step is halved: without
+# damping, snap loads (slack -> taut) pump energy into the fastest modes near the limit
+# (measured on a spinning paper net: +16 % energy in 13 s at 0.9 x the limit, < 0.1 % at
+# 0.45 x); xi = 0.01 already dissipates it at 0.9 x.
+LIGHT_DAMPING = 0.01
+
+
+def choose_substep(h_limit: float, dt: float, substep_s: float | None, safety: float,
+                   min_damping_ratio: float = 1.0) -> tuple[float, int]:
     """Sub-step and sub-steps per control step for a stability limit ``h_limit``.
 
-    Automatic (``substep_s`` None): the largest ``dt / n`` not above ``safety * h_limit``.
+    Automatic (``substep_s`` None): the largest ``dt / n`` not above ``safety * h_limit``,
+    or half that when ``min_damping_ratio`` is below :data:`LIGHT_DAMPING`.
     Requested: refused above ``h_limit``; otherwise shortened to the nearest ``dt / n`` so
     that the control steps fall on sub-step ends.
 
@@ -444,7 +454,7 @@ def choose_substep(h_limit: float, dt: float, substep_s: float | None, safety: f
     if not (dt > 0.0 and np.isfinite(dt)):
         raise ConfigError(f"control step dt = {dt!r} s must be positive")
     if substep_s is None:
-        target = safety * h_limit
+        target = safety * h_limit * (0.5 if min_damping_ratio < LIGHT_DAMPING else 1.0)
     else:
         if not (np.isfinite(substep_s) and substep_s > 0.0):
             raise ConfigError(f"net.substep_s = {substep_s!r}: must be a positive number of seconds or null")
@@ -494,7 +504,7 @@ class NetPlant:
         self.dt = float(dt)
         self.h_limit, self.omega_max, self.xi_limit = self.system.stability_limit()
         self.substep_s, self.nsub = choose_substep(self.h_limit, self.dt, net_cfg.substep_s,
-                                                   net_cfg.substep_safety)
+                                                   net_cfg.substep_safety, float(net_cfg.damping_ratio))
         self.record_every = _positive_int(net_cfg, "record_every")
         self.disturbance = disturbance
         self.m = self.layout.n_spacecraft
