@@ -1,0 +1,622 @@
+"""Compiled per-step assembly and checking of the per-agent DLMPC problem (SPEC 7).
+
+The problem is written in the condensed inputs ``U = u_max v`` (``v`` in the unit box), so
+that every number the interior-point solver sees is of order one:
+
+* prediction ``X(n+1) = A^n c + Gam[n] U`` with ``c = A x - zeta`` (embedding) or ``A x``;
+* cost ``J = U'HU + 2 q'U + const`` and internal objective ``(J - const) / (2 u_max^2 hs)``
+  with ``hs`` the mean diagonal of ``H``;
+* contraction, scaled by ``c_s = 1 / ||B||_2^2`` and by ``1 / u_max^2`` (``dv = v0 - vhat``)::
+
+      1/2 dv'Mt dv + ghat'dv + fhat ||Mt dv|| <= sigma,  Mt = c_s B'Q_e B,
+      ghat = -c_s B'Q_e e_h / u_max,  fhat = fbar / u_max,
+
+  written with an auxiliary ``t >= ||Mt dv||`` as two second-order cones (the quadratic
+  one in rotated form), ``sigma`` being the slack of the relaxed problem (fixed at 0 in
+  the hard one) with the exact penalty ``penalty_hat sigma`` in the objective;
+* minimum distance, the half-space tangent to the ``R_min + rho`` ball about the
+  neighbour's assumed position, with unit normal ``nrm`` pointing from it to the agent's
+  warm-start position: ``nrm'(p - p_j) >= R_min + rho`` implies
+  ``||p - p_j|| >= R_min + rho`` by Cauchy-Schwarz (``||nrm|| = 1``), so every plan that
+  meets the half-space meets the true, non-convex constraint;
+* maximum distance, the cone ``||p - p_j|| <= R_max - rho``.
+
+Distance rows are divided by ``ds = u_max max_n ||Gam_p[n]||_2`` (the reach of the
+inputs in metres) so that their slacks are of order one as well. Rows that no input in
+the box can make active are dropped before the solve (screening, exact for the
+half-spaces, a triangle-inequality bound for the balls): they cannot change the optimum.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from tsnr_cli.controllers import conic_ipm
+
+MODE_HARD, MODE_RELAX, MODE_FIXED = 0, 1, 2
+
+# sizes of the contraction cones
+_NORM_DIM, _QUAD_DIM = 4, 5
+SQRT_HALF = math.sqrt(0.5)
+
+
+@njit(cache=True)
+def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
+            fhat, emb, x, u_hat, zeta, tau_seq, u_n0, nb, u_ws,
+            c_out, q_out, ghat_out, xf_out, nrm_out):
+    """Parameter-dependent vectors of one step; returns True when u~(0) = uhat is forced.
+
+    Forced means that the set of first inputs allowed by the contraction and the box has
+    an empty interior: then uhat is its only point (it always belongs to it) and the
+    problem is solved with u~(0) fixed, which an interior-point method cannot do on its own.
+    The test works in ``w = Mt dv``: the contraction's tangent cone at uhat is the circular
+    cone ``h'w >= fhat ||w||`` about ``h = -Mt^-1 ghat``, the box's tangent cone the
+    polyhedral cone ``P`` of the saturated axes, and their interiors meet exactly when the
+    projection of ``h`` onto ``P`` is longer than ``fhat``.
+    """
+    n_h = u_ws.shape[0]
+    n_nb = nb.shape[0]
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += a[i, j] * x[j]
+        c_out[i] = acc - (zeta[i] if emb else 0.0)
+    # free predictions and the warm-start positions used for the tangent half-spaces
+    for n in range(n_h):
+        for i in range(6):
+            acc = 0.0
+            for j in range(6):
+                acc += apow[n, i, j] * c_out[j]
+            xf_out[n, i] = acc
+    # q = Fc c - Gps ybar - a_i0 Gqs tau(1..N)
+    m = 3 * n_h
+    for r in range(m):
+        acc = 0.0
+        for j in range(6):
+            acc += fc[r, j] * c_out[j]
+        for n in range(n_h):
+            for i in range(6):
+                yb = 0.0
+                for jn in range(n_nb):
+                    yb += a_nb[jn] * (nb[jn, n, i] + d_nb[jn, i])
+                acc -= gps[r, 6 * n + i] * yb
+                acc -= a_i0 * gqs[r, 6 * n + i] * tau_seq[n + 1, i]
+        q_out[r] = acc / (u_max * hs)
+    for jn in range(n_nb):
+        for n in range(n_h):
+            nn = 0.0
+            for i in range(3):
+                acc = xf_out[n, i]
+                for col in range(m):
+                    acc += gam[n, i, col] * u_ws[col // 3, col % 3]
+                acc -= nb[jn, n, i]
+                nrm_out[jn, n, i] = acc
+                nn += acc * acc
+            nn = math.sqrt(nn)
+            if nn > 1e-9:
+                for i in range(3):
+                    nrm_out[jn, n, i] /= nn
+            else:
+                # on top of the neighbour any unit normal gives a sound half-space
+                nrm_out[jn, n, 0] = 1.0
+                nrm_out[jn, n, 1] = 0.0
+                nrm_out[jn, n, 2] = 0.0
+    # contraction gradient at uhat
+    e = tau_seq[0] - x
+    eh = np.empty(6)
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += a[i, j] * e[j]
+        for j in range(3):
+            acc -= b[i, j] * (u_hat[j] - u_n0[j])
+        eh[i] = acc
+    qeh = qe @ eh
+    for j in range(3):
+        acc = 0.0
+        for i in range(6):
+            acc += b[i, j] * qeh[i]
+        ghat_out[j] = -c_s * acc / u_max
+    if fhat < 0.0:
+        return False  # contraction off
+    h = -(mt_inv @ ghat_out)
+    # normals of the saturated faces in w coordinates: sign(uhat_a) * row a of Mt^-1
+    sat = np.zeros(3, np.int64)
+    ns = 0
+    nmat = np.zeros((3, 3))
+    for ax in range(3):
+        if abs(u_hat[ax]) >= u_max * (1.0 - 1e-12):
+            sgn = 1.0 if u_hat[ax] > 0.0 else -1.0
+            for i in range(3):
+                nmat[ns, i] = sgn * mt_inv[ax, i]
+            sat[ns] = ax
+            ns += 1
+    best = -1.0
+    best_dist = np.inf
+    # enumerate active sets of the (at most three) face constraints
+    for mask in range(1 << ns):
+        idx = np.empty(3, np.int64)
+        na = 0
+        for s_ in range(ns):
+            if mask & (1 << s_):
+                idx[na] = s_
+                na += 1
+        w = h.copy()
+        if na > 0:
+            nsub = np.empty((na, 3))
+            for r in range(na):
+                nsub[r] = nmat[idx[r]]
+            gmat = nsub @ nsub.T
+            lam = np.linalg.solve(gmat, nsub @ h)
+            w = h - nsub.T @ lam
+        feasible = True
+        for s_ in range(ns):
+            if nmat[s_] @ w > 1e-12 * (1.0 + np.sqrt(h @ h)):
+                feasible = False
+        if feasible:
+            lw = math.sqrt(w @ w)
+            dist = math.sqrt((h - w) @ (h - w))
+            if dist < best_dist:
+                best = lw
+                best_dist = dist
+    return not (best > fhat * (1.0 + 1e-6) + 1e-9)
+
+
+@njit(cache=True)
+def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, penalty_hat,
+             contraction_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws,
+             p_out, q_out, lb, ub, has_lb, has_ub, gl, hl, gc, hc, dims, x0):
+    """Fill the cone QP of :mod:`conic_ipm` for one mode; returns (n, ml, mc, nc).
+
+    Column order of the full problem: ``v`` (3N), ``t``, ``sigma``. ``MODE_FIXED`` drops
+    ``v0`` (set to ``uhat / u_max``) and the contraction; ``MODE_HARD`` drops ``sigma``.
+    The output arrays are preallocated for the largest case and only their leading parts
+    are written.
+    """
+    m = 3 * n_h
+    n_nb = nb.shape[0]
+    vhat = u_hat / u_max
+    use_con = contraction_on and mode != MODE_FIXED
+    # full-column index -> compressed index (-1 dropped)
+    nfull = m + 2
+    cmap = np.full(nfull, -1, np.int64)
+    k = 0
+    start = 3 if mode == MODE_FIXED else 0
+    for j in range(start, m):
+        cmap[j] = k
+        k += 1
+    if use_con:
+        cmap[m] = k
+        k += 1
+        if mode == MODE_RELAX:
+            cmap[m + 1] = k
+            k += 1
+    n = k
+    for i in range(nfull):
+        ci = cmap[i]
+        if ci < 0:
+            continue
+        qi = 0.0
+        if i < m:
+            qi = q_hat[i]
+            if mode == MODE_FIXED:
+                for j in range(3):
+                    qi += ptil[i, j] * vhat[j]
+        elif i == m + 1:
+            # the slack enters as sigma_v = penalty_hat sigma: unit cost, so the bound's
+            # multiplier is of order one (a raw 1e5-size cost made the iterates diverge)
+            qi = 1.0
+        q_out[ci] = qi
+        for jj in range(nfull):
+            cj = cmap[jj]
+            if cj < 0:
+                continue
+            p_out[ci, cj] = ptil[i, jj] if (i < m and jj < m) else 0.0
+        has_lb[ci] = i < m or i == m + 1
+        has_ub[ci] = i < m
+        lb[ci] = -1.0 if i < m else 0.0
+        ub[ci] = 1.0
+        x0[ci] = min(0.9, max(-0.9, u_ws[i // 3, i % 3] / u_max)) if i < m else 0.0
+    row = np.empty(nfull)
+    # ---- linear rows: tangent half-spaces of the minimum distance
+    ml = 0
+    for jn in range(n_nb):
+        for nn in range(n_h):
+            # g'v with g = -(u_max/ds) nrm' Gam_p[n]; screening by its box minimum
+            base = 0.0
+            for i in range(3):
+                base += nrm[jn, nn, i] * (xf[nn, i] - nb[jn, nn, i])
+            l1 = 0.0
+            for col in range(m):
+                acc = 0.0
+                for i in range(3):
+                    acc += nrm[jn, nn, i] * gam[nn, i, col]
+                row[col] = -u_max * acc / ds
+                l1 += abs(acc)
+            if base - u_max * l1 - r_lo[jn] >= 1e-9:
+                continue
+            hval = (base - r_lo[jn]) / ds
+            for col in range(m):
+                if cmap[col] >= 0:
+                    gl[ml, cmap[col]] = row[col]
+                else:
+                    hval -= row[col] * vhat[col]
+            for col in range(m, nfull):
+                if cmap[col] >= 0:
+                    gl[ml, cmap[col]] = 0.0
+            hl[ml] = hval
+            ml += 1
+    # ---- cones
+    mc = 0
+    nc = 0
+    for jn in range(n_nb):
+        for nn in range(n_h):
+            dd = 0.0
+            for i in range(3):
+                dd += (xf[nn, i] - nb[jn, nn, i]) ** 2
+            if math.sqrt(dd) + reach[nn] <= r_hi[jn] - 1e-9:
+                continue
+            # (R_hi, p_j - p) / ds with p = xf + u_max Gam_p v
+            for col in range(nfull):
+                if cmap[col] >= 0:
+                    gc[mc, cmap[col]] = 0.0
+            hc[mc] = r_hi[jn] / ds
+            for i in range(3):
+                hval = (nb[jn, nn, i] - xf[nn, i]) / ds
+                for col in range(nfull):
+                    gv = u_max * gam[nn, i, col] / ds if col < m else 0.0
+                    if cmap[col] >= 0:
+                        gc[mc + 1 + i, cmap[col]] = gv
+                    else:
+                        hval -= gv * vhat[col] if col < 3 else 0.0
+                hc[mc + 1 + i] = hval
+            dims[nc] = 4
+            nc += 1
+            mc += 4
+    if use_con:
+        # norm cone (t, Mt (v0 - vhat))
+        for r in range(_NORM_DIM):
+            for col in range(nfull):
+                if cmap[col] >= 0:
+                    gc[mc + r, cmap[col]] = 0.0
+        gc[mc, cmap[m]] = -1.0
+        hc[mc] = 0.0
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                gc[mc + 1 + i, cmap[j]] = -mt[i, j]
+                acc += mt[i, j] * vhat[j]
+            hc[mc + 1 + i] = -acc
+        dims[nc] = _NORM_DIM
+        nc += 1
+        mc += _NORM_DIM
+        # rotated quadratic cone: ||Lt dv||^2 <= 2 y, y = sigma - ghat'dv - fhat t
+        for r in range(_QUAD_DIM):
+            for col in range(nfull):
+                if cmap[col] >= 0:
+                    gc[mc + r, cmap[col]] = 0.0
+        gv = 0.0
+        for j in range(3):
+            gv += ghat[j] * vhat[j]
+        for sgn_row, const in ((0, 1.0), (4, -1.0)):
+            for j in range(3):
+                gc[mc + sgn_row, cmap[j]] = ghat[j] * SQRT_HALF
+            gc[mc + sgn_row, cmap[m]] = fhat * SQRT_HALF
+            if mode == MODE_RELAX:
+                gc[mc + sgn_row, cmap[m + 1]] = -SQRT_HALF / penalty_hat
+            hc[mc + sgn_row] = (const + gv) * SQRT_HALF
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                gc[mc + 1 + i, cmap[j]] = -lt[i, j]
+                acc += lt[i, j] * vhat[j]
+            hc[mc + 1 + i] = -acc
+        dims[nc] = _QUAD_DIM
+        nc += 1
+        mc += _QUAD_DIM
+    return n, ml, mc, nc
+
+
+@njit(cache=True)
+def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max,
+             r_lo, r_hi, qe, c_s, fbar_eff, contraction_on, x, u_hat, u_n0, x_pred, flags_min,
+             flags_max, out):
+    """Prediction, cost and every constraint of a plan, checked on the true constraints.
+
+    ``out`` receives ``[J, f_l, box excess, min-distance deficit, max-distance excess,
+    scaled contraction excess]``; ``x_pred`` the prediction; the flags mark neighbours whose
+    distance is within 1e-6 m of a bound at some step. ``f_l`` is the SPEC 7 value of the
+    first input (nan when the contraction is off); the scaled excess is ``max(0, c_s f_l)``.
+    """
+    n_h = u_seq.shape[0]
+    n_nb = nb.shape[0]
+    xn = c.copy()
+    for i in range(6):
+        for j in range(3):
+            xn[i] += b[i, j] * u_seq[0, j]
+    jcost = 0.0
+    box = 0.0
+    dmin = 0.0
+    dmax = 0.0
+    for jn in range(n_nb):
+        flags_min[jn] = False
+        flags_max[jn] = False
+    for n in range(n_h):
+        if n > 0:
+            xo = xn.copy()
+            for i in range(6):
+                acc = 0.0
+                for j in range(6):
+                    acc += a[i, j] * xo[j]
+                for j in range(3):
+                    acc += b[i, j] * u_seq[n, j]
+                xn[i] = acc
+        x_pred[n] = xn
+        for j in range(3):
+            box = max(box, abs(u_seq[n, j]) - u_max)
+        ru = r_w @ u_seq[n]
+        jcost += u_seq[n] @ ru
+        if a_i0 != 0.0:
+            dv = xn - tau_seq[n + 1]
+            jcost += a_i0 * (dv @ (q_w @ dv))
+        for jn in range(n_nb):
+            dv = xn - nb[jn, n] - d_nb[jn]
+            jcost += a_nb[jn] * (dv @ (p_w @ dv))
+            dist = math.sqrt((xn[0] - nb[jn, n, 0]) ** 2 + (xn[1] - nb[jn, n, 1]) ** 2
+                             + (xn[2] - nb[jn, n, 2]) ** 2)
+            dmin = max(dmin, r_lo[jn] - dist)
+            dmax = max(dmax, dist - r_hi[jn])
+            if dist - r_lo[jn] <= 1e-6:
+                flags_min[jn] = True
+            if r_hi[jn] - dist <= 1e-6:
+                flags_max[jn] = True
+    out[0] = jcost
+    if contraction_on:
+        e = tau_seq[0] - x
+        ae = a @ e
+        eu = ae - b @ (u_seq[0] - u_n0)
+        eh = ae - b @ (u_hat - u_n0)
+        de = eu - eh
+        bq = b.T @ (qe @ de)
+        fl = 0.5 * (eu @ (qe @ eu)) - 0.5 * (eh @ (qe @ eh)) + fbar_eff * math.sqrt(bq @ bq)
+        out[1] = fl
+        out[5] = max(0.0, c_s * fl)
+    else:
+        out[1] = np.nan
+        out[5] = 0.0
+    out[2] = max(box, 0.0)
+    out[3] = dmin
+    out[4] = dmax
+
+
+# ----------------------------------------------------------------------------- packed driver
+# Calling a compiled function costs a fraction of a microsecond per array argument; the
+# step functions above take some thirty each. The driver below takes the constants packed
+# in one float array (offsets in the int array) so that a whole step is one cheap call.
+
+#: order of the constant blocks in the packed array (name, shape as a function of N, n_nb)
+PACK_FIELDS = (
+    ("a", lambda n, j: (6, 6)), ("b", lambda n, j: (6, 3)), ("apow", lambda n, j: (n + 1, 6, 6)),
+    ("gam", lambda n, j: (n, 6, 3 * n)), ("fc", lambda n, j: (3 * n, 6)),
+    ("gps", lambda n, j: (3 * n, 6 * n)), ("gqs", lambda n, j: (3 * n, 6 * n)),
+    ("ptil", lambda n, j: (3 * n, 3 * n)), ("qe", lambda n, j: (6, 6)), ("mt", lambda n, j: (3, 3)),
+    ("lt", lambda n, j: (3, 3)), ("mt_inv", lambda n, j: (3, 3)), ("a_nb", lambda n, j: (j,)),
+    ("d_nb", lambda n, j: (j, 6)), ("r_lo", lambda n, j: (j,)), ("r_hi", lambda n, j: (j,)),
+    ("reach", lambda n, j: (n,)), ("p_w", lambda n, j: (6, 6)), ("q_w", lambda n, j: (6, 6)),
+    ("r_w", lambda n, j: (3, 3)),
+    ("scalars", lambda n, j: (10,)),
+)
+# scalars: a_i0, u_max, hs, c_s, fhat, ds, penalty_hat, fbar_eff, tol, emb
+# ints: N, n_nb, contraction_on, relax, max_iter, then the start offset of each block
+
+PATH_OPTIMAL, PATH_RELAXED, PATH_AUXILIARY = 0, 1, 2
+
+
+def pack_constants(blocks: dict, n_h: int, n_nb: int, ints: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Pack named constant arrays (see :data:`PACK_FIELDS`) into one float and one int array."""
+    offsets, parts, pos = [], [], 0
+    for name, shape_fn in PACK_FIELDS:
+        arr = np.ascontiguousarray(blocks[name], dtype=float)
+        shape = shape_fn(n_h, n_nb)
+        if arr.shape != shape:
+            raise ValueError(f"packed block {name} has shape {arr.shape}, expected {shape}")
+        offsets.append(pos)
+        parts.append(arr.reshape(-1))
+        pos += arr.size
+    offsets.append(pos)
+    cpack = np.concatenate(parts) if parts else np.zeros(0)
+    ipack = np.array(list(ints) + offsets, dtype=np.int64)
+    return cpack, ipack
+
+
+@njit(cache=True)
+def _blk(cpack, ipack, idx):
+    return cpack[ipack[5 + idx]:ipack[6 + idx]]
+
+
+@njit(cache=True)
+def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt, a_nb, d_nb, r_lo,
+             r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq, u_n_seq, nb, u_ws, c, q_hat, ghat, xf,
+             nrm, work_u, work_x, metrics, fl_min, fl_max):
+    """Assemble, solve and check one mode; returns (converged, iterations, status code)."""
+    a_i0, u_max, hs, c_s, fhat, ds, pen, fbar_eff, tol = (sc[0], sc[1], sc[2], sc[3], sc[4], sc[5],
+                                                         sc[6], sc[7], sc[8])
+    m = 3 * n_h
+    nfull = m + 2
+    p_out = np.zeros((nfull, nfull))
+    q_out = np.zeros(nfull)
+    lb = np.zeros(nfull)
+    ub = np.zeros(nfull)
+    hlb = np.zeros(nfull, np.bool_)
+    hub = np.zeros(nfull, np.bool_)
+    x0 = np.zeros(nfull)
+    gl = np.zeros((max(n_nb * n_h, 1), nfull))
+    hl = np.zeros(max(n_nb * n_h, 1))
+    gc = np.zeros((4 * n_nb * n_h + 9, nfull))
+    hc = np.zeros(4 * n_nb * n_h + 9)
+    dims = np.zeros(n_nb * n_h + 2, np.int64)
+    n, ml, mc, nc = assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, pen,
+                             c_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws, p_out, q_out, lb, ub, hlb,
+                             hub, gl, hl, gc, hc, dims, x0)
+    xs = np.zeros(n)
+    info = np.zeros(3)
+    code, iters = conic_ipm.solve(np.ascontiguousarray(p_out[:n, :n]), q_out[:n], lb[:n], ub[:n],
+                                  hlb[:n], hub[:n], np.ascontiguousarray(gl[:ml, :n]), hl[:ml],
+                                  np.ascontiguousarray(gc[:mc, :n]), hc[:mc], dims[:nc], x0[:n], tol,
+                                  max_iter, xs, info)
+    ok = code == conic_ipm.CONVERGED or (code == conic_ipm.NUMERICAL and info.max() <= 1e3 * tol)
+    start = 3 if mode == MODE_FIXED else 0
+    for i in range(3):
+        work_u[0, i] = u_hat[i]
+    for col in range(start, m):
+        v = xs[col - start]
+        v = min(1.0, max(-1.0, v))
+        work_u[col // 3, col % 3] = v * u_max
+    evaluate(work_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo,
+             r_hi, qe, c_s, fbar_eff, c_on, x, u_hat, u_n_seq[0], work_x, fl_min, fl_max, metrics)
+    return ok, iters, code
+
+
+@njit(cache=True)
+def check_tolerances(metrics, u_max, tol_box, tol_dist, tol_con):
+    """(safe, feasible) of a checked plan: box and distances; and the contraction too."""
+    safe = metrics[2] <= tol_box * u_max and metrics[3] <= tol_dist and metrics[4] <= tol_dist
+    return safe, safe and metrics[5] <= tol_con * u_max * u_max
+
+
+@njit(cache=True)
+def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, out_u, out_x,
+              out_metrics, out_min, out_max, log):
+    """One step of the relaxed-first sequence of the ``ipm`` back-end, in one compiled call.
+
+    ``log`` (8,) receives the modes tried and their solver codes as pairs
+    ``mode * 10 + code`` (-1 unused); returns ``(path, iterations, forced)``. On
+    ``PATH_AUXILIARY`` the outputs are not set: the caller builds the auxiliary candidate.
+    """
+    n_h = ipack[0]
+    n_nb = ipack[1]
+    c_on = ipack[2] != 0
+    relax = ipack[3] != 0
+    max_iter = ipack[4]
+    a = _blk(cpack, ipack, 0).reshape(6, 6)
+    b = _blk(cpack, ipack, 1).reshape(6, 3)
+    apow = _blk(cpack, ipack, 2).reshape(n_h + 1, 6, 6)
+    gam = _blk(cpack, ipack, 3).reshape(n_h, 6, 3 * n_h)
+    fc = _blk(cpack, ipack, 4).reshape(3 * n_h, 6)
+    gps = _blk(cpack, ipack, 5).reshape(3 * n_h, 6 * n_h)
+    gqs = _blk(cpack, ipack, 6).reshape(3 * n_h, 6 * n_h)
+    ptil = _blk(cpack, ipack, 7).reshape(3 * n_h, 3 * n_h)
+    qe = _blk(cpack, ipack, 8).reshape(6, 6)
+    mt = _blk(cpack, ipack, 9).reshape(3, 3)
+    lt = _blk(cpack, ipack, 10).reshape(3, 3)
+    mt_inv = _blk(cpack, ipack, 11).reshape(3, 3)
+    a_nb = _blk(cpack, ipack, 12)
+    d_nb = _blk(cpack, ipack, 13).reshape(n_nb, 6)
+    r_lo = _blk(cpack, ipack, 14)
+    r_hi = _blk(cpack, ipack, 15)
+    reach = _blk(cpack, ipack, 16)
+    p_w = _blk(cpack, ipack, 17).reshape(6, 6)
+    q_w = _blk(cpack, ipack, 18).reshape(6, 6)
+    r_w = _blk(cpack, ipack, 19).reshape(3, 3)
+    sc = _blk(cpack, ipack, 20)
+    a_i0, u_max, hs, c_s, fhat = sc[0], sc[1], sc[2], sc[3], sc[4]
+    emb = sc[9] != 0.0
+    c = np.empty(6)
+    q_hat = np.empty(3 * n_h)
+    ghat = np.empty(3)
+    xf = np.empty((n_h, 6))
+    nrm = np.empty((n_nb, n_h, 3))
+    forced = prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
+                     fhat, emb, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, u_ws, c, q_hat, ghat, xf, nrm)
+    for i in range(log.shape[0]):
+        log[i] = -1
+    total = 0
+    n_log = 0
+    # the relaxed attempt is kept aside while the hard and fixed ones are tried
+    keep_u = np.empty((n_h, 3))
+    keep_x = np.empty((n_h, 6))
+    keep_m = np.empty(6)
+    keep_min = np.zeros(n_nb, np.bool_)
+    keep_max = np.zeros(n_nb, np.bool_)
+    have_relaxed = False
+    seq = np.full(4, -1, np.int64)
+    if not c_on:
+        seq[0] = MODE_HARD
+    elif forced:
+        seq[0] = MODE_FIXED
+        if relax:
+            seq[1] = MODE_RELAX
+    elif relax:
+        seq[0] = MODE_RELAX
+        seq[1] = MODE_HARD
+        seq[2] = MODE_FIXED
+    else:
+        seq[0] = MODE_HARD
+        seq[1] = MODE_FIXED
+    for step in range(4):
+        mode = seq[step]
+        if mode < 0:
+            break
+        ok, iters, code = _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
+                                   a_nb, d_nb, r_lo, r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq,
+                                   u_n_seq, nb, u_ws, c, q_hat, ghat, xf, nrm, out_u, out_x,
+                                   out_metrics, out_min, out_max)
+        total += iters
+        if n_log < log.shape[0]:
+            log[n_log] = mode * 10 + code
+            n_log += 1
+        safe, feas = check_tolerances(out_metrics, u_max, tols[0], tols[1], tols[2])
+        if ok and feas:
+            # a relaxed solve with zero slack is the hard optimum (exact L1 penalty)
+            return PATH_OPTIMAL, total, forced
+        if mode == MODE_RELAX:
+            if not (ok and safe):
+                # safety itself is infeasible (or the solve failed): nothing else can help
+                return PATH_AUXILIARY, total, forced
+            if forced:
+                return PATH_RELAXED, total, forced
+            have_relaxed = True
+            keep_u[:, :] = out_u
+            keep_x[:, :] = out_x
+            keep_m[:] = out_metrics
+            keep_min[:] = out_min
+            keep_max[:] = out_max
+    if have_relaxed:
+        out_u[:, :] = keep_u
+        out_x[:, :] = keep_x
+        out_metrics[:] = keep_m
+        out_min[:] = keep_min
+        out_max[:] = keep_max
+        return PATH_RELAXED, total, forced
+    return PATH_AUXILIARY, total, forced
+
+
+@njit(cache=True)
+def evaluate_packed(cpack, ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq, out_x, out_metrics,
+                    out_min, out_max):
+    """:func:`evaluate` of a given plan with the packed constants (auxiliary candidate)."""
+    n_h = ipack[0]
+    n_nb = ipack[1]
+    c_on = ipack[2] != 0
+    a = _blk(cpack, ipack, 0).reshape(6, 6)
+    b = _blk(cpack, ipack, 1).reshape(6, 3)
+    apow = _blk(cpack, ipack, 2).reshape(n_h + 1, 6, 6)
+    gam = _blk(cpack, ipack, 3).reshape(n_h, 6, 3 * n_h)
+    qe = _blk(cpack, ipack, 8).reshape(6, 6)
+    a_nb = _blk(cpack, ipack, 12)
+    d_nb = _blk(cpack, ipack, 13).reshape(n_nb, 6)
+    r_lo = _blk(cpack, ipack, 14)
+    r_hi = _blk(cpack, ipack, 15)
+    p_w = _blk(cpack, ipack, 17).reshape(6, 6)
+    q_w = _blk(cpack, ipack, 18).reshape(6, 6)
+    r_w = _blk(cpack, ipack, 19).reshape(3, 3)
+    sc = _blk(cpack, ipack, 20)
+    emb = sc[9] != 0.0
+    c = a @ x
+    if emb:
+        c = c - zeta
+    evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, sc[0], a_nb, d_nb, tau_seq, nb, sc[1], r_lo,
+             r_hi, qe, sc[3], sc[7], c_on, x, u_hat, u_n_seq[0], out_x, out_min, out_max, out_metrics)
