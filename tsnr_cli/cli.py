@@ -241,6 +241,50 @@ def check(
 
 @app.command()
 @handles_errors
+def report(
+    results: List[Path] = typer.Argument(..., help="Result files (.h5), or one sweep directory"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file (default reports/NAME.html)"),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write a PDF next to the HTML"),
+    title: Optional[str] = typer.Option(None, "--title", help="Document title"),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help="Run that ratios refer to (label or file)"),
+    window: float = typer.Option(0.3, help="Steady-state window: the last fraction of each run"),
+):
+    """Render an HTML (and PDF) report from stored runs; several runs give a comparison."""
+    if len(results) == 1 and results[0].is_dir():
+        from tsnr_cli.report.sweep import render_sweep_report
+
+        target = out or Path("reports") / f"{results[0].name}.html"
+        written = render_sweep_report(results[0], target, pdf=pdf, title=title, window=window)
+    else:
+        from tsnr_cli.report import render_report
+
+        for p in results:
+            if p.is_dir():
+                raise TsnrError(f"{p}: a directory can only be reported alone (a sweep directory with index.csv)")
+        stem = results[0].stem if len(results) == 1 else "comparison"
+        target = out or Path("reports") / f"{stem}.html"
+        written = render_report(list(results), target, pdf=pdf, title=title, baseline=baseline, window=window)
+    for key in ("html", "pdf"):
+        if written.get(key):
+            typer.echo(str(written[key]))
+
+
+@app.command()
+@handles_errors
+def animate(
+    result: Path = typer.Argument(..., help="Result file of a net-plant run"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .gif (or .mp4 with ffmpeg)"),
+    fps: int = typer.Option(20, min=1, help="Frames per second"),
+):
+    """Animate the tethered net of a stored run."""
+    from tsnr_cli.report import animate as make_animation
+
+    target = out or Path("reports") / f"{result.stem}-net.gif"
+    typer.echo(str(make_animation(result, target, fps=fps)))
+
+
+@app.command()
+@handles_errors
 def sweep(
     sweep_file: Path = typer.Argument(..., help="Sweep YAML: a config with runs / zip / grid / monte_carlo"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),

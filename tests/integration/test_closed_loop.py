@@ -16,7 +16,7 @@ from tsnr_cli.store import load_result
 
 
 def run(configs_dir, tmp_path, name, *sets):
-    spec = load_study(configs_dir / "f3.yaml", ["controller.variant=auxiliary", "simulation.duration_s=5", *sets])[0]
+    spec = load_study(configs_dir / "base.yaml", ["controller.variant=auxiliary", "simulation.duration_s=5", *sets])[0]
     return load_result(execute(spec, tmp_path / f"{name}.h5"))
 
 
@@ -84,7 +84,7 @@ def test_lyapunov_record_is_the_spec_value(configs_dir, tmp_path):
 
 def test_existing_result_is_not_overwritten_without_force(configs_dir, tmp_path, cli):
     out = tmp_path / "r.h5"
-    args = ("run", configs_dir / "f3.yaml", "--set", "controller.variant=auxiliary", "--set", "simulation.duration_s=1", "-o", out, "-q")
+    args = ("run", configs_dir / "base.yaml", "--set", "controller.variant=auxiliary", "--set", "simulation.duration_s=1", "-o", out, "-q")
     assert cli(*args)[0] == 0
     code, _, err = cli(*args)
     assert code == 2 and "exists; pass --force" in err
@@ -108,7 +108,7 @@ def test_show_reports_metrics_and_rejects_foreign_files(configs_dir, tmp_path, c
 def test_interrupted_run_leaves_a_readable_incomplete_file(configs_dir, tmp_path, sig):
     out = tmp_path / "interrupted.h5"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tsnr_cli.cli", "run", str(configs_dir / "f3.yaml"), "--set", "controller.variant=auxiliary",
+        [sys.executable, "-m", "tsnr_cli.cli", "run", str(configs_dir / "base.yaml"), "--set", "controller.variant=auxiliary",
          "--set", "simulation.duration_s=2000", "-o", str(out), "-q"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )

@@ -38,7 +38,7 @@ monte_carlo:
 def sweep_file(tmp_path, configs_dir):
     def make(duration=1.0):
         p = tmp_path / f"sweep{duration:g}.yaml"
-        p.write_text(SWEEP.format(base=configs_dir / "f3.yaml", duration=duration))
+        p.write_text(SWEEP.format(base=configs_dir / "base.yaml", duration=duration))
         return p
     return make
 
@@ -144,11 +144,11 @@ def test_changed_config_never_reuses_old_results(sweep_file, tmp_path):
 
 def test_bad_axis_fails_before_anything_runs(tmp_path, configs_dir, cli):
     p = tmp_path / "bad.yaml"
-    p.write_text(f"extends: {configs_dir / 'f3.yaml'}\ngrid:\n  controller.horizn: [4, 6]\n")
+    p.write_text(f"extends: {configs_dir / 'base.yaml'}\ngrid:\n  controller.horizn: [4, 6]\n")
     code, _, err = cli("sweep", p, "--out", tmp_path / "never")
     assert code == 2 and "controller.horizn" in err and "did you mean 'horizon'" in err
     assert not (tmp_path / "never").exists()
-    p.write_text(f"extends: {configs_dir / 'f3.yaml'}\ngrid:\n  controller.horizon: [4, -1]\n")
+    p.write_text(f"extends: {configs_dir / 'base.yaml'}\ngrid:\n  controller.horizon: [4, -1]\n")
     code, _, err = cli("sweep", p, "--out", tmp_path / "never")
     assert code == 2 and "controller.horizon" in err and "greater than or equal to 1" in err
     assert not (tmp_path / "never").exists()

@@ -101,7 +101,7 @@ def test_van_loan_matches_the_series_definition():
     ahat, bhat = hill_matrices(1e-3)
     _, b = discretise(1e-3, 3.0)
     # B = A^-1 (e^{A T} - I) Bhat is singular-safe only via the augmented matrix; check with a fine sum
-    s = np.linspace(0, 3.0, 3001)
+    s = np.linspace(0, 3.0, 1001)
     vals = np.array([expm(ahat * si) @ bhat for si in s])
     trap = np.trapezoid(vals, s, axis=0)
     assert np.max(np.abs(trap - b)) < 1e-6
