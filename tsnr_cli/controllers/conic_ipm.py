@@ -18,7 +18,8 @@ contribute a diagonal only, which is why they are kept apart from ``Gl``. Why a 
 solver: the per-agent problem has fixed size and is solved some 10^4 times per run;
 generic solvers spend most of their time in set-up and Python calls (SPEC issue 5).
 
-Status codes of :func:`solve`: 0 converged, 1 iteration limit, 2 numerical failure
+Compiled with ``error_model="numpy"`` so that a division by zero gives inf/nan (caught
+as a numerical failure) instead of raising. Status codes of :func:`solve`: 0 converged, 1 iteration limit, 2 numerical failure
 (non-positive pivot, or no progress), 3 diverging duals (primal infeasibility).
 """
 
@@ -33,7 +34,7 @@ CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE = 0, 1, 2, 3
 STATUS_NAMES = ("converged", "iteration-limit", "numerical-failure", "infeasible")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _matvec(a, x, out):
     """out = a @ x without a BLAS call (the matrices are tiny)."""
     for r in range(a.shape[0]):
@@ -43,7 +44,7 @@ def _matvec(a, x, out):
         out[r] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dot(a, b):
     acc = 0.0
     for i in range(a.shape[0]):
@@ -51,7 +52,7 @@ def _dot(a, b):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_dot(s, ds, z, dz, alpha):
     """(s + alpha ds)'(z + alpha dz)."""
     acc = 0.0
@@ -60,13 +61,13 @@ def _step_dot(s, ds, z, dz, alpha):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _axpy(alpha, d, x):
     for i in range(x.shape[0]):
         x[i] += alpha * d[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _soc_step(x, d, off, dim):
     """Largest alpha >= 0 with x + alpha d in the cone x[off:off+dim] (inf when unbounded)."""
     x0 = x[off]
@@ -108,7 +109,7 @@ def _soc_step(x, d, off, dim):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _orth_step(x, d):
     """Largest alpha >= 0 with x + alpha d >= 0 componentwise."""
     best = np.inf
@@ -120,7 +121,7 @@ def _orth_step(x, d):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _nt_scaling(s, z, off, dim, w_out, winv_out, lam):
     """Nesterov-Todd scaling W (symmetric) of one cone block, its inverse, and lambda = W z."""
     s0 = s[off]
@@ -170,7 +171,7 @@ def _nt_scaling(s, z, off, dim, w_out, winv_out, lam):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _soc_inv_prod(lam, r, off, dim, out):
     """Solve lam o x = r for x in one cone block (o the Jordan product of the SOC)."""
     l0 = lam[off]
@@ -186,7 +187,7 @@ def _soc_inv_prod(lam, r, off, dim, out):
         out[i] = (r[i] - x0 * lam[i]) / l0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _soc_prod(u, v, off, dim, out):
     """Jordan product u o v of one cone block into out."""
     acc = 0.0
@@ -197,7 +198,7 @@ def _soc_prod(u, v, off, dim, out):
         out[i] = u[off] * v[i] + v[off] * u[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cholesky(k, n):
     """In-place lower Cholesky factor of k[:n, :n]; False on a non-positive pivot."""
     for j in range(n):
@@ -216,7 +217,7 @@ def _cholesky(k, n):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _chol_solve(lf, b, n):
     """Solve (L L') x = b in place for the factor in lf."""
     for i in range(n):
@@ -231,7 +232,7 @@ def _chol_solve(lf, b, n):
         b[i] = acc / lf[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_iter, x_out, info):
     """Solve the cone QP of the module docstring.
 
@@ -590,7 +591,12 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                 sig = min(1.0, ratio) ** 3
             else:
                 alpha = min(1.0, 0.99 * amax)
-        if not (alpha > 1e-12):
+        # error_model="numpy": a zero pivot or a zero lambda shows up as inf/nan here
+        finite = True
+        for i in range(n):
+            if not np.isfinite(dx[i]):
+                finite = False
+        if not (alpha > 1e-12) or not finite:
             status = NUMERICAL
             break
         _axpy(alpha, dx, x)

@@ -43,7 +43,7 @@ _NORM_DIM, _QUAD_DIM = 4, 5
 SQRT_HALF = math.sqrt(0.5)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
             fhat, emb, x, u_hat, zeta, tau_seq, u_n0, nb, u_ws,
             c_out, q_out, ghat_out, xf_out, nrm_out):
@@ -165,7 +165,7 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
     return not (best > fhat * (1.0 + 1e-6) + 1e-9)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, penalty_hat,
              contraction_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws,
              p_out, q_out, lb, ub, has_lb, has_ub, gl, hl, gc, hc, dims, x0):
@@ -320,7 +320,7 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
     return n, ml, mc, nc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max,
              r_lo, r_hi, qe, c_s, fbar_eff, contraction_on, x, u_hat, u_n0, x_pred, flags_min,
              flags_max, out):
@@ -432,12 +432,12 @@ def pack_constants(blocks: dict, n_h: int, n_nb: int, ints: tuple) -> tuple[np.n
     return cpack, ipack
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _blk(cpack, ipack, idx):
     return cpack[ipack[5 + idx]:ipack[6 + idx]]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt, a_nb, d_nb, r_lo,
              r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq, u_n_seq, nb, u_ws, c, q_hat, ghat, xf,
              nrm, work_u, work_x, metrics, fl_min, fl_max):
@@ -480,14 +480,14 @@ def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
     return ok, iters, code
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def check_tolerances(metrics, u_max, tol_box, tol_dist, tol_con):
     """(safe, feasible) of a checked plan: box and distances; and the contraction too."""
     safe = metrics[2] <= tol_box * u_max and metrics[3] <= tol_dist and metrics[4] <= tol_dist
     return safe, safe and metrics[5] <= tol_con * u_max * u_max
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, out_u, out_x,
               out_metrics, out_min, out_max, log):
     """One step of the relaxed-first sequence of the ``ipm`` back-end, in one compiled call.
@@ -594,7 +594,7 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
     return PATH_AUXILIARY, total, forced
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate_packed(cpack, ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq, out_x, out_metrics,
                     out_min, out_max):
     """:func:`evaluate` of a given plan with the packed constants (auxiliary candidate)."""
