@@ -31,6 +31,10 @@ import numpy as np
 from numba import njit
 
 CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE = 0, 1, 2, 3
+#: a numerical stop whose scaled residuals and complementarity are all below this is used
+#: (the caller verifies every plan on the true constraints anyway): near the solution the
+#: distance cones, whose constants are some 1e5 in scaled units, limit attainable accuracy
+ACCEPT_NUMERICAL = 1e-6
 STATUS_NAMES = ("converged", "iteration-limit", "numerical-failure", "infeasible")
 
 
@@ -42,6 +46,30 @@ def _matvec(a, x, out):
         for j in range(a.shape[1]):
             acc += a[r, j] * x[j]
         out[r] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _cone_matvec(gc, offs, dims, ccols, ncc, x, out):
+    """out = Gc @ x touching only the columns each cone block uses."""
+    for c in range(offs.shape[0]):
+        for r in range(offs[c], offs[c] + dims[c]):
+            acc = 0.0
+            for jj in range(ncc[c]):
+                j = ccols[c, jj]
+                acc += gc[r, j] * x[j]
+            out[r] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _cone_rmatvec_add(gc, offs, dims, ccols, ncc, y, scale, out):
+    """out += scale * Gc' y over the used columns."""
+    for c in range(offs.shape[0]):
+        for r in range(offs[c], offs[c] + dims[c]):
+            yr = scale * y[r]
+            if yr != 0.0:
+                for jj in range(ncc[c]):
+                    j = ccols[c, jj]
+                    out[j] += gc[r, j] * yr
 
 
 @njit(cache=True, error_model="numpy")
@@ -282,6 +310,18 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         offs[c] = o
         o += cone_dims[c]
     deg = nlb + nub + ml + nc
+    # columns each cone block uses: the contraction cones touch 5 of some 20 columns
+    ccols = np.zeros((max(nc, 1), max(n, 1)), np.int64)
+    ncc = np.zeros(max(nc, 1), np.int64)
+    for c in range(nc):
+        for j in range(n):
+            used = False
+            for r in range(offs[c], offs[c] + cone_dims[c]):
+                if Gc[r, j] != 0.0:
+                    used = True
+            if used:
+                ccols[c, ncc[c]] = j
+                ncc[c] += 1
 
     x = x0.copy()
     # slacks from x0, shifted to at least 1 inside every cone; duals at the cone identity
@@ -298,7 +338,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
     for r in range(ml):
         sg[r] = max(sg[r], 1.0)
     sc = np.empty(mc)
-    _matvec(Gc, x, sc)
+    _cone_matvec(Gc, offs, cone_dims, ccols, ncc, x, sc)
     for r in range(mc):
         sc[r] = hc[r] - sc[r]
     for c in range(nc):
@@ -370,9 +410,8 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                 acc += P[i, j] * x[j]
             for r in range(ml):
                 acc += Gl[r, i] * zg[r]
-            for r in range(mc):
-                acc += Gc[r, i] * zc[r]
             rx[i] = acc
+        _cone_rmatvec_add(Gc, offs, cone_dims, ccols, ncc, zc, 1.0, rx)
         for a in range(nlb):
             rx[ilb[a]] -= zl[a]
             rl[a] = -x[ilb[a]] + sl[a] + lb[ilb[a]]
@@ -382,7 +421,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         _matvec(Gl, x, rg)
         for r in range(ml):
             rg[r] += sg[r] - hl[r]
-        _matvec(Gc, x, rc)
+        _cone_matvec(Gc, offs, cone_dims, ccols, ncc, x, rc)
         for r in range(mc):
             rc[r] += sc[r] - hc[r]
         gap = _dot(sl, zl) + _dot(su, zu) + _dot(sg, zg) + _dot(sc, zc)
@@ -444,18 +483,22 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                 for j in range(dim):
                     wmat[off + i, j] = tmpw[i, j]
                     wimat[off + i, j] = tmpwi[i, j]
-            # V G with V = W^-1, then K += (V G)'(V G)
+            # V G with V = W^-1, then K += (V G)'(V G), on the block's columns only
+            nk = ncc[c]
             for i in range(dim):
-                for j in range(n):
+                for jj in range(nk):
+                    j = ccols[c, jj]
                     acc = 0.0
                     for p in range(dim):
                         acc += tmpwi[i, p] * Gc[off + p, j]
-                    vg[i, j] = acc
-            for i in range(n):
-                for j in range(i, n):
+                    vg[i, jj] = acc
+            for ii in range(nk):
+                i = ccols[c, ii]
+                for jj in range(ii, nk):
+                    j = ccols[c, jj]
                     acc = 0.0
                     for p in range(dim):
-                        acc += vg[p, i] * vg[p, j]
+                        acc += vg[p, ii] * vg[p, jj]
                     kk[i, j] += acc
                     if j != i:
                         kk[j, i] += acc
@@ -515,7 +558,8 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                     tmp_c[off + i] = acc
                 for i in range(dim):
                     coef = tmp_c[off + i]
-                    for j in range(n):
+                    for jj in range(ncc[c]):
+                        j = ccols[c, jj]
                         rhs[j] -= Gc[off + i, j] * coef
             _chol_solve(kk, rhs, n)
             dx[:] = rhs
@@ -548,7 +592,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                 dzg[r] = dz
                 if phase == 0:
                     corr_g[r] = (rho - dzt) * dzt
-            _matvec(Gc, dx, gcdx)
+            _cone_matvec(Gc, offs, cone_dims, ccols, ncc, dx, gcdx)
             for c in range(nc):
                 off = offs[c]
                 dim = cone_dims[c]

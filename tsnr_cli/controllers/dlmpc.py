@@ -506,7 +506,7 @@ class DLMPCController:
             t_solve = time.perf_counter() - t1
             # a numerical stop close to the solution is accepted; the check decides anyway
             ok = code == conic_ipm.CONVERGED or (
-                code == conic_ipm.NUMERICAL and self._info.max() <= 1e3 * self.settings.tol)
+                code == conic_ipm.NUMERICAL and self._info.max() <= conic_ipm.ACCEPT_NUMERICAL)
             status = conic_ipm.STATUS_NAMES[code]
         u_seq = np.empty((self.n_h, 3))
         flat = u_seq.reshape(-1)
