@@ -46,7 +46,6 @@ agent falls back to the auxiliary candidate. A step never raises for infeasibili
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
