@@ -79,15 +79,34 @@ def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
     return np.full((m, m), float(t))
 
 
+def mpc_settings(cfg: ExperimentConfig):
+    """The per-agent problem's settings from a validated config (SPEC 7, 8)."""
+    from tsnr_cli.controllers.dlmpc import MPCSettings
+
+    c, s = cfg.controller, cfg.safety
+    embedding, contraction, _ = c.resolved_flags()
+    return MPCSettings(
+        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=as_matrix(c.R, 3), P=as_matrix(c.P, 6), Q_e=as_matrix(c.Q_e, 6),
+        u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
+        fbar=cfg.disturbance.resolved_fbar(cfg.n_agents), on_infeasible=c.on_infeasible,
+        relax_penalty=c.relax_penalty, solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
+    )
+
+
+#: the back-end ``controller.solver: auto`` selects: the fastest that matches the IPOPT
+#: reference on every benchmark instance (benchmarks/bench_solver.py)
+DEFAULT_SOLVER = "ipm"
+
+
 def build_controllers(cfg: ExperimentConfig, a, b, rho):
     c = cfg.controller
     embedding, contraction, _ = c.resolved_flags()
     k_gain = c.gain()
     if c.variant == "auxiliary":
         return [AuxiliaryController(a, b, k_gain, c.u_max_mps2, embedding) for _ in range(cfg.n_agents)]
-    from tsnr_cli.controllers.dlmpc import DLMPCController, settings_from_config
+    from tsnr_cli.controllers.dlmpc import DLMPCController
 
-    settings = settings_from_config(cfg)
+    settings = mpc_settings(cfg)
     adj = np.asarray(cfg.topology.adjacency, dtype=float)
     d = np.asarray(cfg.formation.offsets_m, dtype=float)
     out = []

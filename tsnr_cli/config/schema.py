@@ -244,7 +244,9 @@ class ControllerConfig(Strict):
     Q_e: Matrix(6, "Lyapunov weight on the tracking error") = 1.0
     Q_chi: Matrix(12, "Lyapunov weight on the observer error") = 1.0
     u_max_mps2: float = Field(0.02, gt=0, description="Input bound ||u||_inf [m/s^2]")
-    solver: str = Field("auto", description="Back-end of the per-agent problem; auto = the verified fastest")
+    solver: Literal["auto", "ipm", "clarabel", "ipopt"] = Field(
+        "auto", description="Back-end of the per-agent problem: ipm (compiled conic interior point), clarabel, "
+        "ipopt (CasADi reference); auto = the verified fastest (ipm)")
     on_infeasible: Literal["relax-contraction", "auxiliary"] = Field(
         "relax-contraction", description="What to do when the problem has no solution (SPEC 7)"
     )
