@@ -18,7 +18,7 @@ from tsnr_cli.metrics import centre_error, formation_errors, steady_window, trac
 from tsnr_cli.report.runs import run_labels
 from tsnr_cli.report.style import (
     AXIS_COLOURS, AXIS_NAMES, BOUND_COLOUR, SAFE_BAND_COLOUR, WINDOW_COLOUR, agent_colour, grid_shape,
-    new_figure, positive, run_colour, with_style,
+    new_figure, positive, run_colour, set_log, width_in, with_style,
 )
 from tsnr_cli.store import Result
 
@@ -74,7 +74,7 @@ def _shade_window(ax, results: Sequence[Result], window: float) -> None:
 def _log_or_linear(ax, *arrays) -> None:
     """Log y scale when some plotted value is positive (else matplotlib would warn)."""
     if any(np.any(np.asarray(a) > 0) for a in arrays):
-        ax.set_yscale("log")
+        set_log(ax, "y")
 
 
 def _figure_legend(fig, axes, ncols: int | None = None, loc: str = "outside upper center") -> None:
@@ -86,7 +86,12 @@ def _figure_legend(fig, axes, ncols: int | None = None, loc: str = "outside uppe
                 handles.append(h)
                 names.append(n)
     if handles:
-        cols = min(ncols or 4, len(names))
+        # as many columns as the longest label lets fit across the figure (~0.062 in per character)
+        entry = [0.062 * len(n) + 0.65 for n in names]
+        if sum(entry) <= width_in(fig):
+            cols = len(names)  # everything fits on one row
+        else:
+            cols = max(1, min(ncols or 4, len(names), int(width_in(fig) / max(entry))))
         rows = -(-len(names) // cols)
         # matplotlib fills legend columns first; reorder so that entries read row by row
         order = [i * cols + j for j in range(cols) for i in range(rows) if i * cols + j < len(names)]
@@ -167,6 +172,8 @@ def trajectories_3d(results: Result | Sequence[Result], labels: Sequence[str] | 
         for setter, text in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), AXIS_LABELS_3D):
             setter(text, labelpad=6)
         ax.tick_params(labelsize=8, pad=1)
+        # constrained layout does not see 3D axis labels: shrink the box so that they fit
+        ax.set_box_aspect(None, zoom=0.86)
         ax.set_title(lab if len(rs) > 1 else f"{lab}: t = 0 … {float(res['time'][-1]):g} s (○ start, □ end)")
     _figure_legend(fig, fig.axes, ncols=min(res.n_agents + 3, 7))
     return fig
@@ -229,7 +236,7 @@ def draw_net(ax, res: Result, node_pos: np.ndarray, sc_pos: np.ndarray, legend: 
 
 
 @with_style
-def net_snapshots(res: Result, n_snapshots: int = 4, label: str | None = None):
+def net_snapshots(res: Result, n_snapshots: int = 4):
     """Snapshots of the tethered net at evenly spaced stored times (paper fig 4).
 
     Parameters
@@ -238,8 +245,6 @@ def net_snapshots(res: Result, n_snapshots: int = 4, label: str | None = None):
         A run of the ``net`` plant (``net/node_position``, ``net/elements`` stored).
     n_snapshots : int
         Number of snapshots, first and last stored times included.
-    label : str, optional
-        Run label for the figure title.
 
     Returns
     -------
@@ -273,8 +278,6 @@ def net_snapshots(res: Result, n_snapshots: int = 4, label: str | None = None):
             setter(text, labelpad=4, fontsize=8.5)
         ax.tick_params(labelsize=7.5, pad=0)
         ax.set_title(f"t = {times[s]:.1f} s", pad=2)
-    if label:
-        fig.suptitle(label)
     _figure_legend(fig, fig.axes, ncols=8)
     return fig
 
@@ -580,7 +583,7 @@ def disturbance_estimates(res: Result) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 @with_style
-def disturbance_estimate_figure(res: Result, label: str | None = None):
+def disturbance_estimate_figure(res: Result):
     """Applied disturbance f_i and the observer's estimate pinv(B)(-zeta_i) per axis (SPEC 5).
 
     Returns
@@ -605,8 +608,6 @@ def disturbance_estimate_figure(res: Result, label: str | None = None):
     for ax in axs[-1]:
         ax.set_xlabel("t [s]")
     _figure_legend(fig, axs[:1, :1])
-    if label:
-        fig.suptitle(label)
     return fig
 
 
@@ -806,7 +807,7 @@ def lyapunov_figure(results: Result | Sequence[Result], labels: Sequence[str] | 
                     fmax = np.where(np.isfinite(f).any(axis=1), np.nanmax(np.where(np.isfinite(f), f, -np.inf), axis=1), np.nan)
                 ax.plot(t, fmax, color=run_colour(r), lw=0.9, label=lab)
         ax.axhline(0.0, color=BOUND_COLOUR, ls="--", lw=1.0, label="f_l = 0 (constraint bound)")
-        ax.set_yscale("symlog", linthresh=_symlog_threshold(np.concatenate([f.ravel() for f in f_ls])))
+        set_log(ax, "y", symlog_threshold=_symlog_threshold(np.concatenate([f.ravel() for f in f_ls])))
         ax.set_ylabel("f_l [1]" if single else "max_i f_l,i [1]")
     axs[-1].set_xlabel("t [s]")
     _figure_legend(fig, axs, ncols=6)
@@ -845,11 +846,11 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
         for (res, lab, k), w in zip(rs_labs, walls):
             ax_h.hist(w[w > 0], bins=bins, histtype="step", lw=1.4, color=run_colour(k) if len(rs) > 1 else "black",
                       label=f"{lab} (median {np.median(w):.3g} ms)")
-        ax_h.set_xscale("log")
+        set_log(ax_h, "x")
     ax_h.set_xlabel("solver wall time per agent and step [ms]")
     ax_h.set_ylabel("count [steps×agents]")
     if pos.size:
-        ax_h.set_yscale("log")
+        set_log(ax_h, "y")
         ax_h.legend(loc="upper right")
     if ax_f is None:
         ax_h.set_title("auxiliary variant: the time is that of computing uhat; no optimisation, so no fallbacks",

@@ -15,6 +15,10 @@ from typing import Any, Sequence
 from tsnr_cli.errors import TsnrError
 from tsnr_cli.store import Result
 
+
+class ReportError(TsnrError, ValueError):
+    """A report was asked for something the stored runs cannot give (bad baseline, no runs)."""
+
 #: Keys that never distinguish runs (free text and where the output went).
 IGNORED_KEYS = ("name", "description")
 IGNORED_PREFIXES = ("output.",)
@@ -185,7 +189,7 @@ def resolve_baseline(baseline: str | None, results: Sequence[Result], labels: Se
 
     Raises
     ------
-    TsnrError
+    ReportError
         When ``baseline`` names none of the runs (the message lists the valid names).
     """
     if baseline is None:
@@ -195,7 +199,7 @@ def resolve_baseline(baseline: str | None, results: Sequence[Result], labels: Se
         if baseline in (lab, run_name(res), p.name, p.stem, str(p)) or Path(baseline).resolve() == p.resolve():
             return i
     choices = "; ".join(f"{lab!r} ({Path(r.path).name})" for r, lab in zip(results, labels))
-    raise TsnrError(f"baseline {baseline!r} is none of the runs; give a label or file name: {choices}")
+    raise ReportError(f"baseline {baseline!r} is none of the runs; give a label or file name: {choices}")
 
 
 @dataclass(frozen=True)

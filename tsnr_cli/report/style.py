@@ -8,6 +8,7 @@ building and saving a figure happen inside :func:`styled`.
 
 from __future__ import annotations
 
+import contextvars
 import functools
 from contextlib import contextmanager
 
@@ -35,10 +36,10 @@ RC = {
     "axes.spines.right": False,
     "lines.linewidth": 1.3,
     "axes.formatter.limits": (-3, 4),
-    "axes.formatter.use_mathtext": True,
+    "axes.formatter.use_mathtext": False,  # mathtext parsing dominated the rendering time
     "pdf.fonttype": 42,
     "svg.fonttype": "none",
-    "savefig.bbox": "tight",
+    "savefig.bbox": None,  # constrained layout already fits everything; "tight" costs a second draw
 }
 
 #: Okabe-Ito palette (colour-blind safe) for runs in a comparison.
@@ -84,11 +85,70 @@ def with_style(fn):
     return wrapper
 
 
+_TARGET: contextvars.ContextVar = contextvars.ContextVar("tsnr_figure_target", default=None)
+
+
 def new_figure(height_in: float, width_in: float = WIDTH_IN):
-    """A constrained-layout :class:`~matplotlib.figure.Figure` of the given size [in]."""
+    """A constrained-layout :class:`~matplotlib.figure.Figure` of the given size [in].
+
+    Inside :func:`drawing_into` the figure is whatever the factory given there returns
+    (the PDF document draws figures into a sub-figure of a page that also holds the
+    header and the caption).
+    """
+    factory = _TARGET.get()
+    if factory is not None:
+        return factory(height_in, width_in)
     from matplotlib.figure import Figure
 
     return Figure(figsize=(width_in, height_in), layout="constrained")
+
+
+@contextmanager
+def drawing_into(factory):
+    """Make :func:`new_figure` return ``factory(height_in, width_in)`` within the block."""
+    token = _TARGET.set(factory)
+    try:
+        yield
+    finally:
+        _TARGET.reset(token)
+
+
+def width_in(fig) -> float:
+    """Width of a Figure or SubFigure [in]."""
+    return float(fig.bbox.width / fig.dpi)
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _log_formatter_class():
+    from matplotlib.ticker import LogFormatter
+
+    class UnicodeLogFormatter(LogFormatter):
+        """Log tick labels as 10⁻³ or 2×10⁻³ in plain Unicode (no mathtext: much faster)."""
+
+        def _num_to_string(self, x, vmin, vmax):
+            if x <= 0:
+                return f"{x:g}"
+            exp = int(np.floor(np.log10(x) + 1e-9))
+            mant = x / 10.0**exp
+            power = f"10{str(exp).translate(_SUPERSCRIPT)}"
+            return power if abs(mant - 1.0) < 1e-6 else f"{mant:.2g}×{power}"
+
+    return UnicodeLogFormatter
+
+
+def set_log(ax, axis: str = "y", symlog_threshold: float | None = None) -> None:
+    """Log (or symmetric-log) scale with Unicode tick labels on ``axis`` of ``ax``."""
+    cls = _log_formatter_class()
+    target = ax.yaxis if axis == "y" else ax.xaxis
+    setter = ax.set_yscale if axis == "y" else ax.set_xscale
+    if symlog_threshold is None:
+        setter("log")
+    else:
+        setter("symlog", linthresh=symlog_threshold)
+    target.set_major_formatter(cls(labelOnlyBase=False, linthresh=symlog_threshold))
+    target.set_minor_formatter(cls(labelOnlyBase=False, linthresh=symlog_threshold))
 
 
 def positive(values: np.ndarray) -> np.ndarray:

@@ -30,6 +30,8 @@ class Column:
         ``value(summary_dict, result) -> float | str | None``.
     fmt : str
         Format of a numeric value.
+    nan_text : str
+        Text of a nan value.
     """
 
     key: str
@@ -37,6 +39,7 @@ class Column:
     better: str | None
     value: Callable[[dict, Result], object]
     fmt: str = "{:.4g}"
+    nan_text: str = "–"
 
 
 @dataclass
@@ -116,7 +119,7 @@ ACCURACY = [
     Column("formation_rms_m", "formation RMS [m]", "min", _get("formation_rms_m")),
     Column("formation_max_m", "formation max [m]", "min", _get("formation_max_m")),
     Column("tracking_rms_m", "per-spacecraft RMS [m]", "min", _get("tracking_rms_m")),
-    Column("settling_time_s", "settling time [s]", "min", _get("settling_time_s"), "{:.3g}"),
+    Column("settling_time_s", "settling time [s]", "min", _get("settling_time_s"), "{:.3g}", "not settled"),
 ]
 SAFETY = [
     Column("min_distance_m", "min distance [m]", "max", _get("min_distance_m"), "{:.4f}"),
@@ -141,7 +144,7 @@ def _cell(col: Column, value) -> Cell:
     if isinstance(value, str):
         return Cell(value)
     v = float(value)
-    return Cell("–" if math.isnan(v) else col.fmt.format(v), v)
+    return Cell(col.nan_text if math.isnan(v) else col.fmt.format(v), v)
 
 
 def _mark(table: Table, baseline: int | None) -> None:

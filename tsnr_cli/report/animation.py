@@ -1,0 +1,106 @@
+"""Animation of the tethered net of a stored net-plant run (GIF, or MP4 through ffmpeg)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tsnr_cli.report.figures import AXIS_LABELS_3D, _net_frames, _sample_index, draw_net
+from tsnr_cli.report.runs import ReportError, run_name
+from tsnr_cli.report.style import RC, agent_colour
+from tsnr_cli.store import load_result
+
+
+def frame_indices(n_stored: int, max_frames: int) -> np.ndarray:
+    """Stored samples an animation shows: every ``ceil(n / max_frames)``-th, the last included."""
+    if n_stored <= 0:
+        return np.zeros(0, dtype=int)
+    stride = max(1, math.ceil(n_stored / max(1, max_frames)))
+    idx = np.arange(0, n_stored, stride)
+    return idx if idx[-1] == n_stored - 1 else np.append(idx, n_stored - 1)
+
+
+def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path:
+    """Animate the net of a stored run: mesh, nodes, towing cables and spacecraft.
+
+    Parameters
+    ----------
+    path : Path
+        Result file of a ``net``-plant run (``net/node_position``, ``net/elements``).
+    out : Path
+        Output file: ``.gif`` (matplotlib's PillowWriter) or ``.mp4`` (needs ffmpeg on
+        the PATH).
+    fps : int
+        Frames per second.
+    max_frames : int
+        At most this many frames: the stored net samples are strided to fit.
+
+    Returns
+    -------
+    Path
+        ``out``.
+
+    Raises
+    ------
+    ResultFileError
+        The file is missing, not a tsnr result, or has no net data.
+    ReportError
+        Unsupported suffix, ``fps < 1``, or ``.mp4`` without ffmpeg.
+    """
+    import matplotlib as mpl
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+    from matplotlib.figure import Figure
+
+    res = load_result(path)
+    times, pos = _net_frames(res)
+    out = Path(out)
+    if fps < 1:
+        raise ReportError(f"fps = {fps}: give at least 1 frame per second (e.g. 20)")
+    suffix = out.suffix.lower()
+    if suffix == ".gif":
+        writer = PillowWriter(fps=fps)
+    elif suffix == ".mp4":
+        if not FFMpegWriter.isAvailable():
+            raise ReportError(f"{out}: writing MP4 needs ffmpeg on the PATH; install it or write a .gif instead")
+        writer = FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
+    else:
+        raise ReportError(f"{out}: unsupported animation format {out.suffix!r}; use .gif or .mp4")
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    state = np.asarray(res["state"], dtype=float)[..., :3]
+    picks = frame_indices(times.size, max_frames)
+    sample = np.array([_sample_index(res, times[s]) for s in picks])
+    # a camera that follows the formation with one fixed span, so sizes compare across frames
+    half = 1.0
+    for s, k in zip(picks, sample):
+        pts = np.vstack([pos[s], state[k]])
+        half = max(half, float((pts.max(axis=0) - pts.min(axis=0)).max()) / 2)
+    half *= 1.08
+    name = run_name(res)
+
+    rc = {**RC, "savefig.bbox": None}  # every frame must have the same size
+    with mpl.rc_context(rc):
+        fig = Figure(figsize=(7.2, 6.4), dpi=100)
+        ax = fig.add_subplot(projection="3d")
+        fig.subplots_adjust(left=0.02, right=0.95, bottom=0.03, top=0.93)
+        with writer.saving(fig, str(out), dpi=100):
+            for s, k in zip(picks, sample):
+                ax.cla()
+                draw_net(ax, res, pos[s], state[k], legend=True)
+                for i in range(state.shape[1]):
+                    ax.plot(*state[: k + 1, i].T, color=agent_colour(i), lw=0.8, alpha=0.55)
+                mid = (np.vstack([pos[s], state[k]]).max(axis=0) + np.vstack([pos[s], state[k]]).min(axis=0)) / 2
+                ax.set_xlim(mid[0] - half, mid[0] + half)
+                ax.set_ylim(mid[1] - half, mid[1] + half)
+                ax.set_zlim(mid[2] - half, mid[2] + half)
+                ax.set_box_aspect((1, 1, 1))
+                ax.view_init(elev=18, azim=-28)
+                for setter, text in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), AXIS_LABELS_3D):
+                    setter(text, fontsize=8.5, labelpad=2)
+                ax.tick_params(labelsize=7.5, pad=0)
+                ax.set_title(f"{name}: net and spacecraft, t = {times[s]:.1f} s", fontsize=10)
+                ax.legend(loc="upper left", fontsize=7.5, ncols=2, frameon=False)
+                writer.grab_frame()
+    return out
