@@ -1,0 +1,256 @@
+"""Report figures and tables are computed from the stored data (tsnr_cli.report).
+
+Synthetic in-memory results with random data: every check compares what a figure or
+table holds with the value computed independently from the arrays (or by
+tsnr_cli.metrics), so a figure that plotted the wrong dataset, axis or run would fail.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from tsnr_cli import metrics
+from tsnr_cli.errors import ResultFileError
+from tsnr_cli.report import figures as F
+from tsnr_cli.report.runs import ReportError, config_differences, resolve_baseline, run_labels
+from tsnr_cli.report.tables import metric_tables
+from tsnr_cli.store import Result
+
+M, K, DT = 4, 60, 0.1
+PAIRS = [(1, 2), (2, 3), (3, 4)]
+OFFSETS = np.array([[0, -6, 6], [0, -6, -6], [0, 6, -6], [0, 6, 6]], dtype=float)
+
+
+def _config(**over) -> dict:
+    cfg = {
+        "name": "synthetic", "description": "unit test",
+        "simulation": {"dt_s": DT, "duration_s": K * DT, "seed": 0, "plant": "discrete"},
+        "disturbance": {"kind": "f2"},
+        "observer": {"a_psi": 0.5, "b_psi": 0.1},
+        "controller": {"variant": "dlmpc", "u_max_mps2": 0.02},
+        "safety": {"r_min_m": 10.0, "r_max_m": 15.0},
+        "communication": {"delay_steps": 0},
+        "output": {"path": None},
+    }
+    for dotted, value in over.items():
+        node = cfg
+        *head, leaf = dotted.split(".")
+        for part in head:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return cfg
+
+
+def make_result(rng, name="run", paths=None, net=False, **config) -> Result:
+    """A result with random but shape-correct data; ``paths`` sets solver/path."""
+    t = np.arange(K + 1) * DT
+    ref = np.zeros((K + 1, M, 6))
+    ref[..., :3] = OFFSETS[None] + np.stack([0.004 * t**2, 4 * np.cos(0.04 * t), 3.5 * np.sin(0.05 * t)], -1)[:, None]
+    state = ref + np.concatenate([rng.normal(0, 0.5, (K + 1, M, 3)), rng.normal(0, 0.01, (K + 1, M, 3))], -1)
+    p = np.array(PAIRS) - 1
+    dist = np.linalg.norm(state[:, p[:, 0], :3] - state[:, p[:, 1], :3], axis=-1)
+    b = np.vstack([0.5 * DT**2 * np.eye(3), DT * np.eye(3)])
+    f = rng.uniform(-0.005, 0.005, (K, M, 3))
+    if paths is None:
+        paths = np.full((K, M), "optimal", dtype=object)
+    data = {
+        "time": t, "state": state, "reference": ref, "distance": dist, "distance_pairs": np.array(PAIRS),
+        "offsets": OFFSETS, "input": rng.uniform(-0.02, 0.02, (K, M, 3)), "disturbance": f,
+        "observer/x_e": rng.lognormal(-9, 1, (K + 1, M, 6)), "observer/zeta": -np.einsum("ij,kmj->kmi", b, f),
+        "model/B": b, "lyapunov": rng.lognormal(0, 1, (K, M)), "solver/f_l": -rng.lognormal(-10, 1, (K, M)),
+        "solver/path": paths, "solver/wall_time_s": rng.lognormal(-7, 0.5, (K, M)),
+        "solver/violation": np.zeros((K, M)),
+    }
+    if net:
+        n_side = 3
+        grid = np.array([[0.0, y, z] for y in range(n_side) for z in range(n_side)])
+        elems = [(a, a + 1) for a in range(9) if a % 3 != 2] + [(a, a + 3) for a in range(6)]
+        data.update({
+            "net/elements": np.array(elems), "net/node_position0": grid,
+            "net/node_position": grid[None] + rng.normal(0, 0.1, (3, 9, 3)), "net/node_time": np.array([2.0, 4.0, 6.0]),
+            "net/cable_nodes": np.array([[0], [2], [8], [6]]), "net/cable_spacecraft": np.arange(4),
+            "net/cable_tension": rng.uniform(0, 5, (K, 4)),
+        })
+    attrs = {"name": name, "config_resolved": yaml.safe_dump(_config(**config)), "complete": True, "status": "complete"}
+    return Result(f"/tmp/{name}.h5", attrs, data)
+
+
+@pytest.fixture
+def runs(rng):
+    a = make_result(rng, "a")
+    b = make_result(rng, "b", **{"controller.variant": "dmpc"})
+    return [a, b]
+
+
+def _lines(ax):
+    return [ln for ln in ax.get_lines() if ln.get_label() and not ln.get_label().startswith("_")]
+
+
+def test_centre_error_lines_are_metrics_centre_error(rng):
+    res = make_result(rng)
+    fig = F.centre_error_figure(res)
+    e = metrics.centre_error(res)
+    for a in range(3):
+        (line,) = [ln for ln in fig.axes[a].get_lines() if ln.get_label().endswith("component")]
+        np.testing.assert_allclose(line.get_ydata(), e[:, a])
+        np.testing.assert_allclose(line.get_xdata(), res["time"])
+    np.testing.assert_allclose(fig.axes[3].get_lines()[0].get_ydata(), np.linalg.norm(e, axis=1))
+    assert fig.axes[3].get_yscale() == "log"
+
+
+def test_comparison_overlays_one_line_per_run_labelled_by_the_config_diff(runs):
+    fig = F.tracking_error_figure(runs)
+    labels = run_labels(runs)
+    assert labels == ["variant=dlmpc", "variant=dmpc"]
+    for i in range(M):
+        lines = _lines(fig.axes[i])
+        assert [ln.get_label() for ln in lines] == labels
+        for ln, res in zip(lines, runs):
+            np.testing.assert_allclose(ln.get_ydata(), np.linalg.norm(metrics.tracking_errors(res)[:, i], axis=-1))
+
+
+def test_formation_error_panels_follow_the_neighbour_pairs(rng, runs):
+    res = runs[0]
+    fe = metrics.formation_errors(res)
+    fig = F.formation_error_figure(res)
+    for n in range(len(PAIRS)):
+        comp = [ln for ln in fig.axes[2 * n].get_lines() if ln.get_label().endswith("component")]
+        for a, ln in enumerate(comp):
+            np.testing.assert_allclose(ln.get_ydata(), fe[:, n, a])
+    fig = F.formation_error_figure(runs)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    assert titles == ["S1–S2", "S2–S3", "S3–S4"]
+    np.testing.assert_allclose(_lines(fig.axes[1])[1].get_ydata(),
+                               np.linalg.norm(metrics.formation_errors(runs[1])[:, 1], axis=-1))
+
+
+def test_estimation_error_is_the_norm_of_x_e(rng):
+    res = make_result(rng)
+    fig = F.estimation_error_figure(res)
+    xe = res["observer/x_e"]
+    for i in range(M):
+        np.testing.assert_allclose(fig.axes[2 * i].get_lines()[0].get_ydata(), np.linalg.norm(xe[:, i, :3], axis=-1))
+        np.testing.assert_allclose(fig.axes[2 * i + 1].get_lines()[0].get_ydata(), np.linalg.norm(xe[:, i, 3:], axis=-1))
+
+
+def test_disturbance_estimate_is_aligned_one_step_behind(rng):
+    # observer/zeta(k) = -B f(k) in the synthetic data, so pinv(B)(-zeta(k)) = f(k): the
+    # figure compares it with f(k-1) and must be off by exactly one step
+    res = make_result(rng)
+    t, f, f_hat = F.disturbance_estimates(res)
+    np.testing.assert_allclose(f_hat, res["disturbance"][1:])
+    np.testing.assert_allclose(f, res["disturbance"][:-1])
+    np.testing.assert_allclose(t, res["time"][1:K])
+
+
+def test_gamma_sensitivity_is_ordered_by_gamma(rng):
+    rs = [make_result(rng, f"g{g}", **{"observer.a_psi": g}) for g in (1.0, 0.1, 0.5)]
+    assert F.differ_in_gamma(rs)
+    fig = F.gamma_sensitivity_figure(rs)
+    assert [ln.get_label() for ln in _lines(fig.axes[0])] == ["γ = 0.1", "γ = 0.5", "γ = 1"]
+    np.testing.assert_allclose(_lines(fig.axes[2])[0].get_ydata(), np.linalg.norm(rs[1]["observer/x_e"][:, 2, :3], axis=-1))
+
+
+def test_safety_marks_band_violations_and_closest_approach(rng):
+    # the neighbours sit 12 m apart with 0.5 m noise: a band of [11.5, 12.5] m is left often
+    res = make_result(rng, **{"safety.r_min_m": 11.5, "safety.r_max_m": 12.5})
+    d = res["distance"]
+    fig = F.safety_figure(res)
+    ax = fig.axes[0]
+    d_min, t_min, n_min = F.closest_approach(res)
+    assert d_min == d.min()
+    (star,) = [c for c in ax.collections if c.get_gid() == "closest"]
+    np.testing.assert_allclose(star.get_offsets(), [[t_min, d_min]])
+    outside = (d < 11.5) | (d > 12.5)
+    assert outside.any() and not outside.all()
+    highlights = [ln for ln in ax.get_lines() if ln.get_gid() == "violations"]
+    pairs_with = [n for n in range(len(PAIRS)) if outside[:, n].any()]
+    assert len(highlights) == len(pairs_with)
+    for ln, n in zip(highlights, pairs_with):
+        np.testing.assert_array_equal(np.isfinite(ln.get_ydata()), outside[:, n])
+    (patch,) = [p for p in ax.patches if p.get_label().startswith("safe band")]
+    ys = (patch.get_transform() - ax.transData).transform(patch.get_path().vertices)[:, 1]
+    np.testing.assert_allclose([ys.min(), ys.max()], [11.5, 12.5])
+
+
+def test_inputs_against_u_max_of_the_config(rng):
+    res = make_result(rng, **{"controller.u_max_mps2": 0.015})
+    fig = F.inputs_figure(res)
+    for a in range(3):
+        bounds = sorted(ln.get_ydata()[0] for ln in fig.axes[a].get_lines() if ln.get_label().startswith("±u_max"))
+        assert bounds == [-0.015, 0.015]
+        spacecraft = [ln for ln in fig.axes[a].get_lines() if ln.get_label() == "S2"]
+        np.testing.assert_allclose(spacecraft[0].get_ydata()[:K], res["input"][:, 1, a])
+
+
+def test_lyapunov_and_contraction_values(rng):
+    res = make_result(rng)
+    fig = F.lyapunov_figure(res)
+    np.testing.assert_allclose(_lines(fig.axes[0])[3].get_ydata(), res["lyapunov"][:, 3])
+    assert fig.axes[1].get_yscale() == "symlog"
+    np.testing.assert_allclose(_lines(fig.axes[1])[0].get_ydata(), res["solver/f_l"][:, 0])
+
+
+def test_solver_fallback_markers_sit_on_the_fallback_steps(rng):
+    paths = np.full((K, M), "optimal", dtype=object)
+    paths[[3, 10, 11], 1] = "relaxed"
+    paths[[20, 40], 3] = "auxiliary"
+    res = make_result(rng, paths=paths)
+    fig = F.solver_figure(res)
+    marks = {c.get_gid(): c.get_offsets() for c in fig.axes[1].collections if (c.get_gid() or "").startswith("fallback")}
+    assert set(marks) == {"fallback-0-1-relaxed", "fallback-0-3-auxiliary"}
+    np.testing.assert_allclose(marks["fallback-0-1-relaxed"][:, 0], res["time"][[3, 10, 11]])
+    np.testing.assert_allclose(marks["fallback-0-3-auxiliary"][:, 0], res["time"][[20, 40]])
+    aux = make_result(rng, **{"controller.variant": "auxiliary"})
+    assert len(F.solver_figure(aux).axes) == 1  # uhat by design: no fallback panel
+
+
+def test_net_snapshot_mesh_is_drawn_from_the_stored_nodes(rng):
+    res = make_result(rng, net=True)
+    fig = F.net_snapshots(res, n_snapshots=2)
+    first, last = fig.axes[0], fig.axes[1]
+    np.testing.assert_allclose(first.collections[0]._segments3d, res["net/node_position0"][res["net/elements"]])
+    np.testing.assert_allclose(last.collections[0]._segments3d, res["net/node_position"][-1][res["net/elements"]])
+    assert [ax.get_title() for ax in fig.axes] == ["t = 0.0 s", "t = 6.0 s"]
+    with pytest.raises(ResultFileError, match="no net data"):
+        F.net_snapshots(make_result(rng))
+
+
+def test_labels_from_config_differences(rng):
+    a = make_result(rng, "a", **{"disturbance.kind": "f1"})
+    b = make_result(rng, "b", **{"disturbance.kind": "f3", "communication.delay_steps": 2})
+    assert config_differences([a.config, b.config]) == ["disturbance.kind", "communication.delay_steps"]
+    assert run_labels([a, b]) == ["disturbance=f1, delay=0", "disturbance=f3, delay=2"]
+    # identical configs: run names; free text (name, description) never makes a difference
+    assert run_labels([make_result(rng, "x"), make_result(rng, "y")]) == ["x", "y"]
+    many = make_result(rng, "m", **{"disturbance.kind": "f3", "communication.delay_steps": 2,
+                                    "simulation.seed": 4, "safety.r_min_m": 9.0})
+    assert run_labels([a, many])[1] == "disturbance=f3, delay=2, seed=4 (+1)"
+
+
+def test_best_marks_and_ratios_to_the_baseline(rng):
+    rs = [make_result(rng, f"r{k}", **{"simulation.seed": k}) for k in range(3)]
+    labels = run_labels(rs)
+    tables = metric_tables(rs, labels, window=0.3, baseline=1)
+    acc = {t.key: t for t in tables}["accuracy"]
+    centre = [metrics.summary(r)["centre_rms_m"] for r in rs]
+    assert acc.best_rows("centre_rms_m") == [int(np.argmin(centre))]
+    j = [c.key for c in acc.columns].index("centre_rms_m")
+    for i in range(3):
+        assert acc.rows[i][j].ratio == pytest.approx(centre[i] / centre[1])
+    safety = {t.key: t for t in tables}["safety"]
+    mins = [metrics.summary(r)["min_distance_m"] for r in rs]
+    assert safety.best_rows("min_distance_m") == [int(np.argmax(mins))]  # larger min distance is better
+    single = metric_tables(rs[:1], labels[:1])
+    assert all(not c.best and c.ratio is None for t in single for row in t.rows for c in row)
+
+
+def test_baseline_is_found_by_label_or_file_name(rng, runs):
+    labels = run_labels(runs)
+    assert resolve_baseline(None, runs, labels) == 0
+    assert resolve_baseline("variant=dmpc", runs, labels) == 1
+    assert resolve_baseline("b.h5", runs, labels) == 1
+    with pytest.raises(ReportError, match="variant=dlmpc"):
+        resolve_baseline("nope", runs, labels)
