@@ -11,7 +11,7 @@ import math
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -211,6 +211,11 @@ class ObserverConfig(Strict):
     d_psi: Matrix(6, "D_psi: '-A' (SPEC 12), scalar, diagonal or 6x6", minus_a=True) = "-A"
 
 
+def _yaml_off(value):
+    """YAML 1.1 reads a bare ``off`` as False; for the contraction it means 'off'."""
+    return "off" if value is False else value
+
+
 VARIANT_PRESETS = {
     # variant: (observer embedding, contraction, state used by uhat)
     "dlmpc": (True, "worst_case", "observer"),
@@ -225,7 +230,7 @@ class ControllerConfig(Strict):
         "dlmpc", description="Preset of embedding / contraction / aux_state (SPEC 8)"
     )
     embedding: bool | None = Field(None, description="Observer embedding in the prediction; null = the variant's preset")
-    contraction: Literal["worst_case", "nominal", "off"] | None = Field(
+    contraction: Annotated[Literal["worst_case", "nominal", "off"] | None, BeforeValidator(_yaml_off)] = Field(
         None, description="Lyapunov contraction constraint; null = the variant's preset"
     )
     aux_state: Literal["observer", "measured"] | None = Field(
