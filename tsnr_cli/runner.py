@@ -53,6 +53,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         "overrides": json.dumps(spec.overrides, default=str),
         "seed": cfg.simulation.seed,
         "variant": cfg.controller.variant,
+        **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
         "plant": cfg.simulation.plant,
         "tsnr_version": __version__,
         "fbar_resolved_mps2": sc.disturbance.fbar,

@@ -165,7 +165,9 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
         from tsnr_cli.communication import Mailbox
 
         drop_seed = int(np.random.SeedSequence([sim.seed, 1]).generate_state(1)[0])
-        mailbox = Mailbox(a, x0, horizon, cfg.communication.delay_steps, cfg.communication.drop_probability, drop_seed)
+        links = np.asarray(cfg.topology.adjacency, dtype=bool)[1:, 1:]
+        mailbox = Mailbox(a, x0, horizon, cfg.communication.delay_steps, cfg.communication.drop_probability,
+                          drop_seed, links)
     return Scenario(
         cfg, a, b, cfg.controller.gain(), as_matrix(cfg.controller.Q_e, 6), as_matrix(cfg.controller.Q_chi, 12),
         n_steps, horizon, tau, u_n, x0, disturbance, plant, observer, controllers, mailbox,
