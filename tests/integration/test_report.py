@@ -1,0 +1,178 @@
+"""`tsnr report` documents from real stored runs: HTML in headless Chromium, PDF pages, GIF.
+
+Three short runs are simulated once per session (auxiliary variant, ~1-3 s each): two on
+the discrete plant that differ only in the disturbance, one on the net plant. The
+browser and PDF checks need the `chromium` and `pdftoppm` binaries (Debian packages
+chromium and poppler-utils) and are skipped with that reason when they are absent.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tsnr_cli.errors import ResultFileError
+from tsnr_cli.report import animate, render_report
+from tsnr_cli.report.animation import frame_indices
+from tsnr_cli.report.document import FIGURES
+
+REPO = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+PDFTOPPM = shutil.which("pdftoppm")
+PDFTOTEXT = shutil.which("pdftotext")
+SHORT = ["simulation.duration_s=5", "controller.variant=auxiliary", "simulation.plant=discrete",
+         "output.record_prediction=false"]
+
+
+def _run(config: str, sets: list[str], path: Path) -> Path:
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.runner import execute
+
+    (spec,) = load_study(REPO / "configs" / config, sets)
+    return execute(spec, path)
+
+
+@pytest.fixture(scope="session")
+def stored(tmp_path_factory):
+    """Result files: f1 and f2 on the discrete plant (5 s), f3 on the net plant (2 s)."""
+    d = tmp_path_factory.mktemp("runs")
+    return {
+        "f1": _run("f1.yaml", SHORT, d / "f1.h5"),
+        "f2": _run("f2.yaml", SHORT, d / "f2.h5"),
+        "net": _run("f3.yaml", ["simulation.duration_s=2", "controller.variant=auxiliary", "simulation.plant=net",
+                                "net.record_every=5", "output.record_prediction=false"], d / "net.h5"),
+    }
+
+
+@pytest.fixture(scope="session")
+def comparison(stored, tmp_path_factory):
+    """An HTML comparison of the two discrete runs, baseline f2 by file name."""
+    out = tmp_path_factory.mktemp("report") / "compare.html"
+    return render_report([stored["f1"], stored["f2"]], out, baseline="f2.h5")
+
+
+def test_comparison_labels_come_from_the_config_diff(comparison):
+    assert [r["label"] for r in comparison["runs"]] == ["disturbance=f1", "disturbance=f2"]
+    assert comparison["baseline"] == "disturbance=f2"
+    assert comparison["pdf"] is None and comparison["written"] == [comparison["html"]]
+    html = comparison["html"].read_text()
+    assert "disturbance.kind" in html  # the differences table
+    # no network: nothing is fetched from anywhere
+    assert "http://" not in html.replace("http://www.w3.org", "") and "https://" not in html
+    assert "<script" not in html
+
+
+def test_missing_groups_are_skipped_and_said_so(comparison):
+    skipped = {s["title"]: s["reason"] for s in comparison["skipped"]}
+    assert "net node data" in skipped["Tethered net snapshots"]
+    assert "net data" in skipped["Towing cable tensions and net energy"]
+    assert "observer.a_psi" in skipped["Observer sensitivity to A_ψ = γ I"]
+    html = comparison["html"].read_text()
+    for title, reason in skipped.items():
+        assert reason in html
+    keys = [f["key"] for f in comparison["figures"]]
+    assert "net-snapshots" not in keys and "safety" in keys and "centre-error" in keys
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="headless browser check needs the chromium binary (Debian package chromium)")
+def test_html_renders_in_headless_chromium(comparison, tmp_path):
+    pytest.importorskip("playwright.sync_api", reason="the browser check drives chromium through playwright")
+    from playwright.sync_api import sync_playwright
+
+    args = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync"]
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=args)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            requests = []
+            page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
+            page.goto(comparison["html"].as_uri())
+            widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
+            figures = page.evaluate("[...document.querySelectorAll('figure[data-figure]')].map(f => f.dataset.figure)")
+            tables = page.evaluate("[...document.querySelectorAll('table[data-table]')].map(t => t.dataset.table)")
+            best = page.evaluate("[...document.querySelectorAll('td.best')].map(td => td.dataset.col)")
+            details = page.evaluate("document.querySelectorAll('details > pre').length")
+            page.screenshot(path=str(tmp_path / "desktop.png"), full_page=True)
+            phone = browser.new_page(viewport={"width": 390, "height": 844})
+            phone.goto(comparison["html"].as_uri())
+            overflow = phone.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+            img_fit = phone.evaluate("[...document.images].every(i => i.getBoundingClientRect().width <= window.innerWidth)")
+        finally:
+            browser.close()
+    assert requests == []
+    assert len(widths) == len(comparison["figures"]) and all(w > 0 for w in widths)
+    assert figures == [f["key"] for f in comparison["figures"]]
+    assert tables == [t["key"] for t in comparison["tables"]] == ["differences", "accuracy", "safety", "effort"]
+    assert "centre_rms_m" in best or "formation_rms_m" in best
+    assert details == 2
+    assert overflow <= 0 and img_fit  # readable on a phone: no sideways scrolling of the page
+
+
+@pytest.mark.skipif(PDFTOPPM is None or PDFTOTEXT is None,
+                    reason="PDF check needs pdftoppm and pdftotext (Debian package poppler-utils)")
+def test_pdf_pages_carry_every_figure(stored, tmp_path, monkeypatch):
+    from PIL import Image
+
+    import tsnr_cli.simulate as simulate
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("a report must never simulate")
+
+    # a report reads files only
+    monkeypatch.setattr(simulate, "run_loop", forbidden)
+    monkeypatch.setattr(simulate, "build_scenario", forbidden)
+    out = render_report([stored["net"]], tmp_path / "net.html", pdf=True, title="net run report")
+    assert out["runs"][0]["label"] == "f3" and out["baseline"] is None
+    pdf = out["pdf"]
+    assert pdf == tmp_path / "net.pdf" and pdf.exists() and out["written"] == [out["html"], pdf]
+    keys = [f["key"] for f in out["figures"]]
+    assert {"net-snapshots", "net-tension", "disturbance-estimate"} <= set(keys)
+    subprocess.run([PDFTOPPM, "-r", "30", "-png", str(pdf), str(tmp_path / "page")], check=True, capture_output=True)
+    pages = sorted(tmp_path.glob("page-*.png"))
+    # title page, the table page(s), one page per figure, provenance
+    assert len(pages) == out["pages"]
+    assert len(pages) >= 2 + len(keys) + 1
+    texts = []
+    for n in range(1, len(pages) + 1):
+        res = subprocess.run([PDFTOTEXT, "-f", str(n), "-l", str(n), "-layout", str(pdf), "-"], check=True,
+                             capture_output=True, text=True)
+        texts.append(res.stdout)
+    assert "net run report" in texts[0] and "page 1" in texts[0]
+    for fig in out["figures"]:
+        on = [k for k, t in enumerate(texts) if f"Figure {fig['number']}. {fig['title']}" in t]
+        assert len(on) == 1, f"figure {fig['number']} ({fig['title']}) not on exactly one page"
+        k = on[0]
+        assert f"page {k + 1}" in texts[k]
+        ink = np.asarray(Image.open(pages[k]).convert("L")) < 200
+        assert ink.mean() > 0.01, f"page {k + 1} carries almost nothing"
+        # axis labels with units are text in the PDF: vector graphics, not a pasted image
+        assert any(unit in texts[k] for unit in ("[s]", "[m]", "[ms]", "[N]")), texts[k]
+    assert any("Tracking accuracy" in t for t in texts[1:3])
+
+
+def test_animation_of_the_net(stored, tmp_path):
+    from PIL import Image
+
+    gif = animate(stored["net"], tmp_path / "net.gif", fps=10)
+    with Image.open(gif) as im:
+        n_frames = im.n_frames
+        size = im.size
+    from tsnr_cli.store import load_result
+
+    res = load_result(stored["net"])
+    stored_frames = res["net/node_position"].shape[0] + 1  # + the initial net
+    assert n_frames == len(frame_indices(stored_frames, 300))
+    assert size == (720, 640)
+    with pytest.raises(ResultFileError, match="no net data"):
+        animate(stored["f1"], tmp_path / "x.gif")
+
+
+def test_figure_registry_names_paper_figures():
+    papers = {spec.key: spec.paper for spec in FIGURES}
+    assert papers["trajectories"] == "figs 3, 14" and papers["net-snapshots"] == "fig 4"
+    assert papers["centre-error"].startswith("fig 5") and papers["gamma-sensitivity"] == "fig 10"
