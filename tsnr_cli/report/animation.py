@@ -89,9 +89,12 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path
             for s, k in zip(picks, sample):
                 ax.cla()
                 draw_net(ax, res, pos[s], state[k], legend=True)
-                for i in range(state.shape[1]):
-                    ax.plot(*state[: k + 1, i].T, color=agent_colour(i), lw=0.8, alpha=0.55)
                 mid = (np.vstack([pos[s], state[k]]).max(axis=0) + np.vstack([pos[s], state[k]]).min(axis=0)) / 2
+                for i in range(state.shape[1]):
+                    # the path so far, cut where it leaves the moving box (3D lines are not clipped)
+                    trail = state[: k + 1, i].copy()
+                    trail[np.any(np.abs(trail - mid) > half, axis=1)] = np.nan
+                    ax.plot(*trail.T, color=agent_colour(i), lw=0.8, alpha=0.55)
                 ax.set_xlim(mid[0] - half, mid[0] + half)
                 ax.set_ylim(mid[1] - half, mid[1] + half)
                 ax.set_zlim(mid[2] - half, mid[2] + half)

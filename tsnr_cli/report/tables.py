@@ -193,7 +193,8 @@ def metric_tables(results: Sequence[Result], labels: Sequence[str], window: floa
         ("accuracy", f"Tracking accuracy (steady state: last {pct} of each run)", ACCURACY,
          [f"RMS and max of the error norm over the window; settling: the centre error stays below {settle_tol_m:g} m."]),
         ("safety", "Neighbour distances and safety violations (whole run)", SAFETY,
-         ["A violation is a sample of a neighbour distance outside [R_min, R_max]; its size is the distance outside the band."]),
+         ["A violation is a sample of a neighbour distance outside [R_min, R_max]; its size is the distance outside the band. "
+          "Best: the largest minimum and the smallest maximum distance."]),
         ("effort", "Fuel, solver time and completion", EFFORT,
          ["Δv = Σ_k ||u_i(k)||_2 T. Solve time: wall time per agent and step. A fallback is a step on which an agent "
           "did not apply the optimal solution (relaxed or auxiliary path)."]),

@@ -1,0 +1,217 @@
+"""Report of a sweep directory (``tsnr report SWEEP_DIR``): metrics against each axis.
+
+Reads the sweep's ``index.csv`` and the result files it lists; never simulates. For each
+axis that takes several values, the figure shows every headline metric's median and its
+5-95 % band over the runs that share the value (the Monte Carlo draws and the other
+axes); a drawn (continuous) axis is shown as a scatter. Then success and
+constraint-violation rates, the worst runs (linked), and the solver-time distribution.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tsnr_cli.errors import ResultFileError
+from tsnr_cli.report.style import new_figure, run_colour, styled
+
+METRICS = (
+    ("centre_rms_m", "centre error RMS [m]", True),
+    ("formation_rms_m", "formation error RMS [m]", True),
+    ("min_distance_m", "min neighbour distance [m]", False),
+    ("fallback_share", "fallback share [-]", False),
+)
+#: numeric axes with more distinct values than this are drawn as scatter (Monte Carlo draws)
+MAX_CATEGORIES = 6
+#: axes that index the Monte Carlo draws rather than describe a parameter
+INDEX_AXES = ("simulation.seed",)
+
+
+@dataclass
+class SweepRun:
+    row: dict
+    axes: dict
+    metrics: dict
+    path: Path
+    ok: bool
+
+
+def _num(text: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _parse_axis(text: str):
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError):
+        return text
+
+
+def load_sweep(sweep_dir: Path) -> tuple[list[SweepRun], list[str]]:
+    index = Path(sweep_dir) / "index.csv"
+    if not index.exists():
+        raise ResultFileError(f"{sweep_dir}: no index.csv; this is not a sweep directory (run `tsnr sweep SWEEP.yaml` first)")
+    with index.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+        fields = reader.fieldnames or []
+    axes = fields[2:fields.index("status")] if "status" in fields else []
+    runs = []
+    for row in rows:
+        m = {k: _num(row.get(k, "")) for k in ("centre_rms_m", "formation_rms_m", "tracking_rms_m", "min_distance_m",
+                                                "max_distance_m", "violation_samples", "fuel_total_mps", "solve_ms_median",
+                                                "fallback_count")}
+        runs.append(SweepRun(row, {a: _parse_axis(row[a]) for a in axes if row.get(a, "") != ""}, m,
+                             Path(sweep_dir) / row["file"], row["status"] in ("complete", "reused")))
+    return runs, axes
+
+
+def _varying(runs: list[SweepRun], axes: list[str]) -> list[str]:
+    return [a for a in axes if len({json.dumps(r.axes.get(a)) for r in runs}) > 1]
+
+
+def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int]):
+    """Each metric against one axis: median and 5-95 % band (categories) or scatter (draws)."""
+    values = [r.axes.get(axis) for r in runs]
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    cats = sorted({json.dumps(v) for v in values}, key=lambda s: (json.loads(s) if numeric else s))
+    scatter = numeric and len(cats) > MAX_CATEGORIES
+    with styled():
+        fig = new_figure(2.3 * len(METRICS) + 0.6)
+        axs = fig.subplots(len(METRICS), 1, sharex=True)
+        for ax, (key, label, log) in zip(axs, METRICS):
+            y = np.array([_metric(r, key, solver_steps) for r in runs])
+            if scatter:
+                x = np.array(values, dtype=float)
+                ax.plot(x, y, "o", ms=3.5, color=run_colour(0), alpha=0.7, label="one run")
+            else:
+                xs = np.arange(len(cats))
+                groups = [y[[json.dumps(v) == c for v in values]] for c in cats]
+                med = [np.nanmedian(g) if np.isfinite(g).any() else np.nan for g in groups]
+                lo = [np.nanpercentile(g, 5) if np.isfinite(g).any() else np.nan for g in groups]
+                hi = [np.nanpercentile(g, 95) if np.isfinite(g).any() else np.nan for g in groups]
+                ax.fill_between(xs, lo, hi, color=run_colour(0), alpha=0.2, label="5-95 % of runs")
+                ax.plot(xs, med, "o-", color=run_colour(0), label="median")
+                for xi, g in zip(xs, groups):
+                    ax.plot(np.full(g.shape, xi), g, ".", color="#555555", ms=2.5, alpha=0.5)
+                ax.set_xticks(xs, [_fmt(json.loads(c)) for c in cats])
+            ax.set_ylabel(label)
+            fin = y[np.isfinite(y)]
+            if log and fin.size and np.all(fin > 0) and fin.max() > 10 * fin.min():
+                ax.set_yscale("log")
+        axs[0].legend(loc="best")
+        axs[-1].set_xlabel(axis)
+        fig.suptitle(f"Metrics against {axis} ({len(runs)} runs)")
+    return fig
+
+
+def _fmt(value) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _metric(run: SweepRun, key: str, solver_steps: dict[Path, int]) -> float:
+    if key == "fallback_share":
+        n = solver_steps.get(run.path)
+        return run.metrics["fallback_count"] / n if n else float("nan")
+    return run.metrics.get(key, float("nan"))
+
+
+def solver_time_figure(times_ms: np.ndarray):
+    with styled():
+        fig = new_figure(3.2)
+        ax = fig.subplots()
+        t = times_ms[np.isfinite(times_ms) & (times_ms > 0)]
+        if t.size:
+            bins = np.logspace(np.log10(t.min()), np.log10(t.max()) + 1e-9, 60)
+            ax.hist(t, bins=bins, color=run_colour(0))
+            ax.set_xscale("log")
+            for q, ls in ((50, "-"), (95, "--")):
+                v = np.percentile(t, q)
+                ax.axvline(v, color="k", ls=ls, lw=1, label=f"p{q} = {v:.3g} ms")
+            ax.legend()
+        ax.set_xlabel("per-agent solve wall time [ms]")
+        ax.set_ylabel("solves")
+        fig.suptitle(f"Solver time across the sweep ({t.size} solves)")
+    return fig
+
+
+def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, title: str | None = None,
+                        window: float = 0.3) -> dict:
+    """Write the HTML (and optionally PDF) report of a sweep directory."""
+    from jinja2 import Environment, PackageLoader, select_autoescape
+
+    from tsnr_cli import __version__
+    from tsnr_cli.report.document import _png
+    from tsnr_cli.store import load_result
+
+    sweep_dir = Path(sweep_dir)
+    runs, axes = load_sweep(sweep_dir)
+    if not runs:
+        raise ResultFileError(f"{sweep_dir}/index.csv lists no runs")
+    solver_steps: dict[Path, int] = {}
+    times = []
+    for r in runs:
+        if r.path.exists():
+            try:
+                res = load_result(r.path)
+            except ResultFileError:
+                continue
+            if "solver/wall_time_s" in res:
+                w = np.asarray(res["solver/wall_time_s"], dtype=float)
+                solver_steps[r.path] = w.size
+                times.append(w.ravel() * 1e3)
+    times_ms = np.concatenate(times) if times else np.zeros(0)
+    varying = _varying(runs, axes)
+    figures = []
+    for axis in [a for a in varying if a not in INDEX_AXES]:
+        fig = axis_figure(runs, axis, solver_steps)
+        figures.append({"key": f"axis-{len(figures)}", "title": f"Metrics against {axis}", "fig": fig})
+    figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms)})
+    ok = [r for r in runs if r.ok]
+    violating = [r for r in ok if r.metrics["violation_samples"] > 0]
+    with_fallback = [r for r in ok if r.metrics["fallback_count"] > 0]
+    worst = sorted(ok, key=lambda r: -np.nan_to_num(r.metrics["centre_rms_m"], nan=np.inf))[:8]
+    out_html = Path(out_html)
+    out_html.parent.mkdir(parents=True, exist_ok=True)
+    rendered = []
+    for f in figures:
+        b64, w, h = _png(f["fig"])
+        rendered.append({**f, "png": b64, "w": w, "h": h})
+    env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
+    html = env.get_template("sweep.html.j2").render(
+        title=title or f"tsnr sweep: {sweep_dir.name}", version=__version__,
+        generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), sweep_dir=sweep_dir,
+        n_runs=len(runs), n_ok=len(ok), n_failed=len(runs) - len(ok), axes=axes, varying=varying,
+        violation_rate=len(violating) / len(ok) if ok else float("nan"),
+        fallback_rate=len(with_fallback) / len(ok) if ok else float("nan"),
+        failed=[r for r in runs if not r.ok], worst=worst, figures=rendered, fmt=_fmt,
+        rel=lambda p: _relpath(p, out_html.parent),
+        solver=({"n": times_ms.size, "median": float(np.median(times_ms)), "p95": float(np.percentile(times_ms, 95)),
+                 "max": float(times_ms.max())} if times_ms.size else None),
+    )
+    out_html.write_text(html)
+    written = {"html": out_html, "figures": [f["key"] for f in figures]}
+    if pdf:
+        from matplotlib.backends.backend_pdf import PdfPages
+
+        out_pdf = out_html.with_suffix(".pdf")
+        with styled(), PdfPages(out_pdf) as pages:
+            for i, f in enumerate(figures, 1):
+                f["fig"].text(0.99, 0.005, f"page {i}", ha="right", va="bottom", fontsize=8, color="#666666")
+                pages.savefig(f["fig"])
+        written["pdf"] = out_pdf
+    return written
+
+
+def _relpath(path: Path, start: Path) -> str:
+    import os
+
+    return os.path.relpath(Path(path).resolve(), Path(start).resolve())
