@@ -152,3 +152,27 @@ def test_bad_axis_fails_before_anything_runs(tmp_path, configs_dir, cli):
     code, _, err = cli("sweep", p, "--out", tmp_path / "never")
     assert code == 2 and "controller.horizon" in err and "greater than or equal to 1" in err
     assert not (tmp_path / "never").exists()
+
+
+def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli):
+    specs = load_study(sweep_file())
+    out = tmp_path / "rep"
+    outcomes = run_sweep(specs, out, jobs=1)
+    write_index(specs, outcomes, out)
+    code, stdout, err = cli("report", out, "-o", tmp_path / "sweep.html", "--pdf")
+    assert code == 0, err
+    html = (tmp_path / "sweep.html").read_text()
+    # one axis figure per varying parameter (seed indexes the draws) plus the solver times
+    for axis in ("disturbance.kind", "formation.initial_positions_m.3.0", "disturbance.f1.amplitude_mps2"):
+        assert f"Metrics against {axis}" in html
+    assert 'data-figure="solver-time"' in html and "8 (8 completed" in html
+    from tsnr_cli.report.sweep import axis_figure, load_sweep
+
+    runs, axes = load_sweep(out)
+    fig = axis_figure(runs, "disturbance.kind", {})
+    median_line = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "median"][0]
+    expect = [np.median([r.metrics["centre_rms_m"] for r in runs if r.axes["disturbance.kind"] == k]) for k in ("f1", "f2")]
+    assert np.allclose(median_line.get_ydata(), expect)
+    assert (tmp_path / "sweep.pdf").stat().st_size > 1000
+    code, _, err = cli("report", tmp_path, "-o", tmp_path / "x.html")
+    assert code == 2 and "no index.csv" in err
