@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tsnr_cli.report.figures import AXIS_LABELS_3D, _net_frames, _sample_index, draw_net
+from tsnr_cli.report.figures import _net_frames, _sample_index, draw_net, net_view
 from tsnr_cli.report.runs import ReportError, run_name
 from tsnr_cli.report.style import RC, agent_colour
 from tsnr_cli.store import load_result
@@ -95,14 +95,7 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path
                     trail = state[: k + 1, i].copy()
                     trail[np.any(np.abs(trail - mid) > half, axis=1)] = np.nan
                     ax.plot(*trail.T, color=agent_colour(i), lw=0.8, alpha=0.55)
-                ax.set_xlim(mid[0] - half, mid[0] + half)
-                ax.set_ylim(mid[1] - half, mid[1] + half)
-                ax.set_zlim(mid[2] - half, mid[2] + half)
-                ax.set_box_aspect((1, 1, 1))
-                ax.view_init(elev=18, azim=-28)
-                for setter, text in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), AXIS_LABELS_3D):
-                    setter(text, fontsize=8.5, labelpad=2)
-                ax.tick_params(labelsize=7.5, pad=0)
+                net_view(ax, mid, half, labelpad=2)
                 ax.set_title(f"{name}: net and spacecraft, t = {times[s]:.1f} s", fontsize=10)
                 ax.legend(loc="upper left", fontsize=7.5, ncols=2, frameon=False)
                 writer.grab_frame()

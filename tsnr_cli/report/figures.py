@@ -235,6 +235,19 @@ def draw_net(ax, res: Result, node_pos: np.ndarray, sc_pos: np.ndarray, legend: 
     return artists
 
 
+def net_view(ax, mid: np.ndarray, half: float, labelpad: float = 4) -> None:
+    """Cube of half-side ``half`` [m] around ``mid``, equal aspect, looking at the net plane."""
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    # look at the net (initially in the y-z plane) from the +x side, a little above
+    ax.view_init(elev=18, azim=-28)
+    for setter, text in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), AXIS_LABELS_3D):
+        setter(text, labelpad=labelpad, fontsize=8.5)
+    ax.tick_params(labelsize=7.5, pad=0)
+
+
 @with_style
 def net_snapshots(res: Result, n_snapshots: int = 4):
     """Snapshots of the tethered net at evenly spaced stored times (paper fig 4).
@@ -267,16 +280,7 @@ def net_snapshots(res: Result, n_snapshots: int = 4):
         draw_net(ax, res, pos[s], sc, legend=k == 0)
         pts = np.vstack([pos[s], sc])
         lo, hi = pts.min(axis=0), pts.max(axis=0)
-        mid, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1.0) * 1.05
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(mid[2] - half, mid[2] + half)
-        ax.set_box_aspect((1, 1, 1))
-        # look at the net (initially in the y-z plane) from the +x side, a little above
-        ax.view_init(elev=18, azim=-28)
-        for setter, text in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), AXIS_LABELS_3D):
-            setter(text, labelpad=4, fontsize=8.5)
-        ax.tick_params(labelsize=7.5, pad=0)
+        net_view(ax, (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1.0) * 1.05, labelpad=4)
         ax.set_title(f"t = {times[s]:.1f} s", pad=2)
     _figure_legend(fig, fig.axes, ncols=8)
     return fig
