@@ -934,6 +934,8 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
         ax = axd[f"c{n}"]
         ax.set_title(f"cable {n + 1} (to S{sc_of[n]})" if sc_of[n] else f"cable {n + 1}")
         ax.set_ylabel("tension [N]")
+        # the half-width panels share t with the full-width one below: label their t too
+        ax.xaxis.set_tick_params(labelbottom=True)
     axd["energy"].set_ylabel("net energy [J]")
     axd["energy"].set_xlabel("t [s]")
     axd["energy"].legend(loc="best", ncols=2 if len(rs) > 1 else 1)
