@@ -757,11 +757,16 @@ def inputs_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
 
 
 def _symlog_threshold(values: np.ndarray) -> float:
+    """Linear range of a symlog axis: four decades below the largest magnitude.
+
+    f_l sits at round-off level (~1e-15) whenever the contraction constraint is active;
+    those values belong in the linear band around zero, not spread over ten decades.
+    """
     v = np.abs(values[np.isfinite(values)])
     v = v[v > 0]
     if v.size == 0:
         return 1.0
-    return float(10.0 ** np.floor(np.log10(np.percentile(v, 10))))
+    return float(10.0 ** np.floor(np.log10(v.max() * 1e-4)))
 
 
 @with_style
@@ -849,7 +854,7 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
         bins = np.geomspace(lo * 0.95, hi * 1.05 if hi > lo else lo * 1.5, 40)
         for (res, lab, k), w in zip(rs_labs, walls):
             ax_h.hist(w[w > 0], bins=bins, histtype="step", lw=1.4, color=run_colour(k) if len(rs) > 1 else "black",
-                      label=f"{lab} (median {np.median(w):.3g} ms)")
+                      label=(f"#{k + 1} " if len(rs) > 1 else "") + f"{lab} (median {np.median(w):.3g} ms)")
         set_log(ax_h, "x")
     ax_h.set_xlabel("solver wall time per agent and step [ms]")
     ax_h.set_ylabel("count [steps×agents]")
@@ -860,7 +865,7 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
         ax_h.set_title("auxiliary variant: the time is that of computing uhat; no optimisation, so no fallbacks",
                        loc="left", fontsize=9)
         return fig
-    ticks, names = [], []
+    ticks, names, colours = [], [], []
     any_marker = False
     for res, lab, k in optimising:
         path = np.asarray(res["solver/path"]).astype(str)
@@ -875,13 +880,17 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
                     sc.set_gid(f"fallback-{k}-{i}-{kind}")
                     any_marker = True
             ticks.append(row)
-            names.append(f"S{i + 1}" if len(rs) == 1 else f"{lab} · S{i + 1}")
+            names.append(f"S{i + 1}" if len(rs) == 1 else f"#{k + 1} S{i + 1}")
+            colours.append(run_colour(k) if len(rs) > 1 else "black")
     ax_f.set_yticks(ticks, names, fontsize=8)
+    for tick, colour in zip(ax_f.get_yticklabels(), colours):
+        tick.set_color(colour)
     ax_f.set_ylim(len(ticks) - 0.4, -0.6)
     ax_f.grid(axis="y", visible=False)
     ax_f.set_xlabel("t [s]")
     ax_f.set_title("steps where an agent did not apply the optimal solution"
-                   + ("" if len(optimising) == len(rs_labs) else " (runs of the auxiliary variant omitted)"),
+                   + (" (rows: run # of the legend above, spacecraft)" if len(rs) > 1 else "")
+                   + ("" if len(optimising) == len(rs_labs) else "; auxiliary-variant runs omitted"),
                    loc="left", fontsize=9)
     t_end = max(float(r["time"][-1]) for r, _, _ in optimising)
     ax_f.set_xlim(-0.02 * t_end, 1.02 * t_end)

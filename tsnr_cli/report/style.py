@@ -127,6 +127,11 @@ def _log_formatter_class():
     class UnicodeLogFormatter(LogFormatter):
         """Log tick labels as 10⁻³ or 2×10⁻³ in plain Unicode (no mathtext: much faster)."""
 
+        def __call__(self, x, pos=None):
+            # LogFormatter labels |x|: put the sign back for the negative side of symlog
+            s = super().__call__(x, pos)
+            return "−" + s if x < 0 and s not in ("", "0") else s
+
         def _num_to_string(self, x, vmin, vmax):
             if x <= 0:
                 return f"{x:g}"
