@@ -19,8 +19,18 @@ solver: the per-agent problem has fixed size and is solved some 10^4 times per r
 generic solvers spend most of their time in set-up and Python calls (SPEC issue 5).
 
 Compiled with ``error_model="numpy"`` so that a division by zero gives inf/nan (caught
-as a numerical failure) instead of raising. Status codes of :func:`solve`: 0 converged, 1 iteration limit, 2 numerical failure
-(non-positive pivot, or no progress), 3 diverging duals (primal infeasibility).
+as a numerical failure) instead of raising. Status codes of :func:`solve`: 0 converged;
+1 iteration limit and 2 numerical failure (non-positive pivot, no progress, or diverging
+duals without a certificate), both without a usable point; 3 primal infeasible, with a
+Farkas certificate in the duals (see :data:`CERT_TOL`); 4 almost converged (a stall or the
+iteration limit after reaching :data:`ACCEPT_NUMERICAL`, the best iterate returned).
+
+Infeasibility used to be declared on diverging duals alone (``max z > 1e13``); on the f3
+net run (SPEC 7: provably infeasible safety sets after some 30 s) the Cholesky
+factorisation broke down first on about a fifth of those problems, which were then
+counted as numerical failures, and a stall right at an apex-degenerate optimum threw away
+an iterate that was already accurate to 1e-8. The certificate test catches the former
+within the usual iteration count, the best-iterate rule the latter.
 """
 
 from __future__ import annotations
@@ -30,12 +40,21 @@ import math
 import numpy as np
 from numba import njit
 
-CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE = 0, 1, 2, 3
-#: a numerical stop whose scaled residuals and complementarity are all below this is used
-#: (the caller verifies every plan on the true constraints anyway): near the solution the
-#: distance cones, whose constants are some 1e5 in scaled units, limit attainable accuracy
+CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE, ALMOST = 0, 1, 2, 3, 4
+#: a stall or the iteration limit whose best iterate has scaled residuals and
+#: complementarity all below this is reported as ``ALMOST`` and used (the caller verifies
+#: every plan on the true constraints anyway): near a degenerate solution (the optimum at
+#: the apex of the contraction's norm cone, or distance cones whose constants are some 1e5
+#: in scaled units) the Newton system becomes too ill-conditioned for ``tol``
 ACCEPT_NUMERICAL = 1e-6
-STATUS_NAMES = ("converged", "iteration-limit", "numerical-failure", "infeasible")
+#: the duals of an iterate are taken as a certificate of primal infeasibility when
+#: ``h'z < 0`` and ``||G'z||_inf <= CERT_TOL (-h'z)``: then ``z's >= 0`` shows that any
+#: feasible point would need ``||x||_1 >= 1 / CERT_TOL``, while the box keeps the inputs
+#: in ``[-1, 1]`` (measured on the f3 net run: feasible problems never get below 0.6)
+CERT_TOL = 1e-9
+STATUS_NAMES = ("converged", "iteration-limit", "numerical-failure", "infeasible", "almost-converged")
+#: codes after which a solve has given neither a usable point nor an infeasibility verdict
+INCONCLUSIVE = (MAX_ITER, NUMERICAL)
 
 
 @njit(cache=True, error_model="numpy")
@@ -274,9 +293,10 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
     tol : float
         Absolute tolerance on the residuals and on the average complementarity.
     max_iter : int
-    x_out : (n,) receives the last iterate.
-    info : (3,) receives its primal residual, dual residual and average complementarity,
-        so that a caller can accept a numerical stop that is already accurate enough.
+    x_out : (n,) receives the solution, the last iterate (infeasible) or the best one.
+    info : (3,) or (4,) receives the primal residual, dual residual (relative to
+        ``max(1, ||q||_inf)``) and average complementarity of the returned iterate, and, if
+        it has a fourth entry, the smallest certificate ratio ``||G'z|| / (-h'z)`` seen.
 
     Returns
     -------
@@ -399,25 +419,38 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
     qnorm = 1.0
     for i in range(n):
         qnorm = max(qnorm, abs(q[i]))
+    gtz = np.empty(n)
+    x_best = x.copy()
+    merit_best = np.inf
+    info_best = np.zeros(3)
+    cert_best = np.inf
 
     status = MAX_ITER
     it = 0
     for it in range(max_iter + 1):
-        # ---- residuals
+        # ---- residuals; gtz = G'z over every constraint (bounds included)
         for i in range(n):
-            acc = q[i]
-            for j in range(n):
-                acc += P[i, j] * x[j]
+            acc = 0.0
             for r in range(ml):
                 acc += Gl[r, i] * zg[r]
-            rx[i] = acc
-        _cone_rmatvec_add(Gc, offs, cone_dims, ccols, ncc, zc, 1.0, rx)
+            gtz[i] = acc
+        _cone_rmatvec_add(Gc, offs, cone_dims, ccols, ncc, zc, 1.0, gtz)
+        hz = _dot(hl, zg) + _dot(hc, zc)
         for a in range(nlb):
-            rx[ilb[a]] -= zl[a]
+            gtz[ilb[a]] -= zl[a]
+            hz -= lb[ilb[a]] * zl[a]
             rl[a] = -x[ilb[a]] + sl[a] + lb[ilb[a]]
         for a in range(nub):
-            rx[iub[a]] += zu[a]
+            gtz[iub[a]] += zu[a]
+            hz += ub[iub[a]] * zu[a]
             ru[a] = x[iub[a]] + su[a] - ub[iub[a]]
+        gtz_max = 0.0
+        for i in range(n):
+            acc = q[i] + gtz[i]
+            for j in range(n):
+                acc += P[i, j] * x[j]
+            rx[i] = acc
+            gtz_max = max(gtz_max, abs(gtz[i]))
         _matvec(Gl, x, rg)
         for r in range(ml):
             rg[r] += sg[r] - hl[r]
@@ -441,6 +474,21 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         if pres <= tol and dres <= tol * qnorm and mu <= tol:
             status = CONVERGED
             break
+        merit = max(pres, dres / qnorm, mu)
+        if merit < merit_best:
+            merit_best = merit
+            x_best[:] = x
+            info_best[0] = pres
+            info_best[1] = dres / qnorm
+            info_best[2] = mu
+        # Farkas certificate of primal infeasibility: z in K* (every iterate is interior)
+        # with G'z = 0 and h'z < 0; z grows along it when the constraints are inconsistent
+        if hz < 0.0:
+            cert = gtz_max / (-hz)
+            cert_best = min(cert_best, cert)
+            if cert <= CERT_TOL:
+                status = INFEASIBLE
+                break
         if it == max_iter:
             break
         zmax = 0.0
@@ -453,7 +501,8 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         for c in range(nc):
             zmax = max(zmax, zc[offs[c]])
         if zmax > 1e13 or not np.isfinite(zmax):
-            status = INFEASIBLE
+            # diverging duals without a certificate: no verdict
+            status = NUMERICAL
             break
 
         # ---- scaling and the reduced matrix K = P + G' W^-2 G
@@ -656,8 +705,20 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         corr_u[:] = 0.0
         corr_g[:] = 0.0
         corr_c[:] = 0.0
-    x_out[:] = x
-    info[0] = pres
-    info[1] = dres / qnorm
-    info[2] = mu
+    if status == CONVERGED or status == INFEASIBLE:
+        x_out[:] = x
+        info[0] = pres
+        info[1] = dres / qnorm
+        info[2] = mu
+    else:
+        # a stall or the iteration limit: hand back the most accurate iterate seen, which
+        # on degenerate problems (optimum at a cone apex) precedes the stall by a few steps
+        x_out[:] = x_best
+        info[0] = info_best[0]
+        info[1] = info_best[1]
+        info[2] = info_best[2]
+        if merit_best <= ACCEPT_NUMERICAL:
+            status = ALMOST
+    if info.shape[0] > 3:
+        info[3] = cert_best
     return status, it

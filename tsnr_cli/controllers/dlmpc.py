@@ -28,6 +28,9 @@ Back-ends (``MPCSettings.solver``):
     precomputed at construction. It first solves the relaxed problem, whose exact L1
     penalty makes its solution the hard problem's whenever the slack comes out zero; only
     otherwise does it also try the hard problem, so a feasible step costs one solve.
+    Infeasibility is only declared on a Farkas certificate found in the duals; a solve
+    that ends with neither a point nor a certificate (iteration limit, numerical failure)
+    is repeated with Clarabel before its mode is given up (status ``mode:code>clarabel:...``).
 ``clarabel``
     The same cone program handed to Clarabel (a fresh solver per solve; kept as an
     independent conic cross-check of ``ipm``).
@@ -63,6 +66,8 @@ SOLVERS = ("ipm", "clarabel", "ipopt")
 #: contraction as ``c_s f_l / u_max^2`` (dimensionless, ``c_s = 1/||B||^2``; 1e-6 of it is
 #: about 1e-7 of the values f_l takes on the paper's problem).
 VERIFY_TOL = {"box": 1e-9, "distance": 1e-7, "contraction": 1e-6}
+#: iteration limit of the Clarabel fallback of ``ipm`` (it needs some 10..40)
+CLARABEL_FALLBACK_ITER = 200
 
 
 @dataclass(frozen=True)
@@ -357,8 +362,14 @@ class DLMPCController:
         """
         t0 = time.perf_counter()
         if self.settings.solver == "ipm":
-            return self._compute_ipm(t0, x, u_hat, zeta, tau_seq, u_n_seq, neighbour_traj)
-        prob = self._prepare(x, u_hat, zeta, tau_seq, u_n_seq, neighbour_traj)
+            sol = self._compute_ipm(t0, x, u_hat, zeta, tau_seq, u_n_seq, neighbour_traj)
+            if sol is not None:
+                return sol
+            # an attempt ended without a point or a verdict: the same sequence once more,
+            # each inconclusive solve handed to Clarabel (see _solve_conic)
+            prob = self._derive(*self._last_raw)
+        else:
+            prob = self._prepare(x, u_hat, zeta, tau_seq, u_n_seq, neighbour_traj)
         if self._ipopt is not None:
             best, path, status, iters, t_solve = self._flow_reference(prob)
         else:
@@ -389,8 +400,14 @@ class DLMPCController:
         u_ws[-1] = self._prev_u[-1]
         return u_ws
 
-    def _compute_ipm(self, t0, x, u_hat, zeta, tau_seq, u_n_seq, nb) -> StepSolution:
-        """The ``ipm`` back-end: the whole sequence of attempts in one compiled call."""
+    def _compute_ipm(self, t0, x, u_hat, zeta, tau_seq, u_n_seq, nb) -> StepSolution | None:
+        """The ``ipm`` back-end: the whole sequence of attempts in one compiled call.
+
+        Returns None, leaving the warm start untouched, when the step did not end optimal
+        and some attempt ended inconclusive (iteration limit or numerical failure): the
+        caller then re-runs the sequence with the Clarabel fallback, so that a step is
+        never counted infeasible on the strength of a failed solve (SPEC 7).
+        """
         x = np.ascontiguousarray(x, dtype=float)
         u_hat = np.ascontiguousarray(u_hat, dtype=float)
         zeta = np.ascontiguousarray(zeta, dtype=float)
@@ -409,6 +426,8 @@ class DLMPCController:
         path, iters, _ = kern.fast_step(self._cpack, self._ipack, self._tols, x, u_hat, zeta, tau_seq,
                                         u_n_seq, nb, u_ws, u_seq, x_pred, metrics, a_min, a_max, log)
         t_solve = time.perf_counter() - t1
+        if path != kern.PATH_OPTIMAL and any(c >= 0 and c % 10 in conic_ipm.INCONCLUSIVE for c in log):
+            return None
         status = "; ".join(f"{_MODE_NAMES[c // 10]}:{conic_ipm.STATUS_NAMES[c % 10]}" for c in log if c >= 0)
         if path == kern.PATH_AUXILIARY:
             u_seq, x_pred = auxiliary_rollout(self.a, self.b, self.k_gain, self.u_max, x, u_hat, zeta,
@@ -503,10 +522,17 @@ class DLMPCController:
             t1 = time.perf_counter()
             code, iters = conic_ipm.solve(*args, self._x0[:n], self.settings.tol, max_iter, xs, self._info)
             t_solve = time.perf_counter() - t1
-            # a numerical stop close to the solution is accepted; the check decides anyway
-            ok = code == conic_ipm.CONVERGED or (
-                code == conic_ipm.NUMERICAL and self._info.max() <= conic_ipm.ACCEPT_NUMERICAL)
+            # an almost-converged stop is used: the check on the true constraints decides
+            ok = code in (conic_ipm.CONVERGED, conic_ipm.ALMOST)
             status = conic_ipm.STATUS_NAMES[code]
+            if code in conic_ipm.INCONCLUSIVE:
+                # no point and no infeasibility certificate: ask Clarabel (homogeneous
+                # embedding, so it either solves or certifies) before giving up on the mode
+                xs, ok, c_status, c_iters, c_time = _clarabel_solve(
+                    *args, self.settings.tol, max(max_iter, CLARABEL_FALLBACK_ITER))
+                status = f"{status}>clarabel:{c_status}"
+                iters += c_iters
+                t_solve += c_time
         u_seq = np.empty((self.n_h, 3))
         flat = u_seq.reshape(-1)
         if mode == kern.MODE_FIXED:

@@ -467,7 +467,7 @@ def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
                                   hlb[:n], hub[:n], np.ascontiguousarray(gl[:ml, :n]), hl[:ml],
                                   np.ascontiguousarray(gc[:mc, :n]), hc[:mc], dims[:nc], x0[:n], tol,
                                   max_iter, xs, info)
-    ok = code == conic_ipm.CONVERGED or (code == conic_ipm.NUMERICAL and info.max() <= conic_ipm.ACCEPT_NUMERICAL)
+    ok = code == conic_ipm.CONVERGED or code == conic_ipm.ALMOST
     start = 3 if mode == MODE_FIXED else 0
     for i in range(3):
         work_u[0, i] = u_hat[i]
