@@ -75,6 +75,14 @@ class LumpedSystem:
     element_mass : ndarray, shape (E,), optional
         Own mass of each element [kg]; only weights the partition of body masses among
         elements in :meth:`stability_limit`. Equal weights when omitted.
+    grid : (int, int), optional
+        ``(g0, n_side)``: bodies ``g0 .. g0 + n_side^2 - 1`` form a row-major square grid.
+        The elements joining grid neighbours then take the structured fast path of
+        :func:`net_kernel.advance_grid` (same physics as the generic kernel up to the
+        summation order of round-off, see ``tests/unit/test_net_kernel.py``); actuated
+        bodies must lie off the grid. The fast path keeps its own copies of the element
+        constants: after changing ``mass``, the elements or their ``l0``, ``k``, ``c``, call
+        ``__post_init__()`` again (as for the generic kernel's derived arrays).
     """
 
     pos: np.ndarray
@@ -89,6 +97,7 @@ class LumpedSystem:
     act_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     act_scale: np.ndarray = field(default_factory=lambda: np.zeros(0))
     element_mass: np.ndarray | None = None
+    grid: tuple[int, int] | None = None
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=float).reshape(-1, 3).copy()
@@ -117,12 +126,49 @@ class LumpedSystem:
         self._ea = self.ea.astype(np.uint32)
         self._eb = self.eb.astype(np.uint32)
         self.w0 = float(self.w0)
+        self._grid = None if self.grid is None else self._grid_families()
+
+    def _grid_families(self):
+        """Per-family element constants of the grid fast path and the remaining elements."""
+        g0, n_side = (int(v) for v in self.grid)
+        n_grid = n_side * n_side
+        if n_side < 2 or g0 < 0 or g0 + n_grid > self.n_bodies:
+            raise ValueError(f"grid {self.grid} does not fit the {self.n_bodies} bodies")
+        if np.any((self.act_idx >= g0) & (self.act_idx < g0 + n_grid)):
+            raise ValueError("actuated bodies must lie off the grid")
+        # padding elements (row wraps) have k = c = 0 and exert nothing; l0 1 keeps them finite
+        fam = {1: [np.ones(n_grid - 1), np.zeros(n_grid - 1), np.zeros(n_grid - 1)],
+               n_side: [np.ones(n_grid - n_side), np.zeros(n_grid - n_side), np.zeros(n_grid - n_side)]}
+        taken = {1: np.zeros(n_grid - 1, dtype=bool), n_side: np.zeros(n_grid - n_side, dtype=bool)}
+        rest = []
+        for e in range(self.ea.shape[0]):
+            a, b = sorted((int(self.ea[e]) - g0, int(self.eb[e]) - g0))
+            stride = b - a
+            on_grid = 0 <= a and b < n_grid and (stride == n_side or (stride == 1 and b % n_side != 0))
+            if on_grid and not taken[stride][a]:
+                taken[stride][a] = True
+                fam[stride][0][a], fam[stride][1][a], fam[stride][2][a] = self.l0[e], self.k[e], self.c[e]
+            else:
+                rest.append(e)
+        rest = np.array(rest, dtype=np.int64)
+        grid_bodies = np.zeros(self.n_bodies, dtype=bool)
+        grid_bodies[g0:g0 + n_grid] = True
+        off_grid = np.flatnonzero(~grid_bodies)
+        if len(set(self.act_idx.tolist())) != self.act_idx.size:
+            raise ValueError("actuated bodies must be distinct")
+        # actuated bodies first, in their order, then the other bodies off the grid
+        extra = np.concatenate([self.act_idx, np.setdiff1d(off_grid, self.act_idx)])
+        pinned = np.flatnonzero(self.inv_mass[g0:g0 + n_grid] == 0.0)
+        return (g0, n_side, *fam[1], *fam[n_side], self._ea[rest].copy(), self._eb[rest].copy(),
+                self.l0[rest].copy(), self.k[rest].copy(), self.c[rest].copy(),
+                extra.astype(np.uint32), pinned.astype(np.uint32))
 
     @property
     def n_bodies(self) -> int:
         return self.pos.shape[0]
 
-    def advance(self, t0: float, h: float, nsub: int, ext: np.ndarray | None = None, disturbance=None):
+    def advance(self, t0: float, h: float, nsub: int, ext: np.ndarray | None = None, disturbance=None,
+                generic: bool = False):
         """Integrate ``nsub`` sub-steps of ``h`` [s] from ``t0`` with ``ext`` held.
 
         Parameters
@@ -137,6 +183,8 @@ class LumpedSystem:
             Held acceleration of each actuated body (input plus held disturbance) [m/s^2].
         disturbance : tsnr_cli.disturbances.Disturbance, optional
             Supplies the continuous part, evaluated on the actuated bodies at every sub-step.
+        generic : bool
+            Use the generic kernel even when the system has a ``grid`` fast path.
 
         Returns
         -------
@@ -152,10 +200,14 @@ class LumpedSystem:
         comps = disturbance.comps if has_cont else _EMPTY_COMPS
         f_avg = np.zeros((n_act, 3))
         c_avg = np.zeros((n_act, 3))
-        net_kernel.advance(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass, self._free,
-                           self._ea, self._eb,
-                           self.l0, self.k, self.c, self.w0, self.act_idx, self.act_scale, ext, has_cont,
-                           terms, comps, f_avg, c_avg)
+        if self._grid is not None and not generic:
+            net_kernel.advance_grid(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass,
+                                    *self._grid, self.w0, self.act_scale, ext, has_cont, terms, comps, f_avg, c_avg)
+        else:
+            net_kernel.advance(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass, self._free,
+                               self._ea, self._eb,
+                               self.l0, self.k, self.c, self.w0, self.act_idx, self.act_scale, ext, has_cont,
+                               terms, comps, f_avg, c_avg)
         return f_avg, c_avg
 
     def element_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -419,6 +471,7 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
     system = LumpedSystem(
         pos=pos, vel=np.zeros((n_bodies, 3)), mass=mass, ea=ea, eb=eb, l0=l0, k=k, c=c, w0=w0,
         act_idx=np.arange(m_agents), act_scale=m_sc / mass[:m_agents], element_mass=element_mass,
+        grid=(m_agents, n_side),
     )
     return NetLayout(
         system=system, n_spacecraft=m_agents, grid_shape=(n_side, n_side), cable_nodes=cable_nodes,
@@ -510,6 +563,8 @@ class NetPlant:
         self.m = self.layout.n_spacecraft
         self._last: dict[str, np.ndarray] = {}
         self._node_pos0 = self.system.pos[self.m:].copy()
+        # True forces the generic kernel (benchmarks and the test that both kernels agree)
+        self.generic_kernel = False
 
     def step(self, k: int, t: float, x: np.ndarray, u: np.ndarray, f_held: np.ndarray):
         """Advance from ``t`` to ``t + dt`` with ``u`` and ``f_held`` held.
@@ -549,7 +604,8 @@ class NetPlant:
         sys_.pos[:m] = x[:, :3]
         sys_.vel[:m] = x[:, 3:]
         ext = u + f_held
-        tension_avg, cont_avg = sys_.advance(t, self.substep_s, self.nsub, ext, self.disturbance)
+        tension_avg, cont_avg = sys_.advance(t, self.substep_s, self.nsub, ext, self.disturbance,
+                                             generic=self.generic_kernel)
         if not (np.all(np.isfinite(sys_.pos)) and np.all(np.isfinite(sys_.vel))):
             sys_.pos[:], sys_.vel[:] = saved_pos, saved_vel
             raise SimulationError(

@@ -204,3 +204,250 @@ def element_state(pos, vel, ea, eb, l0, k, c, tension, strain_energy):
         s = k[e] * stretch + c[e] * ldot
         tension[e] = s if s > 0.0 else 0.0
         strain_energy[e] = 0.5 * k[e] * stretch * stretch
+
+
+# ---------------------------------------------------------------------------------------
+# structured fast path: a regular grid of bodies plus a few unstructured elements
+#
+# The paper's net is a regular n x n grid: every grid element joins body ``g0 + j`` to
+# ``g0 + j + 1`` (horizontal family, j running over the grid in row-major order, the row
+# wrap j = r n + n - 1 being a padding element with k = c = 0) or to ``g0 + j + n``
+# (vertical family). With positions and velocities stored as one array per coordinate
+# (structure of arrays) the element and node loops then run over contiguous memory without
+# index arrays, and the compiler vectorises them; the element forces go to padded arrays
+# so that every grid node sums its four neighbours' forces without a branch. The few other
+# elements (towing cables) and bodies (spacecraft, inner cable nodes) take the scalar path
+# of the generic kernel. The whole call is one compiled loop: nothing is allocated and no
+# function is called per sub-step (except the continuous disturbance, when there is one),
+# and for each body the second half-kick of one sub-step is fused with the first
+# half-kick and drift of the next. The arithmetic is that of :func:`advance`; only the
+# summation order of the element forces on a node differs (round-off).
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _force_over_length(dx, dy, dz, dvx, dvy, dvz, l0, k, c):
+    """Tension-only Kelvin-Voigt force divided by the length: the law and operation order of
+    :func:`accelerations`, for an element from end a to end b with ``d = x_b - x_a`` and
+    ``dv = v_b - v_a``.
+    """
+    ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+    inv_l = 1.0 / ln if ln > 0.0 else 0.0
+    stretch = ln - l0
+    ldot = (dvx * dx + dvy * dy + dvz * dz) * inv_l
+    s = k * stretch + c * ldot
+    s = s if stretch > 0.0 else 0.0
+    s = s if s > 0.0 else 0.0
+    return s * inv_l
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _kick(fin, st, h, n, a, v, p, q):
+    """Kick-drift of one coordinate of ``n`` bodies with acceleration ``a`` (see advance_grid)."""
+    hh = 0.5 * h
+    for j in range(n):
+        u = v[j] + fin * (hh * a[j]) + st * (hh * a[j])
+        v[j] = u
+        p[j] += st * (h * u)
+        q[j] = u + hh * a[j]
+
+
+@njit(cache=True, error_model="numpy", boundscheck=False)
+def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, kv, cv,
+                 ea, eb, l0, k, c, extra, pinned, w0, act_scale, ext, has_cont, terms, comps,
+                 f_act_avg, cont_avg):
+    """:func:`advance` for bodies ``g0 .. g0 + n_side^2 - 1`` forming a regular grid.
+
+    Grid elements are given per family: horizontal ``(l0h, kh, ch)`` of length
+    ``n_side^2 - 1`` (element j joins grid nodes j and j + 1; k = c = 0 at the row wraps) and
+    vertical ``(l0v, kv, cv)`` of length ``n_side^2 - n_side`` (j and j + n_side). Every other
+    element is in ``ea, eb, l0, k, c`` (body indices). ``extra`` lists the bodies off the grid,
+    the actuated ones first in their order (``act_scale``, ``ext``, the outputs); ``pinned``
+    the grid nodes (0-based in the grid) with inverse mass 0. Same outputs as :func:`advance`.
+    """
+    nb = pos.shape[0]
+    n_act = act_scale.shape[0]
+    n_extra = extra.shape[0]
+    n = n_side
+    ng = n * n
+    nh = ng - 1
+    nv = ng - n
+    # state, structure of arrays: position p, velocity v (v_half between sub-steps), and
+    # predicted velocity q (velocity argument of the forces)
+    px = np.empty(nb)
+    py = np.empty(nb)
+    pz = np.empty(nb)
+    vx = np.empty(nb)
+    vy = np.empty(nb)
+    vz = np.empty(nb)
+    for i in range(nb):
+        px[i] = pos[i, 0]
+        py[i] = pos[i, 1]
+        pz[i] = pos[i, 2]
+        vx[i] = vel[i, 0]
+        vy[i] = vel[i, 1]
+        vz[i] = vel[i, 2]
+    qx = vx.copy()
+    qy = vy.copy()
+    qz = vz.copy()
+    # force on end a of horizontal element j at fh*[1 + j], of vertical element j at fv*[n + j];
+    # the zero padding lets node j take fh[j + 1] - fh[j] + fv[j + n] - fv[j] everywhere
+    fhx = np.zeros(ng + 1)
+    fhy = np.zeros(ng + 1)
+    fhz = np.zeros(ng + 1)
+    fvx = np.zeros(ng + n)
+    fvy = np.zeros(ng + n)
+    fvz = np.zeros(ng + n)
+    # per-body force of the unstructured elements, zero except while they are summed
+    fx = np.zeros(nb)
+    fy = np.zeros(nb)
+    fz = np.zeros(nb)
+    # grid views: a family's end a and end b, and the grid nodes, all indexed from 0
+    gpx, gpy, gpz = px[g0:g0 + ng], py[g0:g0 + ng], pz[g0:g0 + ng]
+    gvx, gvy, gvz = vx[g0:g0 + ng], vy[g0:g0 + ng], vz[g0:g0 + ng]
+    gqx, gqy, gqz = qx[g0:g0 + ng], qy[g0:g0 + ng], qz[g0:g0 + ng]
+    gim = inv_mass[g0:g0 + ng]
+    vbx, vby, vbz = px[g0 + n:g0 + ng], py[g0 + n:g0 + ng], pz[g0 + n:g0 + ng]
+    vqx, vqy, vqz = qx[g0 + n:g0 + ng], qy[g0 + n:g0 + ng], qz[g0 + n:g0 + ng]
+    fvxn, fvyn, fvzn = fvx[n:], fvy[n:], fvz[n:]
+    gax = np.empty(ng)
+    gay = np.empty(ng)
+    gaz = np.empty(ng)
+    eax = np.empty(n_extra)
+    eay = np.empty(n_extra)
+    eaz = np.empty(n_extra)
+    vel_act = np.empty((n_act, 3))
+    cont_act = np.zeros((n_act, 3))
+    w2 = w0 * w0
+    hh = 0.5 * h
+    for j in range(n_act):
+        for d in range(3):
+            f_act_avg[j, d] = 0.0
+            cont_avg[j, d] = 0.0
+    for s in range(nsub + 1):
+        # s = 0: accelerations of the state passed in, then the first half-kick and drift;
+        # 0 < s < nsub: second half-kick of sub-step s fused with first of s + 1;
+        # s = nsub: the last second half-kick only. fin, st in {0, 1}: multiplying is exact
+        fin = 0.0 if s == 0 else 1.0
+        st = 0.0 if s == nsub else 1.0
+        t = t0 + s * h
+        # horizontal family: end b of element j is grid node j + 1 (same arrays, offset 1,
+        # which keeps the loop's base pointers few enough to stay in registers)
+        for j in range(nh):
+            dx = gpx[j + 1] - gpx[j]
+            dy = gpy[j + 1] - gpy[j]
+            dz = gpz[j + 1] - gpz[j]
+            g = _force_over_length(dx, dy, dz, gqx[j + 1] - gqx[j], gqy[j + 1] - gqy[j], gqz[j + 1] - gqz[j],
+                                   l0h[j], kh[j], ch[j])
+            fhx[j + 1] = g * dx
+            fhy[j + 1] = g * dy
+            fhz[j + 1] = g * dz
+        for j in range(nv):
+            dx = vbx[j] - gpx[j]
+            dy = vby[j] - gpy[j]
+            dz = vbz[j] - gpz[j]
+            g = _force_over_length(dx, dy, dz, vqx[j] - gqx[j], vqy[j] - gqy[j], vqz[j] - gqz[j], l0v[j], kv[j], cv[j])
+            fvxn[j] = g * dx
+            fvyn[j] = g * dy
+            fvzn[j] = g * dz
+        for e in range(ea.shape[0]):
+            a = ea[e]
+            b = eb[e]
+            dx = px[b] - px[a]
+            dy = py[b] - py[a]
+            dz = pz[b] - pz[a]
+            g = _force_over_length(dx, dy, dz, qx[b] - qx[a], qy[b] - qy[a], qz[b] - qz[a], l0[e], k[e], c[e])
+            fx[a] += g * dx
+            fy[a] += g * dy
+            fz[a] += g * dz
+            fx[b] -= g * dx
+            fy[b] -= g * dy
+            fz[b] -= g * dz
+        if has_cont:
+            for j in range(n_act):
+                b = extra[j]
+                vel_act[j, 0] = qx[b]
+                vel_act[j, 1] = qy[b]
+                vel_act[j, 2] = qz[b]
+                cont_act[j, 0] = 0.0
+                cont_act[j, 1] = 0.0
+                cont_act[j, 2] = 0.0
+            continuous_accel(t, vel_act, terms, comps, cont_act)
+        # grid nodes, one coordinate per loop: each loop touches few arrays, so the
+        # compiler's run-time overlap checks stay within its limit and the loops vectorise
+        for j in range(ng):
+            gax[j] = ((fhx[j + 1] - fhx[j]) + (fvxn[j] - fvx[j])) * gim[j] + (3.0 * w2 * gpx[j] + 2.0 * w0 * gqy[j])
+        for j in range(ng):
+            gay[j] = ((fhy[j + 1] - fhy[j]) + (fvyn[j] - fvy[j])) * gim[j] - 2.0 * w0 * gqx[j]
+        for j in range(ng):
+            gaz[j] = ((fhz[j + 1] - fhz[j]) + (fvzn[j] - fvz[j])) * gim[j] - w2 * gpz[j]
+        # the unstructured elements' pull on grid nodes (the cable corners)
+        for e in range(ea.shape[0]):
+            for b in (ea[e], eb[e]):
+                if g0 <= b < g0 + ng:
+                    gax[b - g0] += fx[b] * inv_mass[b]
+                    gay[b - g0] += fy[b] * inv_mass[b]
+                    gaz[b - g0] += fz[b] * inv_mass[b]
+        for i in range(pinned.shape[0]):
+            gax[pinned[i]] = 0.0
+            gay[pinned[i]] = 0.0
+            gaz[pinned[i]] = 0.0
+        # bodies off the grid; the first n_act take the held and continuous input
+        for i in range(n_extra):
+            b = extra[i]
+            fr = 1.0 if inv_mass[b] > 0.0 else 0.0
+            ax = fx[b] * inv_mass[b] + fr * (3.0 * w2 * px[b] + 2.0 * w0 * qy[b])
+            ay = fy[b] * inv_mass[b] - fr * (2.0 * w0 * qx[b])
+            az = fz[b] * inv_mass[b] - fr * (w2 * pz[b])
+            if i < n_act:
+                ax += act_scale[i] * (ext[i, 0] + cont_act[i, 0])
+                ay += act_scale[i] * (ext[i, 1] + cont_act[i, 1])
+                az += act_scale[i] * (ext[i, 2] + cont_act[i, 2])
+            eax[i] = ax
+            eay[i] = ay
+            eaz[i] = az
+        _kick(fin, st, h, ng, gax, gvx, gpx, gqx)
+        _kick(fin, st, h, ng, gay, gvy, gpy, gqy)
+        _kick(fin, st, h, ng, gaz, gvz, gpz, gqz)
+        for i in range(n_extra):
+            b = extra[i]
+            ux = vx[b] + fin * (hh * eax[i]) + st * (hh * eax[i])
+            uy = vy[b] + fin * (hh * eay[i]) + st * (hh * eay[i])
+            uz = vz[b] + fin * (hh * eaz[i]) + st * (hh * eaz[i])
+            vx[b] = ux
+            vy[b] = uy
+            vz[b] = uz
+            px[b] += st * (h * ux)
+            py[b] += st * (h * uy)
+            pz[b] += st * (h * uz)
+            qx[b] = ux + hh * eax[i]
+            qy[b] = uy + hh * eay[i]
+            qz[b] = uz + hh * eaz[i]
+        # trapezoidal time averages: the two ends of the call count once, inner ends twice
+        wgt = 0.5 if (s == 0 or s == nsub) else 1.0
+        for j in range(n_act):
+            b = extra[j]
+            f_act_avg[j, 0] += wgt * fx[b]
+            f_act_avg[j, 1] += wgt * fy[b]
+            f_act_avg[j, 2] += wgt * fz[b]
+            cont_avg[j, 0] += wgt * cont_act[j, 0]
+            cont_avg[j, 1] += wgt * cont_act[j, 1]
+            cont_avg[j, 2] += wgt * cont_act[j, 2]
+        for e in range(ea.shape[0]):
+            fx[ea[e]] = 0.0
+            fy[ea[e]] = 0.0
+            fz[ea[e]] = 0.0
+            fx[eb[e]] = 0.0
+            fy[eb[e]] = 0.0
+            fz[eb[e]] = 0.0
+    inv_n = 1.0 / nsub
+    for j in range(n_act):
+        for d in range(3):
+            f_act_avg[j, d] *= inv_n
+            cont_avg[j, d] *= inv_n
+    for i in range(nb):
+        pos[i, 0] = px[i]
+        pos[i, 1] = py[i]
+        pos[i, 2] = pz[i]
+        vel[i, 0] = vx[i]
+        vel[i, 1] = vy[i]
+        vel[i, 2] = vz[i]
