@@ -253,3 +253,75 @@ def test_non_finite_input_and_divergence_raise_simulation_error():
             with np.errstate(all="ignore"):
                 x_fast, _ = plant.step(k, 0.1 * k, x_fast, np.zeros((4, 3)), np.zeros((4, 3)))
     assert np.all(np.isfinite(plant.system.pos)) and pos_before.shape == plant.system.pos.shape
+
+
+def _tow_just_taut(segments, generic):
+    """Paper net on a square whose cables start just taut, f2, Hill terms, uneven inputs."""
+    half = (4 * math.sqrt(2) + 3.0) / math.sqrt(2) * (1 - 1e-12)
+    square = np.array([(0, -half, half), (0, -half, -half), (0, half, -half), (0, half, half)])
+    terms, comps = component_tables("f2", scale=20.0)
+    dist = Disturbance(4, terms, comps, 0.0, np.zeros(3), 0, 0.014)
+    plant = NetPlant(net_cfg(cable_segments=segments), 1e-3, 0.1, x0_of(square), dist)
+    plant.generic_kernel = generic
+    u = np.tile([0.2, 0.0, 0.0], (4, 1)) + 0.05 * np.random.default_rng(1).normal(size=(4, 3))
+    x1, f_app = plant.step(0, 0.0, x0_of(square), u, np.full((4, 3), 1e-3))
+    rec = plant.records()
+    return plant, [x1, f_app, rec["net/node_position"], rec["net/node_velocity"], rec["net/cable_tension"],
+                   rec["net/force_on_spacecraft"]]
+
+
+@pytest.mark.parametrize("segments", [1, 3])
+def test_grid_fast_path_and_generic_kernel_agree_on_a_towed_net(segments):
+    # the plant's structured fast path against the generic bodies+elements kernel over one
+    # control step (1523 sub-steps) with cables going taut, f2 at every sub-step, Hill terms,
+    # cable-mass shares and, with 3 segments, inner cable bodies off the grid. Only the
+    # summation order of the element forces on a node differs: round-off (~1e-16 of each
+    # quantity's scale measured; later steps amplify it through the snap of the cables, as
+    # any re-ordering of the sums would)
+    plant, fast = _tow_just_taut(segments, generic=False)
+    grid = plant.system._grid
+    assert grid is not None and grid[8].size == 4 * segments   # all 144 net elements on the grid path
+    _, generic = _tow_just_taut(segments, generic=True)
+    assert fast[4].max() > 0.1                                  # a cable pulled during the step
+    for a, b in zip(fast, generic):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)))
+
+
+def test_grid_fast_path_and_generic_kernel_agree_on_a_spinning_net():
+    # free spinning paper net (snap loads as parts go slack and taut), 2000 sub-steps
+    finals = []
+    for generic in (False, True):
+        lay = build_net(net_cfg(), P0, 0.0)
+        s = lay.system
+        c0 = s.pos.mean(axis=0)
+        s.vel[:] = 0.3 * np.cross(lay.normal, s.pos - c0) + np.array([0.01, -0.02, 0.03])
+        s.advance(0.0, 0.9 * s.stability_limit()[0], 2000, generic=generic)
+        finals.append((s.pos.copy(), s.vel.copy()))
+    np.testing.assert_allclose(finals[0][0], finals[1][0], rtol=0, atol=1e-13)     # measured 6e-15 m
+    np.testing.assert_allclose(finals[0][1], finals[1][1], rtol=0, atol=1e-10)     # measured 8e-12 m/s
+
+
+@pytest.mark.parametrize("xi", [0.0, 0.1])
+def test_grid_fast_path_and_generic_kernel_agree_on_a_pinned_drum(xi):
+    # pinned boundary nodes (inverse mass 0 on the grid) and 5000 sub-steps of small taut
+    # oscillations: velocity amplitude ~2e-2 m/s, displacement ~4e-7 m, so a position
+    # round-off of ~1e-15 m (5 m coordinates) is already ~3e-9 of the motion; measured
+    # difference 1e-8 (undamped) and 3e-10 (damped) of the velocity scale
+    finals = []
+    for generic in (False, True):
+        s, h = taut_drum(xi)
+        s.vel[:] *= 100.0
+        s.advance(0.0, 0.9 * h, 5000, generic=generic)
+        assert np.all(s.element_state()[0][:144] > 0)
+        finals.append(s.vel.copy())
+    np.testing.assert_allclose(finals[0], finals[1], rtol=0, atol=1e-7 * np.max(np.abs(finals[1])))
+    assert np.all(finals[0][[0, 1, 2, 3, 4, 12]] == 0.0)   # spacecraft and a corner stay pinned
+
+
+def test_grid_fast_path_refuses_actuated_grid_nodes():
+    lay = build_net(net_cfg(), P0, 0.0)
+    s = lay.system
+    s.act_idx = np.array([0, 1, 2, 10])
+    s.act_scale = np.ones(4)
+    with pytest.raises(ValueError, match="off the grid"):
+        s.__post_init__()
