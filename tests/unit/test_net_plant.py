@@ -325,3 +325,39 @@ def test_grid_fast_path_refuses_actuated_grid_nodes():
     s.act_scale = np.ones(4)
     with pytest.raises(ValueError, match="off the grid"):
         s.__post_init__()
+
+
+def _largest_frequency(s, pos):
+    """Exact largest frequency [rad/s] of the tangent stiffness (axial plus geometric) at ``pos``."""
+    n = s.n_bodies
+    stiff = np.zeros((3 * n, 3 * n))
+    for e in range(s.ea.size):
+        a, b = s.ea[e], s.eb[e]
+        d = pos[b] - pos[a]
+        length = np.linalg.norm(d)
+        if length <= s.l0[e]:
+            continue
+        r = np.outer(d, d) / length**2
+        ke = s.k[e] * r + s.k[e] * (length - s.l0[e]) / length * (np.eye(3) - r)
+        for i, j, sign in ((a, a, 1), (b, b, 1), (a, b, -1), (b, a, -1)):
+            stiff[3 * i:3 * i + 3, 3 * j:3 * j + 3] += sign * ke
+    scale = np.repeat(1.0 / np.sqrt(s.mass), 3)
+    return math.sqrt(np.linalg.eigvalsh(scale[:, None] * stiff * scale[None, :]).max())
+
+
+def test_element_bound_is_reached_by_a_folded_net_so_the_substep_cannot_grow():
+    # the flat taut net leaves 25 % of headroom below the element bound, but folding the
+    # taut net onto one line (all 144 elements and the cables parallel) brings its largest
+    # frequency to within 0.5 % of the bound: no fixed sub-step above it is safe
+    lay = build_net(net_cfg(), P0, 0.0)
+    s = lay.system
+    _, omega_bound, _ = s.stability_limit()
+    c0 = s.pos.mean(axis=0)
+    flat = c0 + (s.pos - c0) * (1 + 1e-4)
+    assert _largest_frequency(s, flat) / omega_bound == pytest.approx(0.80, abs=0.01)
+    folded = s.pos.copy()
+    rows, cols = np.divmod(np.arange(81), 9)
+    folded[4:] = np.stack([(rows + cols) * (1 + 1e-4), np.zeros(81), np.zeros(81)], axis=1)
+    folded[:4] = folded[4 + lay.cable_nodes[:, 0]] + [3.0 * (1 + 1e-4), 0.0, 0.0]
+    ratio = _largest_frequency(s, folded) / omega_bound
+    assert 0.995 < ratio <= 1.0

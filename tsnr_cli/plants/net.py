@@ -247,6 +247,12 @@ class LumpedSystem:
         net), which :func:`net_kernel.critical_hw` accounts for. The Hill terms (``w0 h``
         about 1e-8) do not matter at this scale.
 
+        The bound cannot be raised for the paper's net without watching its shape: the
+        exact largest frequency of the flat taut net is 0.80 of it, but a folded net whose
+        taut elements all lie on one line (a towed net bunches up) reaches 0.997 of it
+        (``tests/unit/test_net_plant.py`` computes both from the tangent stiffness), so any
+        fixed sub-step above the element bound would be unstable in a reachable state.
+
         Returns
         -------
         h_limit : float
