@@ -7,7 +7,13 @@ back-end and with the "obvious" baseline (a CasADi Opti + IPOPT problem rebuilt 
 step) and prints median / p95 wall time per solve, the ratio to the baseline, the
 agreement with the IPOPT reference and the constraint satisfaction.
 
-Usage: ``python benchmarks/bench_solver.py [--steps 150] [--baseline 60]``
+A second part records the problems of the tethered-net f3 run (``configs/f3.yaml``) after
+``--net-from`` seconds, where the safety set becomes provably infeasible for many steps
+(SPEC 7), and replays them with ``ipm`` and ``clarabel``: median / p95 per solve, apart for
+the steps that end optimal and those that do not, and the verdicts of the two compared.
+
+Usage: ``python benchmarks/bench_solver.py [--steps 150] [--baseline 60] [--net-from 30]
+[--net-to 45]`` (``--net-to 0`` skips the net part)
 """
 
 from __future__ import annotations
@@ -143,6 +149,77 @@ def replay(records, solver, a, b):
     return out
 
 
+class _Recorder:
+    """Stands in for one controller of a scenario and keeps every problem it is given."""
+
+    def __init__(self, ctl, k_from, out):
+        self.ctl, self.k_from, self.out = ctl, k_from, out
+
+    def compute(self, k, *args):
+        prev = None if self.ctl._prev_u is None else self.ctl._prev_u.copy()
+        sol = self.ctl.compute(k, *args)
+        if k >= self.k_from:
+            self.out.append((self.ctl, k, tuple(np.array(a, copy=True) for a in args), prev, sol))
+        return sol
+
+
+def net_records(t_from, t_to, config="configs/f3.yaml"):
+    """Problems of the f3 tethered-net closed loop between ``t_from`` and ``t_to`` seconds."""
+    from tsnr_cli.config.loading import load_experiment
+    from tsnr_cli.simulate import build_scenario, run_loop
+
+    cfg = load_experiment(config, [f"simulation.duration_s={t_to}"])
+    sc = build_scenario(cfg)
+    k_from = int(round(t_from / cfg.simulation.dt_s))
+    out = []
+    idx = {}
+    for i, ctl in enumerate(sc.controllers):
+        idx[id(ctl)] = i
+        sc.controllers[i] = _Recorder(ctl, k_from, out)
+    run_loop(sc, lambda rec, is_step: None)
+    return config, t_to, [(idx[id(c)], k, args, prev, sol) for c, k, args, prev, sol in out]
+
+
+def net_replay(config, t_to, records, solver):
+    """Replay recorded net problems with ``solver`` (fresh controllers, recorded warm starts)."""
+    from tsnr_cli.config.loading import load_experiment
+    from tsnr_cli.simulate import build_scenario
+
+    cfg = load_experiment(config, [f"simulation.duration_s={t_to}", f"controller.solver={solver}"])
+    ctls = build_scenario(cfg).controllers
+    out = []
+    for i, k, args, prev, _ in records:
+        ctls[i]._prev_u = prev
+        out.append(ctls[i].compute(k, *args))
+    return out
+
+
+def net_part(t_from, t_to):
+    t0 = time.perf_counter()
+    config, t_end, records = net_records(t_from, t_to)
+    paths = [r[4].path for r in records]
+    print(f"\nnet f3 run, t in [{t_from:g}, {t_to:g}) s: {len(records)} problems in {time.perf_counter() - t0:.1f} s; "
+          "paths: " + ", ".join(f"{p} {paths.count(p)}" for p in ("optimal", "relaxed", "auxiliary")))
+    results = {}
+    for solver in ("ipm", "clarabel"):
+        net_replay(config, t_end, records[:8], solver)
+        results[solver] = net_replay(config, t_end, records, solver)
+    print(f"{'back-end':<12}{'steps':<14}{'count':>6}{'median ms':>11}{'p95 ms':>9}{'iters med':>10}")
+    for solver, sols in results.items():
+        for label, keep in (("optimal", lambda p: p == "optimal"), ("non-optimal", lambda p: p != "optimal")):
+            sel = [s for s in sols if keep(s.path)]
+            if not sel:
+                continue
+            med, p95 = stats([s.wall_time_s for s in sel])
+            it = np.median([s.iterations for s in sel])
+            print(f"{solver:<12}{label:<14}{len(sel):>6}{med:>11.3f}{p95:>9.3f}{it:>10.0f}")
+    ipm, cla = results["ipm"], results["clarabel"]
+    differ = sum(a.path != c.path for a, c in zip(ipm, cla))
+    fallback = sum(">clarabel" in s.status for s in ipm)
+    print(f"ipm vs clarabel: {differ} of {len(ipm)} steps with a different path; "
+          f"ipm steps that needed the clarabel fallback: {fallback}")
+
+
 def stats(times_s):
     t = np.asarray(times_s) * 1e3
     return np.median(t), np.percentile(t, 95)
@@ -152,6 +229,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=150, help="closed-loop steps (0.1 s each)")
     ap.add_argument("--baseline", type=int, default=60, help="problems solved by the Opti-rebuild baseline")
+    ap.add_argument("--net-from", type=float, default=30.0, help="start of the recorded f3 net window [s]")
+    ap.add_argument("--net-to", type=float, default=45.0, help="end of the f3 net window [s] (0: skip)")
     args = ap.parse_args()
     a, b = discretise(W0, T)
     t0 = time.perf_counter()
@@ -197,6 +276,8 @@ def main():
         worse = sum(s.objective > r.objective + 1e-7 * (1 + abs(r.objective)) for s, r in both)
         if worse:
             print(f"  {solver}: {worse} problems with a higher objective than the reference")
+    if args.net_to > args.net_from:
+        net_part(args.net_from, args.net_to)
 
 
 if __name__ == "__main__":
