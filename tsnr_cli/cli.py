@@ -334,12 +334,13 @@ def sweep(
 @app.command()
 @handles_errors
 def reproduce(
-    quick: bool = typer.Option(False, "--quick", help=f"Shorter runs (same physics) for CI"),
+    quick: bool = typer.Option(False, "--quick", help="Shorter runs (same physics, 20 s each) for CI"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes"),
     out: Path = typer.Option(Path("reports/paper"), "--out", "-o", help="Directory for results and reports"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
     json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number"),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents"),
+    no_sensitivity: bool = typer.Option(False, "--no-sensitivity", help="Skip the sensitivity studies"),
     pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
     force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
     update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
@@ -354,7 +355,7 @@ def reproduce(
     results_dir = out / "results"
     log = (lambda msg: typer.echo(msg, err=True))
     studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
-    sens = rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
+    sens = [] if no_sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
     outcomes = rp.run_studies(studies + sens, jobs, force, log)
     failed = [o for o in outcomes if o[1]]
     if failed:
@@ -370,7 +371,7 @@ def reproduce(
     if not no_report:
         from tsnr_cli.reproduce_report import write_documents
 
-        written = write_documents(studies, sens, verdicts, changes, out, mode, pdf)
+        written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs)
         log(f"summary: {written}")
     if json_out:
         typer.echo(json.dumps({str(v.number): v.to_dict() for v in verdicts}, indent=2))

@@ -81,6 +81,7 @@ def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict
     if "solver/wall_time_s" in res:
         wall = np.asarray(res["solver/wall_time_s"], dtype=float)
         path = np.asarray(res["solver/path"])
+        by_design = res.attrs.get("variant") == "auxiliary"  # uhat is the law: nothing falls back
         out.update({
             "solve_ms_median": float(np.median(wall) * 1e3) if wall.size else float("nan"),
             "solve_ms_p95": float(np.percentile(wall, 95) * 1e3) if wall.size else float("nan"),
@@ -88,7 +89,7 @@ def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict
             "optimal_count": int(np.count_nonzero(path == "optimal")),
             "relaxed_count": int(np.count_nonzero(path == "relaxed")),
             "auxiliary_count": int(np.count_nonzero(path == "auxiliary")),
-            "fallback_count": int(np.count_nonzero(path != "optimal")),
+            "fallback_count": 0 if by_design else int(np.count_nonzero(path != "optimal")),
             "solver_violation_max": float(np.nanmax(res["solver/violation"])) if res["solver/violation"].size else 0.0,
         })
     return out

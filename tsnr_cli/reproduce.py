@@ -30,7 +30,7 @@ SENSITIVITY_CONFIGS = (
     "sensitivity_amplitude.yaml",
     "sensitivity_plant.yaml",
 )
-QUICK_DURATION_S = 30.0
+QUICK_DURATION_S = 20.0
 BASELINE_FILE = "baseline.json"
 
 
