@@ -43,32 +43,35 @@ _F3_TERMS = [
 
 @njit(cache=True)
 def continuous_accel(t, vel, terms, comps, out):
-    """Add the continuous disturbance at time ``t`` for velocities ``vel`` (M, 3) into ``out``."""
+    """Add the continuous disturbance at time ``t`` for velocities ``vel`` (M, 3) into ``out``.
+
+    Called at every integration sub-step of the net plant: scalars only, no allocation.
+    """
     m = vel.shape[0]
-    ncomp = comps.shape[0]
-    acc = np.zeros(3)
     for i in range(m):
-        for c in range(ncomp):
-            acc[:] = 0.0
+        for c in range(comps.shape[0]):
+            a0 = a1 = a2 = 0.0
             if comps[c, 0] == 1.0:
                 xd, yd, zd = vel[i, 0], vel[i, 1], vel[i, 2]
-                acc[0] += xd * yd
-                acc[1] += xd * yd * zd
-                acc[2] += xd + yd * zd
+                a0 = xd * yd
+                a1 = xd * yd * zd
+                a2 = xd + yd * zd
             for r in range(terms.shape[0]):
                 if terms[r, 0] != c:
                     continue
                 arg = terms[r, 3] * t + (i + 1) * terms[r, 4]
-                val = math.sin(arg) if terms[r, 5] == 0.0 else math.cos(arg)
-                acc[int(terms[r, 1])] += terms[r, 2] * val
-            clip = comps[c, 2]
-            for a in range(3):
-                v = acc[a]
-                if v > clip:
-                    v = clip
-                elif v < -clip:
-                    v = -clip
-                out[i, a] += comps[c, 1] * v
+                val = terms[r, 2] * (math.sin(arg) if terms[r, 5] == 0.0 else math.cos(arg))
+                axis = int(terms[r, 1])
+                if axis == 0:
+                    a0 += val
+                elif axis == 1:
+                    a1 += val
+                else:
+                    a2 += val
+            clip, scale = comps[c, 2], comps[c, 1]
+            out[i, 0] += scale * min(max(a0, -clip), clip)
+            out[i, 1] += scale * min(max(a1, -clip), clip)
+            out[i, 2] += scale * min(max(a2, -clip), clip)
 
 
 class Disturbance:
