@@ -304,7 +304,7 @@ class NetConfig(Strict):
     spacecraft_mass_kg: float = Field(20.0, gt=0, description="Spacecraft mass m_sc (not in the paper) [kg]")
     substep_s: float | None = Field(None, gt=0, description="Integrator sub-step [s]; null = chosen automatically",
                                     examples=[2e-5])
-    substep_safety: float = Field(0.5, gt=0, le=1, description="Fraction of the stability limit the automatic sub-step uses")
+    substep_safety: float = Field(0.9, gt=0, le=1, description="Fraction of the proven stability limit the automatic sub-step uses")
     record_every: int = Field(1, ge=1, description="Store net node states every n control steps")
 
     @field_validator("mesh_m")
