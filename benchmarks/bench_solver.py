@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -163,7 +164,7 @@ class _Recorder:
         return sol
 
 
-def net_records(t_from, t_to, config="configs/f3.yaml"):
+def net_records(t_from, t_to, config=str(Path(__file__).resolve().parents[1] / "configs" / "f3.yaml")):
     """Problems of the f3 tethered-net closed loop between ``t_from`` and ``t_to`` seconds."""
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.simulate import build_scenario, run_loop
@@ -216,8 +217,9 @@ def net_part(t_from, t_to):
     ipm, cla = results["ipm"], results["clarabel"]
     differ = sum(a.path != c.path for a, c in zip(ipm, cla))
     fallback = sum(">clarabel" in s.status for s in ipm)
-    print(f"ipm vs clarabel: {differ} of {len(ipm)} steps with a different path; "
-          f"ipm steps that needed the clarabel fallback: {fallback}")
+    failed = sum(("numerical-failure" in s.status or "iteration-limit" in s.status) for s in ipm)
+    print(f"ipm vs clarabel: {differ} of {len(ipm)} steps with a different path; ipm steps with a "
+          f"numerical failure or iteration limit: {failed}, of them handed to the clarabel fallback: {fallback}")
 
 
 def stats(times_s):
