@@ -94,7 +94,8 @@ class RunWriter:
             if key not in self.file:
                 self.file.create_dataset(
                     key, shape=(0,) + arr.shape[1:], maxshape=(None,) + arr.shape[1:], dtype=dtype,
-                    chunks=(max(1, min(256, 2**20 // max(1, arr[0:1].nbytes))),) + arr.shape[1:],
+                    # chunks of at most 64 KiB: short runs stay small on disk
+                    chunks=(max(1, min(256, 2**16 // max(1, arr[0:1].nbytes))),) + arr.shape[1:],
                 )
                 if key in UNITS:
                     self.file[key].attrs["units"] = UNITS[key]
