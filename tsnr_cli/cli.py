@@ -170,6 +170,10 @@ def schema():
     sch["properties"]["extends"] = {"type": "string", "description": "Parent config, relative to this file"}
     sch["properties"]["runs"] = {"type": "array", "description": "Several runs: [{name: ..., set: {dotted.key: value}}]"}
     sch["properties"]["grid"] = {"type": "object", "description": "Cartesian product of dotted.key: [values]"}
+    sch["properties"]["zip"] = {"type": "object", "description": "Paired values: dotted.key: [values], equal lengths"}
+    sch["properties"]["monte_carlo"] = {
+        "type": "object", "description": "Seeded draws: {samples, seed, vary_seed, draws: {dotted.key: "
+        "{uniform: [lo, hi]} | {normal: [mean, std]} | {integers: [lo, hi]} | {choice: [...]}}}"}
     typer.echo(json.dumps(sch, indent=2))
 
 

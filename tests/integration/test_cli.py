@@ -1,0 +1,39 @@
+"""The command line itself: fast start, schema, validate summaries."""
+
+import json
+import subprocess
+import sys
+
+
+def test_help_imports_no_heavy_library():
+    code = ("import sys; from typer.testing import CliRunner; from tsnr_cli.cli import app; "
+            "r = CliRunner().invoke(app, ['--help']); assert r.exit_code == 0, r.output; "
+            "heavy = [m for m in ('casadi', 'matplotlib', 'h5py', 'numba', 'scipy') if m in sys.modules]; "
+            "print(','.join(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"tsnr --help imported {out.stdout.strip()}"
+
+
+def test_schema_is_json_schema_with_units(cli):
+    code, out, _ = cli("schema")
+    assert code == 0
+    sch = json.loads(out)
+    assert {"simulation", "controller", "net", "extends", "grid", "monte_carlo"} <= set(sch["properties"])
+    ctl = sch["$defs"]["ControllerConfig"]["properties"]
+    assert ctl["horizon"]["default"] == 6 and "[steps]" in ctl["horizon"]["description"]
+    assert sch["$defs"]["ControllerConfig"]["additionalProperties"] is False
+
+
+def test_validate_summarises_every_run_of_a_study(cli, configs_dir):
+    code, out, _ = cli("validate", configs_dir / "compare.yaml", configs_dir / "paper" / "fig10_gamma.yaml")
+    assert code == 0
+    lines = out.strip().splitlines()
+    assert len(lines) == 4 + 3
+    assert "compare-variant-dmpc" in out and "contraction off" in out and "fig10-a_psi-0.1" in out
+
+
+def test_every_shipped_config_validates(cli, configs_dir):
+    files = sorted(configs_dir.rglob("*.yaml"))
+    assert len(files) >= 17
+    code, out, err = cli("validate", *files)
+    assert code == 0, err
