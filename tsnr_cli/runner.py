@@ -29,10 +29,6 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM, handled like Ctrl-C so the file is closed as incomplete."""
-
-
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
     """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
     from tsnr_cli import __version__
@@ -66,12 +62,19 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
     t0 = time.perf_counter()
     status, complete = "interrupted", False
 
-    def on_term(signum, frame):
-        raise _Terminated()
+    # a signal only sets a flag: raising from a handler can land inside a weakref or
+    # __del__ callback, where Python ignores the exception and the run would go on
+    stop = []
 
-    previous = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    handlers = {}
+    if _main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handlers[sig] = signal.signal(sig, on_signal)
     try:
-        run_loop(sc, writer.append, progress)
+        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
         status, complete = "complete", True
     except SimulationError as exc:
         status = f"failed: {exc}"
@@ -84,8 +87,8 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         raise
     finally:
         writer.close(complete=complete, status=status, finished=_now(), wall_time_s=time.perf_counter() - t0)
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, previous in handlers.items():
+            signal.signal(sig, previous)
     return path
 
 

@@ -212,14 +212,21 @@ def sample_record(sc: Scenario, k: int, x: np.ndarray) -> dict:
     }
 
 
-def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callable[[int, int], None] | None = None) -> None:
-    """Run the closed loop, calling ``sink(record, is_step)`` for the initial sample and each step."""
+def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callable[[int, int], None] | None = None,
+             should_stop: Callable[[], bool] | None = None) -> None:
+    """Run the closed loop, calling ``sink(record, is_step)`` for the initial sample and each step.
+
+    ``should_stop`` is asked before every step; when it answers True the loop raises
+    KeyboardInterrupt between steps, so a stop never lands inside a half-done step.
+    """
     m, n_h, dt = sc.cfg.n_agents, sc.horizon, sc.cfg.simulation.dt_s
     u_max = sc.cfg.controller.u_max_mps2
     x = sc.x0.copy()
     sink(sample_record(sc, 0, x), False)
     record_prediction = sc.cfg.output.record_prediction
     for k in range(sc.n_steps):
+        if should_stop is not None and should_stop():
+            raise KeyboardInterrupt
         t = k * dt
         x_e, zeta = sc.observer.correction(x)                       # 2
         x_used = sc.observer.x_o if sc.aux_uses_observer else x
