@@ -104,7 +104,9 @@ class _progress:
             TimeRemainingColumn(), transient=False,
         )
         self.bar.__enter__()
-        self.task = self.bar.add_task(self.spec.name, total=None, sim_t=0.0, rate=0.0)
+        # the first step loads (on a fresh install: compiles) the numba kernels
+        self.task = self.bar.add_task(f"{self.spec.name}: loading kernels (a fresh install compiles them once, ~1-2 min)",
+                                      total=None, sim_t=0.0, rate=0.0)
         import time
 
         self.time = time
@@ -112,10 +114,13 @@ class _progress:
         return self
 
     def __call__(self, k, total):
+        if k == 1:
+            self.t0 = self.time.perf_counter()  # rate and ETA without the one-off loading
+            self.bar.update(self.task, description=self.spec.name, completed=k, total=total)
         if k % 10 and k != total:
             return
         elapsed = max(self.time.perf_counter() - self.t0, 1e-9)
-        self.bar.update(self.task, completed=k, total=total, sim_t=k * self.dt, rate=k / elapsed)
+        self.bar.update(self.task, completed=k, total=total, sim_t=k * self.dt, rate=(k - 1) / elapsed)
 
     def __exit__(self, *exc):
         self.bar.__exit__(*exc)

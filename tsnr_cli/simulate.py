@@ -222,6 +222,7 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
     m, n_h, dt = sc.cfg.n_agents, sc.horizon, sc.cfg.simulation.dt_s
     u_max = sc.cfg.controller.u_max_mps2
     x = sc.x0.copy()
+    _warm_up(sc)
     sink(sample_record(sc, 0, x), False)
     record_prediction = sc.cfg.output.record_prediction
     for k in range(sc.n_steps):
@@ -263,6 +264,23 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         sink(record, True)
         if progress is not None:
             progress(k + 1, sc.n_steps)
+
+
+def _warm_up(sc: Scenario) -> None:
+    """Load (or, on a fresh install, compile) the controller's kernels before the first step.
+
+    Otherwise the one-off cost lands in the first step's recorded solve time. The solve is
+    thrown away and the controller reset, so the run itself is unchanged.
+    """
+    ctrl = sc.controllers[0]
+    if not hasattr(ctrl, "reset"):
+        return
+    nb = sc.neighbours[0]
+    traj = np.stack([sc.mailbox.assumed(0, 0, j) for j in nb]) if nb else np.zeros((0, sc.horizon, 6))
+    x_e, zeta = sc.observer.correction(sc.x0)
+    u_hat = auxiliary_input(sc.k_gain, sc.tau[0, 0], sc.x0[0], sc.u_n[0, 0], sc.cfg.controller.u_max_mps2)
+    ctrl.compute(0, sc.x0[0], u_hat, zeta[0], sc.tau[: sc.horizon + 1, 0], sc.u_n[: sc.horizon, 0], traj)
+    ctrl.reset()
 
 
 def _step_record(sc: Scenario, u, u_hat, f_applied, zeta, lyapunov, sols, record_prediction) -> dict:
