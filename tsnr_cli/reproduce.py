@@ -56,24 +56,9 @@ def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[S
     return studies
 
 
-def is_current(path: Path, spec) -> bool:
-    """True when ``path`` holds a complete run of exactly this resolved config."""
-    from tsnr_cli.config.loading import dump_config
-    from tsnr_cli.errors import ResultFileError
-    from tsnr_cli.store import read_attrs
-
-    if not path.exists():
-        return False
-    try:
-        attrs = read_attrs(path)
-    except ResultFileError:
-        return False
-    return bool(attrs.get("complete")) and attrs.get("config_resolved") == dump_config(spec.config)
-
-
 def run_studies(studies: list[Study], jobs: int, force: bool, log=print) -> list[tuple[str, str | None]]:
     """Run every study's runs that are not already stored with the same config."""
-    from tsnr_cli.runner import execute_many
+    from tsnr_cli.runner import execute_many, is_current
 
     todo = [(s, p) for st in studies for s, p in zip(st.specs, st.paths) if force or not is_current(p, s)]
     skipped = sum(len(st.specs) for st in studies) - len(todo)

@@ -25,6 +25,21 @@ def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = Fals
     return Path("results") / f"{name}.h5"
 
 
+def is_current(path: Path, spec) -> bool:
+    """True when ``path`` holds a complete run of exactly this resolved config."""
+    from tsnr_cli.config.loading import dump_config
+    from tsnr_cli.errors import ResultFileError
+    from tsnr_cli.store import read_attrs
+
+    if not path.exists():
+        return False
+    try:
+        attrs = read_attrs(path)
+    except ResultFileError:
+        return False
+    return bool(attrs.get("complete")) and attrs.get("config_resolved") == dump_config(spec.config)
+
+
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -98,7 +113,8 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _worker(args):
+def run_to_file(args):
+    """Process / Dask-worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
     spec, path, force = args
     try:
         execute(spec, path, force)
@@ -117,7 +133,7 @@ def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int
     results = []
     if jobs <= 1 or len(specs) == 1:
         for spec, p in zip(specs, paths):
-            results.append(_worker((spec, p, force)))
+            results.append(run_to_file((spec, p, force)))
             if on_done:
                 on_done(*results[-1])
         return results
@@ -125,7 +141,7 @@ def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(_worker, (s, p, force)) for s, p in zip(specs, paths)]
+        futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
         for fut in as_completed(futures):
             results.append(fut.result())
             if on_done:

@@ -41,29 +41,18 @@ class Outcome:
     error: str | None = None
 
 
-def _run_one(args):
-    """Worker entry point (local process or Dask worker): run, return (path, error)."""
-    from tsnr_cli.runner import _worker
-
-    return _worker(args)
-
-
-def _is_complete(path: Path, spec) -> bool:
-    from tsnr_cli.reproduce import is_current
-
-    return is_current(path, spec)
-
-
 def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None, cluster: str | None = None,
               on_done=None) -> list[Outcome]:
     """Run every spec not already complete in ``out_dir``; failures are collected, not raised."""
+    from tsnr_cli.runner import execute_many, is_current, run_to_file
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [run_path(s, out_dir) for s in specs]
     outcomes: dict[Path, Outcome] = {}
     todo = []
     for spec, path in zip(specs, paths):
-        if _is_complete(path, spec):
+        if is_current(path, spec):
             outcomes[path] = Outcome(path, "reused")
             if on_done:
                 on_done(outcomes[path])
@@ -71,26 +60,18 @@ def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None,
             todo.append((spec, path, True))
 
     def record(path, err):
-        outcomes[Path(path)] = Outcome(Path(path), "complete" if err is None else f"failed", err)
+        outcomes[Path(path)] = Outcome(Path(path), "complete" if err is None else "failed", err)
         if on_done:
             on_done(outcomes[Path(path)])
 
     if scheduler or cluster:
-        _run_dask(todo, scheduler, cluster, jobs, record)
-    elif jobs <= 1:
-        for item in todo:
-            record(*_run_one(item))
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            for fut in as_completed([pool.submit(_run_one, item) for item in todo]):
-                record(*fut.result())
+        _run_dask(todo, scheduler, cluster, jobs, record, run_to_file)
+    elif todo:
+        execute_many([s for s, _, _ in todo], [p for _, p, _ in todo], True, jobs, record)
     return [outcomes[p] for p in paths]
 
 
-def _run_dask(todo, scheduler, cluster, jobs, record) -> None:
+def _run_dask(todo, scheduler, cluster, jobs, record, run_to_file) -> None:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -104,7 +85,7 @@ def _run_dask(todo, scheduler, cluster, jobs, record) -> None:
         local = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(local)
     try:
-        futures = [client.submit(_run_one, item, key=f"tsnr-{item[1].stem}", pure=False) for item in todo]
+        futures = [client.submit(run_to_file, item, key=f"tsnr-{item[1].stem}", pure=False) for item in todo]
         for fut in as_completed(futures):
             record(*fut.result())
     finally:
