@@ -1,0 +1,1 @@
+"""Experiment configuration: schemas, loading, whole-scenario checks."""
