@@ -35,6 +35,9 @@ def handles_errors(fn):
             return fn(*args, **kwargs)
         except TsnrError as exc:
             _fail(str(exc))
+        except KeyboardInterrupt:
+            # every result file is closed as it stood (complete or marked incomplete)
+            _fail("interrupted; finished runs are kept, unfinished ones are marked incomplete", code=130)
 
     return wrapper
 

@@ -80,7 +80,11 @@ def _run_dask(todo, scheduler, cluster, jobs, record, run_to_file) -> None:
         raise TsnrError(f"--cluster {cluster!r}: only 'local' is built in; start other clusters yourself and pass --scheduler")
     local = None
     if scheduler:
-        client = Client(scheduler, timeout="20s")
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise TsnrError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc}); "
+                            "start one with `dask scheduler` (example: --scheduler tcp://10.0.0.5:8786)") from None
     else:
         local = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(local)

@@ -78,7 +78,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     steps = sim.duration_s / sim.dt_s
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         return "simulation.duration_s", (f"{sim.duration_s:g} s is not a multiple of dt_s = {sim.dt_s:g} s; "
-                                         f"valid example: duration_s: {round(steps) * sim.dt_s:g}")
+                                         f"valid example: duration_s: {max(1, round(steps)) * sim.dt_s:g}")
     s = cfg.safety
     if s.r_min_m >= s.r_max_m:
         return "safety.r_min_m", f"R_min = {s.r_min_m:g} m must be below R_max = {s.r_max_m:g} m; valid example: r_min_m: 10.0"
