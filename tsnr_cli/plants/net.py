@@ -32,7 +32,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from tsnr_cli.errors import ConfigError, SimulationError
 from tsnr_cli.plants import net_kernel
@@ -424,6 +423,8 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
                 grid_eb.append(node(r + 1, q))
     corners = np.array([node(0, 0), node(0, n_side - 1), node(n_side - 1, n_side - 1), node(n_side - 1, 0)])
     dist = np.linalg.norm(sc_pos[:, None, :] - grid[corners][None, :, :], axis=2)
+    from scipy.optimize import linear_sum_assignment  # once per plant; scipy.optimize costs ~0.2 s to import
+
     sc_rows, corner_cols = linear_sum_assignment(dist)
     corner_of = corners[corner_cols[np.argsort(sc_rows)]]
     gap = dist[sc_rows, corner_cols][np.argsort(sc_rows)]
