@@ -54,15 +54,14 @@ def run(
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.runner import execute, execute_many, output_path
+    from tsnr_cli.runner import execute, execute_many, output_path, refuse_existing
 
     specs = load_study(config, set_)
     multi = len(specs) > 1
     paths = [output_path(s, out, multi) for s in specs]
     if not multi:
         spec, path = specs[0], paths[0]
-        if path.exists() and not force:
-            raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file)")
+        refuse_existing(path, force)  # before the progress bar appears
         try:
             if quiet:
                 execute(spec, path, force)

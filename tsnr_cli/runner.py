@@ -40,6 +40,12 @@ def is_current(path: Path, spec) -> bool:
     return bool(attrs.get("complete")) and attrs.get("config_resolved") == dump_config(spec.config)
 
 
+def refuse_existing(path: Path, force: bool) -> None:
+    """The one check that a result is never overwritten without --force."""
+    if Path(path).exists() and not force:
+        raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file or directory)")
+
+
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -51,8 +57,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
     from tsnr_cli.store import RunWriter, provenance
 
     path = Path(path)
-    if path.exists() and not force:
-        raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file)")
+    refuse_existing(path, force)
     sc = build_scenario(spec.config)
     cfg = spec.config
     attrs = {
@@ -128,8 +133,7 @@ def run_to_file(args):
 def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None) -> list[tuple[str, str | None]]:
     """Run several experiments in ``jobs`` processes; failures are collected, not fatal."""
     for p in paths:
-        if Path(p).exists() and not force:
-            raise TsnrError(f"{p} exists; pass --force to overwrite it (or --out another directory)")
+        refuse_existing(p, force)
     results = []
     if jobs <= 1 or len(specs) == 1:
         for spec, p in zip(specs, paths):

@@ -238,9 +238,7 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         u = np.empty((m, 3))
         sols = []
         for i in range(m):                                           # 4
-            nb = sc.neighbours[i]
-            traj = (np.stack([sc.mailbox.assumed(k, i, j) for j in nb]) if nb and sc.mailbox is not None
-                    else np.zeros((0, n_h, 6)))
+            traj = _neighbour_traj(sc, k, i)
             sol = sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],
                                             sc.u_n[k:k + n_h, i], traj)
             u[i] = sol.u
@@ -266,6 +264,14 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
             progress(k + 1, sc.n_steps)
 
 
+def _neighbour_traj(sc: Scenario, k: int, i: int) -> np.ndarray:
+    """Assumed trajectories of agent i's neighbours at step k: (n_nb, N, 6)."""
+    nb = sc.neighbours[i]
+    if not nb or sc.mailbox is None:
+        return np.zeros((0, sc.horizon, 6))
+    return np.stack([sc.mailbox.assumed(k, i, j) for j in nb])
+
+
 def _warm_up(sc: Scenario) -> None:
     """Load (or, on a fresh install, compile) the controller's kernels before the first step.
 
@@ -275,8 +281,7 @@ def _warm_up(sc: Scenario) -> None:
     ctrl = sc.controllers[0]
     if not hasattr(ctrl, "reset"):
         return
-    nb = sc.neighbours[0]
-    traj = np.stack([sc.mailbox.assumed(0, 0, j) for j in nb]) if nb else np.zeros((0, sc.horizon, 6))
+    traj = _neighbour_traj(sc, 0, 0)
     x_e, zeta = sc.observer.correction(sc.x0)
     u_hat = auxiliary_input(sc.k_gain, sc.tau[0, 0], sc.x0[0], sc.u_n[0, 0], sc.cfg.controller.u_max_mps2)
     ctrl.compute(0, sc.x0[0], u_hat, zeta[0], sc.tau[: sc.horizon + 1, 0], sc.u_n[: sc.horizon, 0], traj)
