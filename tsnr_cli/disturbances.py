@@ -5,9 +5,11 @@ A disturbance has two parts:
 * a *held* part (f1 random draws, constants), drawn once per control step in Python and
   held over the step;
 * a *continuous* part (f2, f3), a function of time and the agent's velocity, described by
-  two small numeric tables so that the same code (:func:`continuous_accel`, compiled with
-  numba) serves the discrete plant and the integrators of the continuous and net plants at
-  every sub-step.
+  two small numeric tables so that the same code (:func:`accel_from_phasors`, compiled
+  with numba) serves the discrete plant and the integrators of the continuous and net
+  plants at every sub-step. Its time terms come as phasors (cos and sin of each term's
+  argument): exact from :func:`phasors_at`, or advanced sub-step by sub-step with
+  :func:`rotate_phasors` inside the net plant's kernels.
 
 Term table rows ``[component, axis, amplitude, omega, phase_per_agent, trig]`` contribute
 ``amplitude * trig(omega t + i phase_per_agent)`` (trig 0 = sin, 1 = cos, i = 1-based agent).
@@ -42,8 +44,43 @@ _F3_TERMS = [
 
 
 @njit(cache=True)
-def continuous_accel(t, vel, terms, comps, out):
-    """Add the continuous disturbance at time ``t`` for velocities ``vel`` (M, 3) into ``out``.
+def phasors_at(t, terms, re, im):
+    """Write ``cos`` and ``sin`` of every term's argument ``omega t + i phase`` at time ``t``
+    into ``re``, ``im`` (M, n_terms), agent ``i`` 1-based in the argument."""
+    for i in range(re.shape[0]):
+        for r in range(terms.shape[0]):
+            arg = terms[r, 3] * t + (i + 1) * terms[r, 4]
+            re[i, r] = math.cos(arg)
+            im[i, r] = math.sin(arg)
+
+
+@njit(cache=True)
+def phasor_steps(h, terms, wr, wi):
+    """``cos`` and ``sin`` of ``omega h`` per term (into ``wr``, ``wi``): the rotation that
+    :func:`rotate_phasors` applies to advance every term's argument by a sub-step ``h``."""
+    for r in range(terms.shape[0]):
+        wr[r] = math.cos(terms[r, 3] * h)
+        wi[r] = math.sin(terms[r, 3] * h)
+
+
+@njit(cache=True, inline="always")
+def rotate_phasors(re, im, wr, wi):
+    """Advance the phasors by one sub-step (angle addition: 4 products instead of two calls
+    of sin/cos per term). Over the up to a few thousand sub-steps of one control step,
+    after which the integrators start again from :func:`phasors_at`, the round-off stays
+    below 1e-12 relative (``tests/unit/test_disturbances.py``)."""
+    for i in range(re.shape[0]):
+        for r in range(wr.shape[0]):
+            c = re[i, r]
+            s = im[i, r]
+            re[i, r] = c * wr[r] - s * wi[r]
+            im[i, r] = c * wi[r] + s * wr[r]
+
+
+@njit(cache=True)
+def accel_from_phasors(vel, terms, comps, re, im, out):
+    """Add the continuous disturbance for velocities ``vel`` (M, 3) into ``out``, the time
+    terms taken from the phasors ``re`` = cos, ``im`` = sin of their arguments.
 
     Called at every integration sub-step of the net plant: scalars only, no allocation.
     """
@@ -59,8 +96,7 @@ def continuous_accel(t, vel, terms, comps, out):
             for r in range(terms.shape[0]):
                 if terms[r, 0] != c:
                     continue
-                arg = terms[r, 3] * t + (i + 1) * terms[r, 4]
-                val = terms[r, 2] * (math.sin(arg) if terms[r, 5] == 0.0 else math.cos(arg))
+                val = terms[r, 2] * (im[i, r] if terms[r, 5] == 0.0 else re[i, r])
                 axis = int(terms[r, 1])
                 if axis == 0:
                     a0 += val
@@ -72,6 +108,16 @@ def continuous_accel(t, vel, terms, comps, out):
             out[i, 0] += scale * min(max(a0, -clip), clip)
             out[i, 1] += scale * min(max(a1, -clip), clip)
             out[i, 2] += scale * min(max(a2, -clip), clip)
+
+
+@njit(cache=True)
+def continuous_accel(t, vel, terms, comps, out):
+    """Add the continuous disturbance at time ``t`` for velocities ``vel`` (M, 3) into ``out``
+    (trigonometric terms evaluated exactly)."""
+    re = np.empty((vel.shape[0], terms.shape[0]))
+    im = np.empty((vel.shape[0], terms.shape[0]))
+    phasors_at(t, terms, re, im)
+    accel_from_phasors(vel, terms, comps, re, im, out)
 
 
 class Disturbance:

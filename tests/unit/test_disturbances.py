@@ -84,3 +84,27 @@ def test_explicit_fbar_and_scale():
     d = build_disturbance(cfg, 4, 0)
     assert d.fbar == 0.02
     assert np.all(np.abs(d.continuous(0.0, np.ones((4, 3)))) == pytest.approx(0.02))
+
+
+@pytest.mark.parametrize("kind", ["f2", "f3"])
+def test_rotated_phasors_stay_on_the_exact_profile_over_a_control_step(kind, rng):
+    # the net plant's kernels advance the trig terms by angle addition over the 1523
+    # sub-steps of a control step (twice that here, at a late time where the arguments are
+    # large); the disturbance must stay the SPEC 4 profile to round-off
+    from tsnr_cli.disturbances import accel_from_phasors, phasor_steps, phasors_at, rotate_phasors
+
+    d = build_disturbance(DisturbanceConfig(kind=kind), 4, 0)
+    nr = d.terms.shape[0]
+    re, im, wr, wi = np.empty((4, nr)), np.empty((4, nr)), np.empty(nr), np.empty(nr)
+    t0, h = 98.7, 0.1 / 1523
+    phasors_at(t0, d.terms, re, im)
+    phasor_steps(h, d.terms, wr, wi)
+    worst = 0.0
+    for s in range(1, 3047):
+        rotate_phasors(re, im, wr, wi)
+        vel = rng.normal(scale=0.05, size=(4, 3))
+        got = np.zeros((4, 3))
+        accel_from_phasors(vel, d.terms, d.comps, re, im, got)
+        worst = max(worst, float(np.max(np.abs(got - d.continuous(t0 + s * h, vel)))))
+    assert worst < 1e-14          # measured 4e-16 (f3) and 1.2e-15 (f2) m/s^2 on ~1e-2
+    assert np.allclose(re**2 + im**2, 1.0, atol=1e-13)

@@ -275,16 +275,21 @@ def test_grid_fast_path_and_generic_kernel_agree_on_a_towed_net(segments):
     # the plant's structured fast path against the generic bodies+elements kernel over one
     # control step (1523 sub-steps) with cables going taut, f2 at every sub-step, Hill terms,
     # cable-mass shares and, with 3 segments, inner cable bodies off the grid. Only the
-    # summation order of the element forces on a node differs: round-off (~1e-16 of each
-    # quantity's scale measured; later steps amplify it through the snap of the cables, as
-    # any re-ordering of the sums would)
+    # summation order of the element forces on a node differs: round-off in the positions
+    # (measured 7e-15 of their scale). Cables snapping taut within the step amplify it in
+    # what depends on the stretch (~1e-7 m on 1e-5 m): measured up to 1.4e-9 of the scale
+    # in velocities and 6.7e-8 in cable tensions, depending on where in a sub-step a snap
+    # falls (the same run with exact sin/cos instead of phasors gave 1e-16 by luck and
+    # 6e-13 with another input); an indexing or law slip would show at 1e-3 or more
     plant, fast = _tow_just_taut(segments, generic=False)
     grid = plant.system._grid
     assert grid is not None and grid[8].size == 4 * segments   # all 144 net elements on the grid path
     _, generic = _tow_just_taut(segments, generic=True)
     assert fast[4].max() > 0.1                                  # a cable pulled during the step
-    for a, b in zip(fast, generic):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)))
+    positions = (0, 2)
+    for i, (a, b) in enumerate(zip(fast, generic)):
+        rel = 1e-13 if i in positions else 1e-6
+        np.testing.assert_allclose(a, b, rtol=0, atol=rel * np.max(np.abs(b)))
 
 
 def test_grid_fast_path_and_generic_kernel_agree_on_a_spinning_net():

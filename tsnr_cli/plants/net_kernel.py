@@ -5,8 +5,10 @@ inverse masses; an inverse mass of 0 pins a body) connected by Kelvin-Voigt elem
 (end indices, rest length, stiffness, damping), all under the Hill-frame dynamics of SPEC 1.
 A subset of bodies, the *actuated* ones (the spacecraft), also receives a held acceleration
 (control input plus the held disturbance) and the continuous disturbance of SPEC 4
-(:func:`tsnr_cli.disturbances.continuous_accel`), evaluated at every sub-step with the
-current velocities.
+(:func:`tsnr_cli.disturbances.accel_from_phasors`), evaluated at every sub-step with the
+current velocities; its trigonometric terms start exact at the beginning of each call and
+advance by angle addition (:func:`tsnr_cli.disturbances.rotate_phasors`), not by calls of
+sin and cos, which took a third of the time of a run under f3.
 
 Integrator (one sub-step of length h, state x, v and the acceleration a carried along)::
 
@@ -31,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from tsnr_cli.disturbances import continuous_accel
+from tsnr_cli.disturbances import accel_from_phasors, phasor_steps, phasors_at, rotate_phasors
 
 
 def critical_hw(xi: float) -> float:
@@ -58,9 +60,10 @@ def critical_hw(xi: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def accelerations(t, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-                  has_cont, terms, comps, vel_act, cont_act, frc, acc, f_act):
-    """Accelerations of all bodies at time ``t`` for ``pos``, ``vel`` (written into ``acc``).
+def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+                  has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act):
+    """Accelerations of all bodies for ``pos``, ``vel`` (written into ``acc``), the
+    continuous disturbance's time terms given by the phasors ``re``, ``im`` of the time.
 
     ``free`` is 1.0 for a free body and 0.0 for a pinned one (inverse mass 0), which then
     does not move, not even under the Hill terms. ``ea``, ``eb`` are unsigned so that the
@@ -104,11 +107,11 @@ def accelerations(t, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, ac
         frc[b, 2] -= fz
     w2 = w0 * w0
     for i in range(n):
-        im = inv_mass[i]
+        inv_m = inv_mass[i]
         fr = free[i]
-        acc[i, 0] = frc[i, 0] * im + fr * (3.0 * w2 * pos[i, 0] + 2.0 * w0 * vel[i, 1])
-        acc[i, 1] = frc[i, 1] * im - fr * (2.0 * w0 * vel[i, 0])
-        acc[i, 2] = frc[i, 2] * im - fr * (w2 * pos[i, 2])
+        acc[i, 0] = frc[i, 0] * inv_m + fr * (3.0 * w2 * pos[i, 0] + 2.0 * w0 * vel[i, 1])
+        acc[i, 1] = frc[i, 1] * inv_m - fr * (2.0 * w0 * vel[i, 0])
+        acc[i, 2] = frc[i, 2] * inv_m - fr * (w2 * pos[i, 2])
     n_act = act_idx.shape[0]
     for j in range(n_act):
         b = act_idx[j]
@@ -116,7 +119,7 @@ def accelerations(t, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, ac
             vel_act[j, d] = vel[b, d]
             cont_act[j, d] = 0.0
     if has_cont:
-        continuous_accel(t, vel_act, terms, comps, cont_act)
+        accel_from_phasors(vel_act, terms, comps, re, im, cont_act)
     for j in range(n_act):
         b = act_idx[j]
         for d in range(3):
@@ -147,8 +150,14 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     vel_act = np.empty((n_act, 3))
     cont_act = np.empty((n_act, 3))
     f_act = np.empty((n_act, 3))
-    accelerations(t0, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-                  has_cont, terms, comps, vel_act, cont_act, frc, acc, f_act)
+    re = np.empty((n_act, terms.shape[0]))
+    im = np.empty((n_act, terms.shape[0]))
+    wr = np.empty(terms.shape[0])
+    wi = np.empty(terms.shape[0])
+    phasors_at(t0, terms, re, im)
+    phasor_steps(h, terms, wr, wi)
+    accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+                  has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
     for j in range(n_act):
         for d in range(3):
             f_act_avg[j, d] = 0.5 * f_act[j, d]
@@ -162,9 +171,9 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
                 vel[i, d] = v_half
                 pos[i, d] += h * v_half
                 vp[i, d] = v_half + hh * a
-        t1 = t0 + (s + 1) * h
-        accelerations(t1, pos, vp, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-                      has_cont, terms, comps, vel_act, cont_act, frc, acc, f_act)
+        rotate_phasors(re, im, wr, wi)
+        accelerations(pos, vp, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+                      has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
         for i in range(n):
             for d in range(3):
                 vel[i, d] += hh * acc[i, d]
@@ -317,6 +326,12 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     eaz = np.empty(n_extra)
     vel_act = np.empty((n_act, 3))
     cont_act = np.zeros((n_act, 3))
+    re = np.empty((n_act, terms.shape[0]))
+    im = np.empty((n_act, terms.shape[0]))
+    wr = np.empty(terms.shape[0])
+    wi = np.empty(terms.shape[0])
+    phasors_at(t0, terms, re, im)
+    phasor_steps(h, terms, wr, wi)
     w2 = w0 * w0
     hh = 0.5 * h
     for j in range(n_act):
@@ -329,7 +344,8 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
         # s = nsub: the last second half-kick only. fin, st in {0, 1}: multiplying is exact
         fin = 0.0 if s == 0 else 1.0
         st = 0.0 if s == nsub else 1.0
-        t = t0 + s * h
+        if s > 0:
+            rotate_phasors(re, im, wr, wi)
         # horizontal family: end b of element j is grid node j + 1 (same arrays, offset 1,
         # which keeps the loop's base pointers few enough to stay in registers)
         for j in range(nh):
@@ -371,7 +387,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
                 cont_act[j, 0] = 0.0
                 cont_act[j, 1] = 0.0
                 cont_act[j, 2] = 0.0
-            continuous_accel(t, vel_act, terms, comps, cont_act)
+            accel_from_phasors(vel_act, terms, comps, re, im, cont_act)
         # grid nodes, one coordinate per loop: each loop touches few arrays, so the
         # compiler's run-time overlap checks stay within its limit and the loops vectorise
         for j in range(ng):
