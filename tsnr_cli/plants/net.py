@@ -28,6 +28,7 @@ Modelling choices that SPEC 9 leaves open, and why:
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -423,11 +424,11 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
                 grid_eb.append(node(r + 1, q))
     corners = np.array([node(0, 0), node(0, n_side - 1), node(n_side - 1, n_side - 1), node(n_side - 1, 0)])
     dist = np.linalg.norm(sc_pos[:, None, :] - grid[corners][None, :, :], axis=2)
-    from scipy.optimize import linear_sum_assignment  # once per plant; scipy.optimize costs ~0.2 s to import
-
-    sc_rows, corner_cols = linear_sum_assignment(dist)
-    corner_of = corners[corner_cols[np.argsort(sc_rows)]]
-    gap = dist[sc_rows, corner_cols][np.argsort(sc_rows)]
+    # the corner assignment of least total distance: 24 candidates, so all are tried
+    # (scipy.optimize.linear_sum_assignment did the same at 0.3 s of import per run)
+    best = min(itertools.permutations(range(4)), key=lambda perm: float(dist[range(4), perm].sum()))
+    corner_of = corners[list(best)]
+    gap = dist[range(4), best]
     for i in range(4):
         if gap[i] > cable_len * (1.0 + 1e-9):
             raise ConfigError(
