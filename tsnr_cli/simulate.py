@@ -232,9 +232,7 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         x_e, zeta = sc.observer.correction(x)                       # 2
         x_used = sc.observer.x_o if sc.aux_uses_observer else x
         tau_k, u_n_k = sc.tau[k], sc.u_n[k]
-        u_hat = np.empty((m, 3))
-        for i in range(m):                                           # 3
-            u_hat[i] = auxiliary_input(sc.k_gain, tau_k[i], x_used[i], u_n_k[i], u_max)
+        u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_n_k, u_max)   # 3, every agent
         u = np.empty((m, 3))
         sols = []
         for i in range(m):                                           # 4

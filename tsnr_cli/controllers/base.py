@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 PATHS = ("optimal", "relaxed", "auxiliary")
 
@@ -37,12 +38,49 @@ class StepSolution:
 
 def saturate(u: np.ndarray, u_max: float) -> np.ndarray:
     """Clip each axis to ``[-u_max, u_max]``."""
-    return np.clip(u, -u_max, u_max)
+    return np.minimum(np.maximum(u, -u_max), u_max)
 
 
 def auxiliary_input(k_gain, tau, x_used, u_n, u_max):
-    """``uhat = sat(K (tau - x_used) + u_n)`` (SPEC 6); ``x_used`` is x_o, or x for dlmpc-nominal."""
-    return saturate(k_gain @ (tau - x_used) + u_n, u_max)
+    """``uhat = sat(K (tau - x_used) + u_n)`` (SPEC 6); ``x_used`` is x_o, or x for dlmpc-nominal.
+
+    Works on one agent (vectors) or all at once (rows).
+    """
+    return saturate((tau - x_used) @ k_gain.T + u_n, u_max)
+
+
+@njit(cache=True, error_model="numpy")
+def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding, u_seq, x_pred):
+    """:func:`auxiliary_rollout` writing into ``u_seq`` (N, 3) and ``x_pred`` (N, 6); compiled,
+    so that the DLMPC kernel builds its fallback plan without returning to Python."""
+    n_h = u_n_seq.shape[0]
+    xn = np.empty(6)
+    for r in range(6):
+        acc = 0.0
+        for c in range(6):
+            acc += a[r, c] * x[c]
+        for c in range(3):
+            acc += b[r, c] * u_hat[c]
+        xn[r] = acc - zeta[r] if embedding else acc
+    for c in range(3):
+        u_seq[0, c] = u_hat[c]
+    x_pred[0, :] = xn
+    xt = np.empty(6)
+    for n in range(1, n_h):
+        for c in range(3):
+            acc = u_n_seq[n, c]
+            for r in range(6):
+                acc += k_gain[c, r] * (tau_seq[n, r] - xn[r])
+            u_seq[n, c] = min(max(acc, -u_max), u_max)
+        for r in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += a[r, c] * xn[c]
+            for c in range(3):
+                acc += b[r, c] * u_seq[n, c]
+            xt[r] = acc
+        xn[:] = xt
+        x_pred[n, :] = xn
 
 
 def auxiliary_rollout(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding):
@@ -62,13 +100,10 @@ def auxiliary_rollout(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb
     n_h = u_n_seq.shape[0]
     u_seq = np.empty((n_h, 3))
     x_pred = np.empty((n_h, 6))
-    u_seq[0] = u_hat
-    xn = a @ x + b @ u_hat - (zeta if embedding else 0.0)
-    x_pred[0] = xn
-    for n in range(1, n_h):
-        u_seq[n] = auxiliary_input(k_gain, tau_seq[n], xn, u_n_seq[n], u_max)
-        xn = a @ xn + b @ u_seq[n]
-        x_pred[n] = xn
+    f = np.ascontiguousarray
+    rollout_into(f(a, dtype=float), f(b, dtype=float), f(k_gain, dtype=float), float(u_max), f(x, dtype=float),
+                 f(u_hat, dtype=float), f(zeta, dtype=float), f(tau_seq, dtype=float), f(u_n_seq, dtype=float),
+                 bool(embedding), u_seq, x_pred)
     return u_seq, x_pred
 
 

@@ -49,6 +49,7 @@ agent falls back to the auxiliary candidate. A step never raises for infeasibili
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -207,6 +208,15 @@ _MODE_NAMES = {kern.MODE_HARD: "hard", kern.MODE_RELAX: "relaxed", kern.MODE_FIX
 _PATHS = {kern.PATH_OPTIMAL: "optimal", kern.PATH_RELAXED: "relaxed", kern.PATH_AUXILIARY: "auxiliary"}
 
 
+@functools.lru_cache(maxsize=None)
+def _log_status(log: tuple) -> tuple[str, bool]:
+    """Status text of a :func:`~dlmpc_kernels.fast_step` log and whether an attempt ended
+    inconclusive (a handful of distinct logs occur, so each is formatted once)."""
+    codes = [c for c in log if c >= 0]
+    status = "; ".join(f"{_MODE_NAMES[c // 10]}:{conic_ipm.STATUS_NAMES[c % 10]}" for c in codes)
+    return status, any(c % 10 in conic_ipm.INCONCLUSIVE for c in codes)
+
+
 class DLMPCController:
     """Per-agent DLMPC problem, built once, solved at every step (SPEC 7).
 
@@ -328,7 +338,7 @@ class DLMPCController:
             "a": a, "b": b, "apow": apow, "gam": gam, "fc": fc, "gps": gps, "gqs": gqs,
             "ptil": self.ptil, "qe": self.qe, "mt": self.mt, "lt": self.lt, "mt_inv": self.mt_inv,
             "a_nb": self.a_nb, "d_nb": self.d_nb, "r_lo": self.r_lo, "r_hi": self.r_hi,
-            "reach": self.reach, "p_w": self.p_w, "q_w": self.q_w, "r_w": self.r_w,
+            "reach": self.reach, "p_w": self.p_w, "q_w": self.q_w, "r_w": self.r_w, "k_gain": self.k_gain,
             "scalars": [self.a_i0, self.u_max, self.hs, self.c_s, self.fhat, self.ds, self.penalty_hat,
                         self.fbar_eff, s.tol, float(s.embedding)],
         }
@@ -426,15 +436,9 @@ class DLMPCController:
         path, iters, _ = kern.fast_step(self._cpack, self._ipack, self._tols, x, u_hat, zeta, tau_seq,
                                         u_n_seq, nb, u_ws, u_seq, x_pred, metrics, a_min, a_max, log)
         t_solve = time.perf_counter() - t1
-        if path != kern.PATH_OPTIMAL and any(c >= 0 and c % 10 in conic_ipm.INCONCLUSIVE for c in log):
+        status, inconclusive = _log_status(tuple(log.tolist()))
+        if path != kern.PATH_OPTIMAL and inconclusive:
             return None
-        status = "; ".join(f"{_MODE_NAMES[c // 10]}:{conic_ipm.STATUS_NAMES[c % 10]}" for c in log if c >= 0)
-        if path == kern.PATH_AUXILIARY:
-            u_seq, x_pred = auxiliary_rollout(self.a, self.b, self.k_gain, self.u_max, x, u_hat, zeta,
-                                              tau_seq, u_n_seq, self.settings.embedding)
-            u_seq = np.ascontiguousarray(u_seq)
-            kern.evaluate_packed(self._cpack, self._ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq,
-                                 x_pred, metrics, a_min, a_max)
         self._prev_u = u_seq
         return StepSolution(
             u=u_seq[0].copy(), x_pred=x_pred, path=_PATHS[path], status=status, iterations=int(iters),

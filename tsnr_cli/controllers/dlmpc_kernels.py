@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit
 
 from tsnr_cli.controllers import conic_ipm
+from tsnr_cli.controllers.base import rollout_into
 
 MODE_HARD, MODE_RELAX, MODE_FIXED = 0, 1, 2
 
@@ -407,7 +408,7 @@ PACK_FIELDS = (
     ("d_nb", lambda n, j: (j, 6)), ("r_lo", lambda n, j: (j,)), ("r_hi", lambda n, j: (j,)),
     ("reach", lambda n, j: (n,)), ("p_w", lambda n, j: (6, 6)), ("q_w", lambda n, j: (6, 6)),
     ("r_w", lambda n, j: (3, 3)),
-    ("scalars", lambda n, j: (10,)),
+    ("scalars", lambda n, j: (10,)), ("k_gain", lambda n, j: (3, 6)),
 )
 # scalars: a_i0, u_max, hs, c_s, fhat, ds, penalty_hat, fbar_eff, tol, emb
 # ints: N, n_nb, contraction_on, relax, max_iter, then the start offset of each block
@@ -494,7 +495,7 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
 
     ``log`` (8,) receives the modes tried and their solver codes as pairs
     ``mode * 10 + code`` (-1 unused); returns ``(path, iterations, forced)``. On
-    ``PATH_AUXILIARY`` the outputs are not set: the caller builds the auxiliary candidate.
+    ``PATH_AUXILIARY`` the outputs hold the auxiliary candidate (SPEC 7's fallback), checked.
     """
     n_h = ipack[0]
     n_nb = ipack[1]
@@ -524,6 +525,7 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
     sc = _blk(cpack, ipack, 20)
     a_i0, u_max, hs, c_s, fhat = sc[0], sc[1], sc[2], sc[3], sc[4]
     emb = sc[9] != 0.0
+    k_gain = _blk(cpack, ipack, 21).reshape(3, 6)
     c = np.empty(6)
     q_hat = np.empty(3 * n_h)
     ghat = np.empty(3)
@@ -575,7 +577,7 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
         if mode == MODE_RELAX:
             if not (ok and safe):
                 # safety itself is infeasible (or the solve failed): nothing else can help
-                return PATH_AUXILIARY, total, forced
+                break
             if forced:
                 return PATH_RELAXED, total, forced
             have_relaxed = True
@@ -591,6 +593,9 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
         out_min[:] = keep_min
         out_max[:] = keep_max
         return PATH_RELAXED, total, forced
+    rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb, out_u, out_x)
+    evaluate(out_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo, r_hi,
+             qe, c_s, sc[7], c_on, x, u_hat, u_n_seq[0], out_x, out_min, out_max, out_metrics)
     return PATH_AUXILIARY, total, forced
 
 
