@@ -351,7 +351,8 @@ def reproduce(
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
     json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number"),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents"),
-    no_sensitivity: bool = typer.Option(False, "--no-sensitivity", help="Skip the sensitivity studies"),
+    sensitivity: bool = typer.Option(False, "--sensitivity",
+                                     help="Also run the four sensitivity studies (14 runs, N up to 48: minutes)"),
     pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
     force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
     update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
@@ -366,7 +367,7 @@ def reproduce(
     results_dir = out / "results"
     log = (lambda msg: typer.echo(msg, err=True))
     studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
-    sens = [] if no_sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
+    sens = [] if not sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
     outcomes = rp.run_studies(studies + sens, jobs, force, log)
     failed = [o for o in outcomes if o[1]]
     if failed:

@@ -66,7 +66,10 @@ def run_studies(studies: list[Study], jobs: int, force: bool, log=print) -> list
         log(f"{skipped} runs already stored with the same config: reused")
     if not todo:
         return []
-    log(f"running {len(todo)} runs with {jobs} job(s)")
+    from tsnr_cli.runner import physics_key
+
+    distinct = len({physics_key(s) for s, _ in todo})
+    log(f"running {len(todo)} runs ({distinct} distinct, the others are copies) with {jobs} job(s)")
 
     def done(path, err):
         log(f"  {'FAILED: ' + err if err else 'done'}  {path}")

@@ -50,6 +50,48 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
+def spec_attrs(spec: RunSpec) -> dict:
+    """The file attributes that name a run and record the config it came from."""
+    return {
+        "name": spec.name,
+        "label": spec.label,
+        "config_file": spec.config_file,
+        "config_resolved": dump_config(spec.config),
+        "config_sources": json.dumps(spec.texts),
+        "overrides": json.dumps(spec.overrides, default=str),
+    }
+
+
+def physics_key(spec: RunSpec) -> str:
+    """What decides every number a run stores: its resolved config without the name,
+    description and output path, the controller flags resolved from the variant preset (so
+    that ``embedding: true`` on ``dlmpc`` equals the preset). Runs with equal keys compute
+    the same data."""
+    d = spec.config.model_dump(mode="json")
+    for k in ("name", "description"):
+        d.pop(k, None)
+    d["output"].pop("path", None)
+    d["controller"].update(zip(("embedding", "contraction", "aux_state"), spec.config.controller.resolved_flags()))
+    return json.dumps(d, sort_keys=True)
+
+
+def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
+    """Store the run of ``spec`` at ``path`` as a copy of ``source``, a complete run with the
+    same :func:`physics_key`: same data, this spec's names and config, and ``computed_as``
+    naming the file that was computed."""
+    import shutil
+
+    import h5py
+
+    tmp = path.with_name(path.name + ".part")
+    shutil.copyfile(source, tmp)
+    with h5py.File(tmp, "r+") as f:
+        for key, value in spec_attrs(spec).items():
+            f.attrs[key] = value
+        f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
+    tmp.replace(path)
+
+
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
     """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
     from tsnr_cli import __version__
@@ -61,12 +103,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
     sc = build_scenario(spec.config)
     cfg = spec.config
     attrs = {
-        "name": spec.name,
-        "label": spec.label,
-        "config_file": spec.config_file,
-        "config_resolved": dump_config(cfg),
-        "config_sources": json.dumps(spec.texts),
-        "overrides": json.dumps(spec.overrides, default=str),
+        **spec_attrs(spec),
         "seed": cfg.simulation.seed,
         "variant": cfg.controller.variant,
         **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
@@ -131,24 +168,60 @@ def run_to_file(args):
 
 
 def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None) -> list[tuple[str, str | None]]:
-    """Run several experiments in ``jobs`` processes; failures are collected, not fatal."""
+    """Run several experiments in ``jobs`` processes; failures are collected, not fatal.
+
+    Runs whose :func:`physics_key` equals an earlier one's are not computed again: once the
+    first has finished, each is stored as its :func:`copy_run` (the paper study names the
+    same run up to eight times, once per figure that shows it).
+    """
     for p in paths:
         refuse_existing(p, force)
+    first: dict[str, int] = {}
+    copies: dict[int, list[int]] = {}
+    for n, key in enumerate(physics_key(spec) for spec in specs):
+        if key in first:
+            copies.setdefault(first[key], []).append(n)
+        else:
+            first[key] = n
+    unique = sorted(first.values())
+
+    def finish(res):
+        out = [res]
+        n = next(i for i in unique if str(paths[i]) == res[0])
+        for c in copies.get(n, []):
+            if res[1] is None:
+                try:
+                    copy_run(Path(paths[n]), specs[c], Path(paths[c]))
+                    out.append((str(paths[c]), None))
+                except OSError as exc:
+                    out.append((str(paths[c]), f"could not copy {paths[n]}: {exc}"))
+            else:
+                out.append((str(paths[c]), f"same run as {paths[n]}, which failed: {res[1]}"))
+        return out
+
+    results = _execute_unique([specs[n] for n in unique], [paths[n] for n in unique], force, jobs,
+                              finish, on_done)
+    order = {str(p): i for i, p in enumerate(paths)}
+    return sorted(results, key=lambda r: order[r[0]])
+
+
+def _execute_unique(specs, paths, force, jobs, finish, on_done) -> list[tuple[str, str | None]]:
     results = []
+    def collect(res):
+        for r in finish(res):
+            results.append(r)
+            if on_done:
+                on_done(*r)
+
     if jobs <= 1 or len(specs) == 1:
         for spec, p in zip(specs, paths):
-            results.append(run_to_file((spec, p, force)))
-            if on_done:
-                on_done(*results[-1])
+            collect(run_to_file((spec, p, force)))
         return results
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=mp.get_context("spawn")) as pool:
         futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
         for fut in as_completed(futures):
-            results.append(fut.result())
-            if on_done:
-                on_done(*results[-1])
-    order = {str(p): i for i, p in enumerate(paths)}
-    return sorted(results, key=lambda r: order[r[0]])
+            collect(fut.result())
+    return results

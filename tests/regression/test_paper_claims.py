@@ -21,7 +21,7 @@ def quick(tmp_path_factory):
     from tsnr_cli.cli import app
 
     out = tmp_path_factory.mktemp("paper")
-    res = CliRunner().invoke(app, ["reproduce", "--quick", "--no-report", "--no-sensitivity", "--jobs", "2",
+    res = CliRunner().invoke(app, ["reproduce", "--quick", "--no-report", "--jobs", "2",
                                    "--out", str(out), "--configs", str(REPO / "configs" / "paper"), "--json"],
                              catch_exceptions=False)
     return res
