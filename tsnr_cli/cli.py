@@ -51,6 +51,9 @@ def run(
     force: bool = typer.Option(False, "--force", help="Overwrite existing result files"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes for a config with several runs"),
+    threads: Optional[int] = typer.Option(None, "--threads", "-t", min=1,
+                                          help="Threads of a single run (agents solved side by side; "
+                                               "results do not depend on it) [default: one per core]"),
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study
@@ -64,10 +67,10 @@ def run(
         refuse_existing(path, force)  # before the progress bar appears
         try:
             if quiet:
-                execute(spec, path, force)
+                execute(spec, path, force, threads=threads)
             else:
                 with _progress(spec) as progress:
-                    execute(spec, path, force, progress)
+                    execute(spec, path, force, progress, threads=threads)
         except KeyboardInterrupt:
             typer.echo(f"tsnr: interrupted; the steps computed so far are in {path} (marked incomplete)", err=True)
             raise typer.Exit(130)

@@ -92,8 +92,19 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
     tmp.replace(path)
 
 
-def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
-    """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
+def default_threads(n_agents: int) -> int:
+    """Threads for one run on its own: one per core, at most one per agent."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, n_agents))
+
+
+def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threads: int | None = None) -> Path:
+    """Run one experiment into ``path``; whatever happens, the file keeps every finished step.
+
+    ``threads``: see :func:`tsnr_cli.simulate.run_loop`; None for :func:`default_threads`.
+    """
     from tsnr_cli import __version__
     from tsnr_cli.simulate import build_scenario, run_loop, static_records
     from tsnr_cli.store import RunWriter, provenance
@@ -102,6 +113,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
     refuse_existing(path, force)
     sc = build_scenario(spec.config)
     cfg = spec.config
+    threads = default_threads(cfg.n_agents) if threads is None else int(threads)
     attrs = {
         **spec_attrs(spec),
         "seed": cfg.simulation.seed,
@@ -109,6 +121,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
         "plant": cfg.simulation.plant,
         "tsnr_version": __version__,
+        "threads": threads,
         "fbar_resolved_mps2": sc.disturbance.fbar,
         "started": _now(),
         "status": "running",
@@ -131,7 +144,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         for sig in (signal.SIGINT, signal.SIGTERM):
             handlers[sig] = signal.signal(sig, on_signal)
     try:
-        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
+        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop), threads=threads)
         status, complete = "complete", True
     except SimulationError as exc:
         status = f"failed: {exc}"
@@ -156,10 +169,11 @@ def _main_thread() -> bool:
 
 
 def run_to_file(args):
-    """Process / Dask-worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
-    spec, path, force = args
+    """Process / Dask-worker entry point: run ``(spec, path, force[, threads])``, by default on
+    one thread (workers already share the cores); return (path, error or None)."""
+    spec, path, force, *rest = args
     try:
-        execute(spec, path, force)
+        execute(spec, path, force, threads=rest[0] if rest else 1)
         return str(path), None
     except TsnrError as exc:
         return str(path), str(exc)
@@ -215,7 +229,7 @@ def _execute_unique(specs, paths, force, jobs, finish, on_done) -> list[tuple[st
 
     if jobs <= 1 or len(specs) == 1:
         for spec, p in zip(specs, paths):
-            collect(run_to_file((spec, p, force)))
+            collect(run_to_file((spec, p, force, None)))   # one run at a time: all cores
         return results
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed

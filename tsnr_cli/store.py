@@ -10,6 +10,7 @@ and every step written so far; ``steps_done`` says how many.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,13 +42,15 @@ UNITS = {
 
 
 class RunWriter:
-    """Append per-step records to an HDF5 file, flushing every ``flush_every`` appends.
+    """Append per-step records to an HDF5 file, flushing every ``flush_every`` appends or
+    ``flush_interval_s`` of wall time, whichever comes first (so a killed process loses at
+    most that much work; an interrupt or error closes the file with everything).
 
     Each key is a dataset path; its first value fixes the per-entry shape and the
     dataset grows along axis 0. Strings are stored as UTF-8 variable-length strings.
     """
 
-    def __init__(self, path: str | Path, attrs: dict, flush_every: int = 100):
+    def __init__(self, path: str | Path, attrs: dict, flush_every: int = 1000, flush_interval_s: float = 2.0):
         import h5py
 
         self._h5py = h5py
@@ -61,6 +64,9 @@ class RunWriter:
         for key, value in attrs.items():
             self.file.attrs[key] = value
         self.flush_every = flush_every
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self._datasets: dict = {}
         self._buffers: dict[str, list] = {}
         self._pending = 0
         self.steps_done = 0
@@ -79,7 +85,7 @@ class RunWriter:
             self._buffers.setdefault(key, []).append(value)
         self._pending += 1
         self._steps_buffered += int(step)
-        if self._pending >= self.flush_every:
+        if self._pending >= self.flush_every or time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
     def flush(self) -> None:
@@ -91,15 +97,15 @@ class RunWriter:
             dtype = arr.dtype
             if arr.dtype.kind in "UO":
                 arr, dtype = arr.astype(object), h5py.string_dtype()
-            if key not in self.file:
-                self.file.create_dataset(
+            ds = self._datasets.get(key)
+            if ds is None:
+                ds = self._datasets[key] = self.file.create_dataset(
                     key, shape=(0,) + arr.shape[1:], maxshape=(None,) + arr.shape[1:], dtype=dtype,
                     # chunks of at most 64 KiB: short runs stay small on disk
                     chunks=(max(1, min(256, 2**16 // max(1, arr[0:1].nbytes))),) + arr.shape[1:],
                 )
                 if key in UNITS:
-                    self.file[key].attrs["units"] = UNITS[key]
-            ds = self.file[key]
+                    ds.attrs["units"] = UNITS[key]
             n = ds.shape[0]
             ds.resize(n + arr.shape[0], axis=0)
             ds[n:] = arr
@@ -109,6 +115,7 @@ class RunWriter:
         self._steps_buffered = 0
         self.file.attrs["steps_done"] = self.steps_done
         self.file.flush()
+        self._last_flush = time.monotonic()
 
     def set_attrs(self, **attrs) -> None:
         for key, value in attrs.items():

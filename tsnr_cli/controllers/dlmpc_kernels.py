@@ -488,7 +488,7 @@ def check_tolerances(metrics, u_max, tol_box, tol_dist, tol_con):
     return safe, safe and metrics[5] <= tol_con * u_max * u_max
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, out_u, out_x,
               out_metrics, out_min, out_max, log):
     """One step of the relaxed-first sequence of the ``ipm`` back-end, in one compiled call.

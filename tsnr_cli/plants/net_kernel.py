@@ -127,7 +127,7 @@ def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_s
             f_act[j, d] = frc[b, d]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
             has_cont, terms, comps, f_act_avg, cont_avg):
     """Integrate ``nsub`` sub-steps of length ``h`` from ``t0``, ``ext`` held (ZOH).
@@ -260,7 +260,7 @@ def _kick(fin, st, h, n, a, v, p, q):
         q[j] = u + hh * a[j]
 
 
-@njit(cache=True, error_model="numpy", boundscheck=False)
+@njit(cache=True, error_model="numpy", boundscheck=False, nogil=True)
 def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, kv, cv,
                  ea, eb, l0, k, c, extra, pinned, w0, act_scale, ext, has_cont, terms, comps,
                  f_act_avg, cont_avg):

@@ -12,6 +12,7 @@ import base64
 import datetime as _dt
 import io
 import textwrap
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -157,14 +158,55 @@ class RenderedFigure:
     height_px: int
 
 
-def _png(fig) -> tuple[str, int, int]:
+def _encode_png(rgba: np.ndarray) -> tuple[str, int, int]:
+    """Base64 PNG of an RGBA raster: RGB quantised to a 256-colour palette.
+
+    Line plots on a white ground hold a few thousand distinct colours (antialiasing);
+    a 256-colour adaptive palette looks the same and makes the PNG 3-4 times smaller
+    and quicker to encode, and so the HTML document too.
+    """
+    from PIL import Image
+
+    img = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
+    img = img.quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     buf = io.BytesIO()
+    img.save(buf, format="png", compress_level=6)
+    h, w = rgba.shape[:2]
+    return base64.b64encode(buf.getvalue()).decode("ascii"), w, h
+
+
+def _raster(fig, body=None, dpi: float = PNG_DPI) -> np.ndarray:
+    """Draw ``fig`` once with Agg at ``dpi`` and return its RGBA pixels (rows top first).
+
+    The layout engine (constrained layout) runs in this draw; afterwards it is switched
+    off so that saving the same figure again (the PDF page) reuses the positions instead
+    of laying everything out again. ``body``: a sub-figure of ``fig``; only its pixels
+    are returned.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    old_dpi = fig.dpi
     with styled():
-        fig.savefig(buf, format="png", dpi=PNG_DPI)
-    data = buf.getvalue()
-    # PNG IHDR: width and height are big-endian at bytes 16..24
-    w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-    return base64.b64encode(data).decode("ascii"), w, h
+        fig.set_dpi(dpi)
+        try:
+            canvas.draw()
+            pixels = np.asarray(canvas.buffer_rgba())
+            if body is not None:
+                x0, y0, x1, y1 = body.bbox.extents
+                height = pixels.shape[0]
+                top, bottom = int(round(height - y1)), int(round(height - y0))
+                pixels = pixels[max(0, top):min(height, bottom), max(0, int(round(x0))):int(round(x1))]
+            pixels = pixels.copy()
+        finally:
+            fig.set_dpi(old_dpi)
+    fig.set_layout_engine(None)  # laid out: later saves keep these positions
+    return pixels
+
+
+def _png(fig, body=None) -> tuple[str, int, int]:
+    """Base64 PNG of a figure (or of its sub-figure ``body``) at :data:`PNG_DPI`: one draw."""
+    return _encode_png(_raster(fig, body))
 
 
 # --------------------------------------------------------------------------- PDF pages
@@ -341,9 +383,13 @@ class _Pdf:
 
         return factory
 
+    def figure_header(self, header, number: int, title: str) -> None:
+        """Write the figure number and title into the header band of a page."""
+        header.text(0.01, 0.5, f"Figure {number}. {title}", fontsize=12, weight="bold", va="center")
+
     def figure_page(self, page, header, number: int, title: str) -> None:
         """Write a page made by :meth:`page_factory` with its figure number and title."""
-        header.text(0.01, 0.5, f"Figure {number}. {title}", fontsize=12, weight="bold", va="center")
+        self.figure_header(header, number, title)
         self.save(page)
 
     def provenance_pages(self, provs) -> None:
@@ -463,26 +509,29 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
             pdf_doc.title_page(title, list(zip(labels, results)), generated, [s.title for s in plan])
             pdf_doc.tables_pages(tables)
         for spec in plan:
+            caption = spec.caption + _coverage_note(spec, results, labels)
+            # each figure is built and laid out once: drawn into a PDF page (header, body,
+            # caption) when there is a PDF, and the HTML image is the body of that page
+            pages: dict = {}
+            target = drawing_into(pdf_doc.page_factory(caption, spec.paper, pages)) if pdf_doc is not None else nullcontext()
             try:
-                built = spec.build(results, labels, window)
+                with target:
+                    built = spec.build(results, labels, window)
             except ResultFileError as exc:
                 skipped.append({"title": spec.title, "reason": str(exc)})
                 continue
-            caption = spec.caption + _coverage_note(spec, results, labels)
-            first = len(rendered) + 1
             for suffix, title_suffix, fig in built:
-                b64, w, h = _png(fig)
-                rendered.append(RenderedFigure(len(rendered) + 1, spec.key + suffix, spec.title + title_suffix,
-                                               spec.paper, caption, b64, w, h))
-            del built
-            if pdf_doc is not None:
-                # the same figures again, drawn into pages that carry the header and caption
-                pages: dict = {}
-                with drawing_into(pdf_doc.page_factory(caption, spec.paper, pages)):
-                    bodies = spec.build(results, labels, window)
-                for n, (_, _, body) in enumerate(bodies):
-                    page, header = pages[id(body)]
-                    pdf_doc.figure_page(page, header, first + n, rendered[first - 1 + n].title)
+                number = len(rendered) + 1
+                fig_title = spec.title + title_suffix
+                if pdf_doc is not None:
+                    page, header = pages[id(fig)]
+                    pdf_doc.figure_header(header, number, fig_title)
+                    b64, w, h = _png(page, body=fig)
+                    pdf_doc.save(page)
+                else:
+                    b64, w, h = _png(fig)
+                rendered.append(RenderedFigure(number, spec.key + suffix, fig_title, spec.paper, caption, b64, w, h))
+            del built, pages
         if pdf_doc is not None:
             pdf_doc.provenance_pages(provs)
     finally:
