@@ -5,33 +5,10 @@ Pure functions of numbers and arrays: no configuration objects, no I/O.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-
-
-def expm(m: np.ndarray) -> np.ndarray:
-    """Matrix exponential by scaling and squaring of a Taylor series.
-
-    Scales ``m`` by ``2^-s`` until its 1-norm is at most 2, sums 30 Taylor terms
-    (remainder below ``2^31 / 31!`` = 3e-25) and squares ``s`` times. Written here because
-    ``scipy.linalg`` costs 0.24 s of import in every run for this one call;
-    ``tests/unit/test_dynamics.py`` checks it against ``scipy.linalg.expm`` (within 3e-17 of
-    the largest entry at T = 0.1 s, 2e-13 at T = 5000 s, where the squarings add round-off).
-    """
-    m = np.asarray(m, dtype=float)
-    norm = float(np.abs(m).sum(axis=0).max())
-    s = max(0, math.ceil(math.log2(norm / 2.0))) if norm > 2.0 else 0
-    a = m / 2.0**s
-    term = np.eye(m.shape[0])
-    out = term.copy()
-    for j in range(1, 31):
-        term = term @ a / j
-        out += term
-    for _ in range(s):
-        out = out @ out
-    return out
+from scipy.linalg import expm
 
 
 def hill_matrices(w0: float) -> tuple[np.ndarray, np.ndarray]:

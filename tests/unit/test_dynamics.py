@@ -9,7 +9,6 @@ from tsnr_cli.dynamics import (
     TRAJECTORY_1, TRAJECTORY_2, Reference, Term, cw_transition, discretise, hill_matrices,
     reference_inputs, reference_states,
 )
-from tsnr_cli.dynamics import expm as expm_taylor
 
 W0 = 7.2388e-5
 
@@ -27,25 +26,6 @@ def test_zoh_input_matrix_is_the_integral_of_the_transition(w0, dt):
     _, b = discretise(w0, dt)
     integral, _ = quad_vec(lambda s: cw_transition(w0, s) @ bhat, 0.0, dt, epsabs=1e-13)
     assert np.max(np.abs(b - integral)) < 1e-9 * np.abs(integral).max()
-
-
-@pytest.mark.parametrize("w0", [0.0, W0, 1.1e-3])
-@pytest.mark.parametrize("dt", [1e-3, 0.1, 1.0, 60.0, 600.0, 5000.0])
-def test_own_expm_matches_scipy_on_the_augmented_hill_matrix(w0, dt):
-    # tsnr's scaling-and-squaring Taylor expm (it saves scipy.linalg's import in every run)
-    # against scipy's Pade expm, over sampling periods up to nearly one orbit
-    ahat, bhat = hill_matrices(w0)
-    aug = np.zeros((9, 9))
-    aug[:6, :6], aug[:6, 6:] = ahat, bhat
-    ours, ref = expm_taylor(aug * dt), expm(aug * dt)
-    tol = 1e-15 if dt <= 1.0 else 5e-13     # squarings beyond T = 2 s add round-off
-    assert np.max(np.abs(ours - ref)) <= tol * np.abs(ref).max()
-
-
-def test_own_expm_of_a_rotation_generator_is_the_rotation():
-    theta = 7.3
-    rot = expm_taylor(np.array([[0.0, -theta], [theta, 0.0]]))
-    assert np.allclose(rot, [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]], rtol=0, atol=1e-14)
 
 
 def test_zero_rate_is_a_double_integrator():
