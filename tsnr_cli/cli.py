@@ -51,9 +51,9 @@ def run(
     force: bool = typer.Option(False, "--force", help="Overwrite existing result files"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes for a config with several runs"),
-    threads: Optional[int] = typer.Option(None, "--threads", "-t", min=1,
-                                          help="Threads of a single run (agents solved side by side; "
-                                               "results do not depend on it) [default: one per core]"),
+    threads: int = typer.Option(1, "--threads", "-t", min=1,
+                                help="Threads of a single run: agents solved side by side, the plant beside the "
+                                     "records (results do not depend on it; helps only on idle cores)"),
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study

@@ -16,7 +16,7 @@ import numpy as np
 def _sweep_runs(study):
     from tsnr_cli.metrics import summary
     from tsnr_cli.report.sweep import SweepRun
-    from tsnr_cli.store import load_result
+    from tsnr_cli.report.runs import load_run as load_result
 
     runs, steps = [], {}
     for spec, path in zip(study.specs, study.paths):
@@ -47,7 +47,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     from tsnr_cli.diagnose import diagnose
     from tsnr_cli.report.document import _png
     from tsnr_cli.report.sweep import axis_figure
-    from tsnr_cli.store import load_result
+    from tsnr_cli.report.runs import load_run as load_result
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -92,18 +92,10 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
     tmp.replace(path)
 
 
-def default_threads(n_agents: int) -> int:
-    """Threads for one run on its own: one per core, at most one per agent."""
-    import os
-
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cores, n_agents))
-
-
-def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threads: int | None = None) -> Path:
+def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threads: int = 1) -> Path:
     """Run one experiment into ``path``; whatever happens, the file keeps every finished step.
 
-    ``threads``: see :func:`tsnr_cli.simulate.run_loop`; None for :func:`default_threads`.
+    ``threads``: see :func:`tsnr_cli.simulate.run_loop`.
     """
     from tsnr_cli import __version__
     from tsnr_cli.simulate import build_scenario, run_loop, static_records
@@ -113,7 +105,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threa
     refuse_existing(path, force)
     sc = build_scenario(spec.config)
     cfg = spec.config
-    threads = default_threads(cfg.n_agents) if threads is None else int(threads)
+    threads = int(threads)
     attrs = {
         **spec_attrs(spec),
         "seed": cfg.simulation.seed,
@@ -169,11 +161,10 @@ def _main_thread() -> bool:
 
 
 def run_to_file(args):
-    """Process / Dask-worker entry point: run ``(spec, path, force[, threads])``, by default on
-    one thread (workers already share the cores); return (path, error or None)."""
-    spec, path, force, *rest = args
+    """Process / Dask-worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
+    spec, path, force = args
     try:
-        execute(spec, path, force, threads=rest[0] if rest else 1)
+        execute(spec, path, force)
         return str(path), None
     except TsnrError as exc:
         return str(path), str(exc)
@@ -229,7 +220,7 @@ def _execute_unique(specs, paths, force, jobs, finish, on_done) -> list[tuple[st
 
     if jobs <= 1 or len(specs) == 1:
         for spec, p in zip(specs, paths):
-            collect(run_to_file((spec, p, force, None)))   # one run at a time: all cores
+            collect(run_to_file((spec, p, force)))
         return results
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed

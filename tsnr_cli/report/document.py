@@ -22,11 +22,11 @@ import numpy as np
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.report import figures as F
 from tsnr_cli.report.runs import (
-    ReportError, difference_rows, provenance, resolve_baseline, run_labels,
+    ReportError, difference_rows, load_run, provenance, resolve_baseline, run_labels,
 )
 from tsnr_cli.report.style import PNG_DPI, drawing_into, run_colour, styled
 from tsnr_cli.report.tables import Table, differences_table, metric_tables
-from tsnr_cli.store import Result, load_result
+from tsnr_cli.store import Result
 
 Built = list[tuple[str, str, object]]  # (key suffix, title suffix, Figure)
 
@@ -428,7 +428,7 @@ class _Pdf:
 def _load(paths: Sequence[Path | str]) -> list[Result]:
     if not paths:
         raise ReportError("no result files given; pass one or more .h5 files written by `tsnr run`")
-    return [load_result(p) for p in paths]
+    return [load_run(p) for p in paths]
 
 
 def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,

@@ -7,17 +7,38 @@ dotted keys and keeping the keys whose values are not all equal.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 from tsnr_cli.errors import TsnrError
-from tsnr_cli.store import Result
+from tsnr_cli.store import Result, load_result
 
 
 class ReportError(TsnrError, ValueError):
     """A report was asked for something the stored runs cannot give (bad baseline, no runs)."""
+
+class _LoadedResult(Result):
+    """A :class:`Result` that parses its stored config once.
+
+    ``Result.config`` parses the ``config_resolved`` YAML on every access; a report asks
+    for it some sixty times per run (labels, tables, every figure), which cost more than
+    reading the HDF5 file. The config is only read, never changed, by the report code.
+    """
+
+    @functools.cached_property
+    def config(self) -> dict:  # type: ignore[override]
+        return Result.config.fget(self)
+
+
+def load_run(path) -> Result:
+    """:func:`tsnr_cli.store.load_result` with the parsed config kept (see :class:`_LoadedResult`)."""
+    res = load_result(path)
+    res.__class__ = _LoadedResult
+    return res
+
 
 #: Keys that never distinguish runs (free text and where the output went).
 IGNORED_KEYS = ("name", "description")
