@@ -120,14 +120,16 @@ def test_relaxed_verdict_matches_independent_feasibility(n):
     assert (margin >= 0.0) == feasible, (margin, float(_DATA[p + "margin"]))
     np.testing.assert_allclose(margin, float(_DATA[p + "margin"]), atol=1e-6)
     attempts = _attempts(sol.status)
-    # every attempt of ipm ended with a point or a certificate, without the fallback
-    assert all(code in ("converged", "almost-converged", "infeasible") for _, code in attempts), sol.status
+    # every attempt of ipm ended with a point or a certificate (the solver's, or the box
+    # check's before solving), without the fallback
+    certificates = ("infeasible", "infeasible-over-box")
+    assert all(code in ("converged", "almost-converged", *certificates) for _, code in attempts), sol.status
     if feasible:
         assert sol.path == "optimal", sol.status
         assert sol.violation <= 1e-7
     else:
         assert sol.path == "auxiliary", sol.status
-        assert ["relaxed", "infeasible"] in attempts, sol.status
+        assert any(mode == "relaxed" and code in certificates for mode, code in attempts), sol.status
 
 
 @pytest.mark.parametrize("n", range(_COUNT))
@@ -146,5 +148,24 @@ def test_inconclusive_solves_fall_back_to_clarabel(n):
     """With an iteration limit too small to finish, the verdict still comes out right."""
     ctl, inst = _controller(n, max_iter=3)
     sol = ctl.compute(0, **inst)
-    assert ">clarabel:" in sol.status, sol.status
-    assert sol.path == ("optimal" if bool(_DATA[f"p{n}_feasible"]) else "auxiliary"), sol.status
+    feasible = bool(_DATA[f"p{n}_feasible"])
+    if all(code == "infeasible-over-box" for _, code in _attempts(sol.status)):
+        assert not feasible      # decided before any solve: nothing for Clarabel to do
+    else:
+        assert ">clarabel:" in sol.status, sol.status
+    assert sol.path == ("optimal" if feasible else "auxiliary"), sol.status
+
+
+@pytest.mark.parametrize("n", [i for i in range(_COUNT) if not bool(_DATA[f"p{i}_feasible"])])
+@pytest.mark.parametrize("solver", ["ipm", "clarabel"])
+def test_box_certificate_agrees_with_the_solvers_own(n, solver):
+    # the infeasible instances are now decided by the box check before any solve; the
+    # solvers, asked anyway, must certify the same relaxed problem infeasible
+    from tsnr_cli.controllers import dlmpc_kernels as kern
+
+    ctl, inst = _controller(n, solver)
+    ctl.compute(0, **inst)
+    prob = ctl.last_problem
+    assert ctl._solve_conic(kern.MODE_RELAX, prob).status == "relaxed:infeasible-over-box"
+    att = ctl._solve_conic(kern.MODE_RELAX, prob, box_check=False)
+    assert att.status in ("relaxed:infeasible", "relaxed:primalinfeasible"), att.status

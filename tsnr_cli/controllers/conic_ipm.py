@@ -41,6 +41,9 @@ import numpy as np
 from numba import njit
 
 CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE, ALMOST = 0, 1, 2, 3, 4
+#: not returned by :func:`solve`: the caller's own certificate before solving, that some
+#: single constraint cannot be met anywhere in the input box (see dlmpc_kernels.assemble)
+BOX_INFEASIBLE = 5
 #: a stall or the iteration limit whose best iterate has scaled residuals and
 #: complementarity all below this is reported as ``ALMOST`` and used (the caller verifies
 #: every plan on the true constraints anyway): near a degenerate solution (the optimum at
@@ -52,7 +55,8 @@ ACCEPT_NUMERICAL = 1e-6
 #: feasible point would need ``||x||_1 >= 1 / CERT_TOL``, while the box keeps the inputs
 #: in ``[-1, 1]`` (measured on the f3 net run: feasible problems never get below 0.6)
 CERT_TOL = 1e-9
-STATUS_NAMES = ("converged", "iteration-limit", "numerical-failure", "infeasible", "almost-converged")
+STATUS_NAMES = ("converged", "iteration-limit", "numerical-failure", "infeasible", "almost-converged",
+                "infeasible-over-box")
 #: codes after which a solve has given neither a usable point nor an infeasibility verdict
 INCONCLUSIVE = (MAX_ITER, NUMERICAL)
 

@@ -509,13 +509,19 @@ class DLMPCController:
     def _safe(self, att: _Attempt) -> bool:
         return att.safe(self.u_max)
 
-    def _solve_conic(self, mode: int, prob: StepProblem, max_iter: int | None = None) -> _Attempt:
-        """Assemble the cone program of one mode and solve it with ``ipm`` or ``clarabel``."""
-        n, ml, mc, nc = kern.assemble(
+    def _solve_conic(self, mode: int, prob: StepProblem, max_iter: int | None = None,
+                     box_check: bool = True) -> _Attempt:
+        """Assemble the cone program of one mode and solve it with ``ipm`` or ``clarabel``
+        (unless the assembly certifies it infeasible over the box and ``box_check``)."""
+        n, ml, mc, nc, box_infeasible = kern.assemble(
             mode, self.n_h, self.ptil, self.gam, self.ds, self.u_max, self.r_lo, self.r_hi, self.reach,
             self.mt, self.lt, self.fhat, self.penalty_hat, self.contraction_on, prob.u_hat, prob.q_hat,
             prob.ghat, prob.xf, prob.nb, prob.nrm, prob.u_ws, self._p, self._q, self._lb, self._ub,
             self._hlb, self._hub, self._gl, self._hl, self._gc, self._hc, self._dims, self._x0)
+        if box_infeasible and box_check:
+            att = _Attempt(mode, self._auxiliary(prob)[0], False,
+                           f"{_MODE_NAMES[mode]}:{conic_ipm.STATUS_NAMES[conic_ipm.BOX_INFEASIBLE]}", 0, 0.0)
+            return self._check(att, prob)
         max_iter = self.settings.max_iter if max_iter is None else max_iter
         args = (self._p[:n, :n], self._q[:n], self._lb[:n], self._ub[:n], self._hlb[:n], self._hub[:n],
                 self._gl[:ml, :n], self._hl[:ml], self._gc[:mc, :n], self._hc[:mc], self._dims[:nc])

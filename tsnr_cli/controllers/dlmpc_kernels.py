@@ -170,12 +170,19 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
 def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, penalty_hat,
              contraction_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws,
              p_out, q_out, lb, ub, has_lb, has_ub, gl, hl, gc, hc, dims, x0):
-    """Fill the cone QP of :mod:`conic_ipm` for one mode; returns (n, ml, mc, nc).
+    """Fill the cone QP of :mod:`conic_ipm` for one mode; returns (n, ml, mc, nc, box_infeasible).
 
     Column order of the full problem: ``v`` (3N), ``t``, ``sigma``. ``MODE_FIXED`` drops
     ``v0`` (set to ``uhat / u_max``) and the contraction; ``MODE_HARD`` drops ``sigma``.
     The output arrays are preallocated for the largest case and only their leading parts
     are written.
+
+    ``box_infeasible`` is a certificate that the problem has no solution, found without
+    solving: some single safety constraint is out of reach for every input in the box (a
+    tangent half-space whose largest value over the box is below R_min + rho, or a distance
+    cone whose smallest projection on the free prediction's direction exceeds R_max - rho,
+    each by more than 1e-9 m). Under f3 on the net most fallback steps are of this kind, and
+    the interior-point method then spent 0.2 ms reaching the same verdict.
     """
     m = 3 * n_h
     n_nb = nb.shape[0]
@@ -222,6 +229,7 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
         ub[ci] = 1.0
         x0[ci] = min(0.9, max(-0.9, u_ws[i // 3, i % 3] / u_max)) if i < m else 0.0
     row = np.empty(nfull)
+    box_infeasible = False
     # ---- linear rows: tangent half-spaces of the minimum distance
     ml = 0
     for jn in range(n_nb):
@@ -231,12 +239,16 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
             for i in range(3):
                 base += nrm[jn, nn, i] * (xf[nn, i] - nb[jn, nn, i])
             l1 = 0.0
+            best = base
             for col in range(m):
                 acc = 0.0
                 for i in range(3):
                     acc += nrm[jn, nn, i] * gam[nn, i, col]
                 row[col] = -u_max * acc / ds
                 l1 += abs(acc)
+                best += u_max * (abs(acc) if cmap[col] >= 0 else acc * vhat[col])
+            if best < r_lo[jn] - 1e-9:
+                box_infeasible = True
             if base - u_max * l1 - r_lo[jn] >= 1e-9:
                 continue
             hval = (base - r_lo[jn]) / ds
@@ -258,8 +270,19 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
             dd = 0.0
             for i in range(3):
                 dd += (xf[nn, i] - nb[jn, nn, i]) ** 2
-            if math.sqrt(dd) + reach[nn] <= r_hi[jn] - 1e-9:
+            dist = math.sqrt(dd)
+            if dist + reach[nn] <= r_hi[jn] - 1e-9:
                 continue
+            if dist > 0.0:
+                # ||p - p_j|| >= d'(p - p_j) for the unit d along the free prediction
+                nearest = dist
+                for col in range(m):
+                    acc = 0.0
+                    for i in range(3):
+                        acc += (xf[nn, i] - nb[jn, nn, i]) / dist * gam[nn, i, col]
+                    nearest -= u_max * (abs(acc) if cmap[col] >= 0 else -acc * vhat[col])
+                if nearest > r_hi[jn] + 1e-9:
+                    box_infeasible = True
             # (R_hi, p_j - p) / ds with p = xf + u_max Gam_p v
             for col in range(nfull):
                 if cmap[col] >= 0:
@@ -318,7 +341,7 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
         dims[nc] = _QUAD_DIM
         nc += 1
         mc += _QUAD_DIM
-    return n, ml, mc, nc
+    return n, ml, mc, nc, box_infeasible
 
 
 @njit(cache=True, error_model="numpy")
@@ -459,9 +482,11 @@ def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
     gc = np.zeros((4 * n_nb * n_h + 9, nfull))
     hc = np.zeros(4 * n_nb * n_h + 9)
     dims = np.zeros(n_nb * n_h + 2, np.int64)
-    n, ml, mc, nc = assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, pen,
-                             c_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws, p_out, q_out, lb, ub, hlb,
-                             hub, gl, hl, gc, hc, dims, x0)
+    n, ml, mc, nc, box_infeasible = assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt,
+                                             fhat, pen, c_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws, p_out,
+                                             q_out, lb, ub, hlb, hub, gl, hl, gc, hc, dims, x0)
+    if box_infeasible:
+        return False, 0, conic_ipm.BOX_INFEASIBLE
     xs = np.zeros(n)
     info = np.zeros(3)
     code, iters = conic_ipm.solve(np.ascontiguousarray(p_out[:n, :n]), q_out[:n], lb[:n], ub[:n],
