@@ -31,15 +31,16 @@ def _sweep_runs(study):
 def _figure_document(args):
     from tsnr_cli.report import render_report
 
-    paths, target, pdf, title = args
-    render_report(paths, target, pdf=pdf, title=title)
+    paths, target, pdf, title, workers = args
+    render_report(paths, target, pdf=pdf, title=title, workers=workers)
     return target
 
 
 def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1) -> Path:
     """Write ``out/<figure>.html`` per figure config and ``out/summary.html``; return the summary path.
 
-    The figure documents are independent, so they are rendered in ``jobs`` processes.
+    The figure documents are independent, so they are rendered in ``jobs`` processes; with
+    one job, each document shares its own figures among the CPUs instead.
     """
     from jinja2 import Environment, PackageLoader, select_autoescape
 
@@ -55,7 +56,8 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     tasks = []
     for st in studies:
         target = out / f"{st.config.stem}.html"
-        tasks.append((list(st.paths), target, pdf, st.specs[0].config.description or st.config.stem))
+        tasks.append((list(st.paths), target, pdf, st.specs[0].config.description or st.config.stem,
+                      1 if jobs > 1 else None))
         for spec in st.specs:
             fig_docs[spec.name] = target.name
     if jobs > 1:

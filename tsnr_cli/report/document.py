@@ -267,9 +267,8 @@ class _Pdf:
                 fig.text(0.60, 0.665 - 0.022 * n, item, fontsize=9.5, va="top")
             self.save(fig)
 
-    def tables_pages(self, tables: list[Table]) -> None:
-        from matplotlib.figure import Figure
-
+    def table_groups(self, tables: list[Table]) -> list[list[Table]]:
+        """The tables of each tables page (known before anything is drawn)."""
         budget = 0.86  # page height fraction available for tables
         pages: list[list[Table]] = [[]]
         used = 0.0
@@ -280,7 +279,12 @@ class _Pdf:
                 used = 0.0
             pages[-1].append(t)
             used += need
-        for group in pages:
+        return pages
+
+    def tables_pages(self, tables: list[Table]) -> None:
+        from matplotlib.figure import Figure
+
+        for group in self.table_groups(tables):
             with styled():
                 fig = Figure(figsize=self.A4_LANDSCAPE)
                 top = 0.95
@@ -422,6 +426,242 @@ class _Pdf:
                 self.save(fig)
 
 
+# --------------------------------------------------------------------------- drawing the figures
+
+
+@dataclass
+class _Job:
+    """What drawing the figures of a document needs (shared with forked workers)."""
+
+    results: list[Result]
+    labels: list[str]
+    window: float
+    title: str
+    generated: str
+    tables: list[Table]
+    provs: list
+    plan: list[FigureSpec]
+
+
+class _Unforeseen(Exception):
+    """A figure build gave other figures than the parallel plan counted on."""
+
+
+#: Rough drawing cost of a figure (layout, raster and PDF page), to share them out.
+_COST = {"trajectories": 0.6, "net-snapshots": 1.0, "estimation-error": 1.6, "inputs": 1.2,
+         "disturbance-estimate": 1.3, "formation-error": 1.0, "tracking-error": 1.0, "gamma-sensitivity": 1.0,
+         "net-tension": 0.8, "solver": 0.6, "safety": 0.6, "centre-error": 0.5, "lyapunov": 0.4}
+
+
+def _n_workers(workers: int | None, plan: list) -> int:
+    import multiprocessing as mp
+    import os
+
+    if workers is None:
+        try:
+            workers = min(2, len(os.sched_getaffinity(0)))
+        except AttributeError:  # not Linux
+            workers = min(2, os.cpu_count() or 1)
+    if "fork" not in mp.get_all_start_methods():
+        return 1
+    return max(1, min(int(workers), len(plan)))
+
+
+def _units(job: _Job) -> list[tuple]:
+    """(spec, caption, run index or None, first figure number, count, cost) per unit of work.
+
+    The net snapshots are one figure per run with net data, each its own unit; every other
+    spec gives one figure.
+    """
+    units, number = [], 1
+    n = len(job.results)
+    for spec in job.plan:
+        caption = spec.caption + _coverage_note(spec, job.results, job.labels)
+        if spec.key == "net-snapshots":
+            for k, res in enumerate(job.results):
+                if _has_net(res):
+                    units.append((spec, caption, k, number, 1, _COST[spec.key]))
+                    number += 1
+            continue
+        cost = _COST.get(spec.key, 1.0)
+        if spec.key in ("trajectories", "inputs"):
+            cost *= 0.5 + 0.5 * n
+        units.append((spec, caption, None, number, 1, cost))
+        number += 1
+    return units
+
+
+def _build_unit(job: _Job, spec: FigureSpec, run: int | None) -> Built:
+    if run is None:
+        return spec.build(job.results, job.labels, job.window)
+    lab = job.labels[run]
+    several = len(job.results) > 1
+    return [(f"-{run + 1}" if several else "", f": {lab}" if several else "", F.net_snapshots(job.results[run]))]
+
+
+def _draw(job: _Job, pdf_doc, spec: FigureSpec, caption: str, run: int | None, number: int,
+          head_pages: int) -> list[RenderedFigure] | ResultFileError:
+    """Build the figure(s) of one unit, the HTML image and (with ``pdf_doc``) the PDF page."""
+    pages: dict = {}
+    target = drawing_into(pdf_doc.page_factory(caption, spec.paper, pages)) if pdf_doc is not None else nullcontext()
+    try:
+        with target:
+            built = _build_unit(job, spec, run)
+    except ResultFileError as exc:
+        return exc
+    out = []
+    for suffix, title_suffix, fig in built:
+        fig_title = spec.title + title_suffix
+        if pdf_doc is not None:
+            # each figure is built and laid out once: drawn into a PDF page (header,
+            # body, caption), and the HTML image is the body of that page
+            page, header = pages[id(fig)]
+            pdf_doc.figure_header(header, number, fig_title)
+            b64, w, h = _png(page, body=fig)
+            pdf_doc.pages = head_pages + number - 1
+            pdf_doc.save(page)
+        else:
+            b64, w, h = _png(fig)
+        out.append(RenderedFigure(number, spec.key + suffix, fig_title, spec.paper, caption, b64, w, h))
+        number += 1
+    return out
+
+
+def _render_sequential(job: _Job, pdf_path: Path | None):
+    """Everything in this process, into one PDF; a failing build is skipped and said so."""
+    pdf_doc = _Pdf(pdf_path, job.title) if pdf_path is not None else None
+    rendered: list[RenderedFigure] = []
+    skipped = []
+    try:
+        head_pages = 0
+        if pdf_doc is not None:
+            pdf_doc.title_page(job.title, list(zip(job.labels, job.results)), job.generated, [s.title for s in job.plan])
+            pdf_doc.tables_pages(job.tables)
+            head_pages = pdf_doc.pages
+        for spec in job.plan:
+            caption = spec.caption + _coverage_note(spec, job.results, job.labels)
+            got = _draw(job, pdf_doc, spec, caption, None, len(rendered) + 1, head_pages)
+            if isinstance(got, ResultFileError):
+                skipped.append({"title": spec.title, "reason": str(got)})
+                continue
+            rendered.extend(got)
+        if pdf_doc is not None:
+            pdf_doc.pages = head_pages + len(rendered)
+            pdf_doc.provenance_pages(job.provs)
+    finally:
+        if pdf_doc is not None:
+            pdf_doc.close()
+    return rendered, skipped, pdf_doc.pages if pdf_doc is not None else None
+
+
+def _draw_units(job: _Job, units: list[tuple], part: Path | None, head_pages: int) -> list[RenderedFigure]:
+    """Draw ``units`` into the PDF part ``part``; :class:`_Unforeseen` when a build differs from the plan."""
+    pdf_doc = _Pdf(part, job.title) if part is not None else None
+    out: list[RenderedFigure] = []
+    try:
+        for spec, caption, run, number, count, _ in units:
+            got = _draw(job, pdf_doc, spec, caption, run, number, head_pages)
+            if isinstance(got, ResultFileError) or len(got) != count:
+                raise _Unforeseen(spec.key)
+            out.extend(got)
+    finally:
+        if pdf_doc is not None:
+            pdf_doc.close()
+    return out
+
+
+def _child(conn, job: _Job, units, part, head_pages) -> None:
+    try:
+        conn.send(("ok", _draw_units(job, units, part, head_pages)))
+    except _Unforeseen as exc:
+        conn.send(("unforeseen", str(exc)))
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
+    """Share the figures among ``n_workers`` processes (this one and forked children).
+
+    Figure numbers and PDF page numbers are fixed beforehand, so each process draws its
+    figures into its own PDF part, and the parts are joined page by page. Returns None
+    when a figure build gave something the plan did not foresee (the caller then draws
+    everything in one process, which skips such a figure and says why).
+    """
+    import multiprocessing as mp
+    import tempfile
+
+    from tsnr_cli.report.pdfmerge import merge_pdfs
+
+    units = _units(job)
+    n_figures = sum(u[4] for u in units)
+    bins: list[list[tuple]] = [[] for _ in range(n_workers)]
+    load = [0.8] + [0.0] * (n_workers - 1)  # this process also draws the title, tables and provenance
+    for u in sorted(units, key=lambda u: -u[5]):
+        k = load.index(min(load))
+        bins[k].append(u)
+        load[k] += u[5]
+    for b in bins:
+        b.sort(key=lambda u: u[3])
+    ctx = mp.get_context("fork")
+    with tempfile.TemporaryDirectory(prefix="tsnr-report-") as tmp:
+        parts = [Path(tmp) / f"part{k}.pdf" for k in range(n_workers)] if pdf_path is not None else [None] * n_workers
+        head = _Pdf(Path(tmp) / "head.pdf", job.title) if pdf_path is not None else None
+        head_pages = 1 + len(head.table_groups(job.tables)) if head is not None else 0
+        children = []
+        for k in range(1, n_workers):
+            if not bins[k]:
+                continue
+            recv, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child, args=(send, job, bins[k], parts[k], head_pages), daemon=True)
+            proc.start()
+            send.close()
+            children.append((proc, recv))
+        rendered: list[RenderedFigure] = []
+        failure = None
+        try:
+            try:
+                rendered.extend(_draw_units(job, bins[0], parts[0], head_pages))
+            except _Unforeseen as exc:
+                failure = ("unforeseen", str(exc))
+            if head is not None and failure is None:
+                head.title_page(job.title, list(zip(job.labels, job.results)), job.generated, [s.title for s in job.plan])
+                head.tables_pages(job.tables)
+                head.pages = head_pages + n_figures
+                head.provenance_pages(job.provs)
+                head.close()
+            for proc, recv in children:
+                try:
+                    status, payload = recv.recv()
+                except EOFError:
+                    status, payload = "error", f"figure worker {proc.pid} ended without a result"
+                if status == "ok":
+                    rendered.extend(payload)
+                elif failure is None:
+                    failure = (status, payload)
+        finally:
+            for proc, recv in children:
+                recv.close()
+                proc.join()
+        if failure is not None:
+            if failure[0] == "unforeseen":
+                return None
+            raise RuntimeError(f"drawing the report figures failed in a worker: {failure[1]}")
+        rendered.sort(key=lambda f: f.number)
+        n_pages = None
+        if pdf_path is not None:
+            where = {}
+            for k, b in enumerate(bins):
+                for i, u in enumerate(b):
+                    where[u[3]] = (parts[k], i)
+            provenance_pages = head.pages - head_pages - n_figures
+            order = ([(head.path, i) for i in range(head_pages)] + [where[n] for n in range(1, n_figures + 1)]
+                     + [(head.path, head_pages + i) for i in range(provenance_pages)])
+            n_pages = merge_pdfs(order, pdf_path)
+        return rendered, [], n_pages
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -432,7 +672,7 @@ def _load(paths: Sequence[Path | str]) -> list[Result]:
 
 
 def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,
-                  baseline: str | None = None, window: float = 0.3) -> dict:
+                  baseline: str | None = None, window: float = 0.3, workers: int | None = None) -> dict:
     """Write a report of stored runs: a self-contained HTML file and optionally a PDF.
 
     One run gives a single-run report; several give a comparison in which the runs are
@@ -456,6 +696,10 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
     window : float
         Steady-state window of the tables: the last ``window`` fraction of each run
         (0 < window <= 1).
+    workers : int, optional
+        Processes that draw the figures (forked; the PDF parts are joined page by page).
+        Default: the CPUs this process may use, at most 2; 1 draws everything here
+        (callers that already render several documents side by side pass 1).
 
     Returns
     -------
@@ -502,55 +746,30 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
         else:
             plan.append(spec)
 
-    pdf_doc = _Pdf(out_html.with_suffix(".pdf"), title) if pdf else None
-    rendered: list[RenderedFigure] = []
-    try:
-        if pdf_doc is not None:
-            pdf_doc.title_page(title, list(zip(labels, results)), generated, [s.title for s in plan])
-            pdf_doc.tables_pages(tables)
-        for spec in plan:
-            caption = spec.caption + _coverage_note(spec, results, labels)
-            # each figure is built and laid out once: drawn into a PDF page (header, body,
-            # caption) when there is a PDF, and the HTML image is the body of that page
-            pages: dict = {}
-            target = drawing_into(pdf_doc.page_factory(caption, spec.paper, pages)) if pdf_doc is not None else nullcontext()
-            try:
-                with target:
-                    built = spec.build(results, labels, window)
-            except ResultFileError as exc:
-                skipped.append({"title": spec.title, "reason": str(exc)})
-                continue
-            for suffix, title_suffix, fig in built:
-                number = len(rendered) + 1
-                fig_title = spec.title + title_suffix
-                if pdf_doc is not None:
-                    page, header = pages[id(fig)]
-                    pdf_doc.figure_header(header, number, fig_title)
-                    b64, w, h = _png(page, body=fig)
-                    pdf_doc.save(page)
-                else:
-                    b64, w, h = _png(fig)
-                rendered.append(RenderedFigure(number, spec.key + suffix, fig_title, spec.paper, caption, b64, w, h))
-            del built, pages
-        if pdf_doc is not None:
-            pdf_doc.provenance_pages(provs)
-    finally:
-        if pdf_doc is not None:
-            pdf_doc.close()
+    pdf_path = out_html.with_suffix(".pdf") if pdf else None
+    job = _Job(results, labels, window, title, generated, tables, provs, plan)
+    n_workers = _n_workers(workers, plan)
+    outcome = None
+    if n_workers > 1:
+        outcome = _render_parallel(job, pdf_path, n_workers)
+    if outcome is None:  # one process, or a figure the parallel plan did not foresee
+        outcome = _render_sequential(job, pdf_path)
+    rendered, more_skipped, n_pages = outcome
+    skipped.extend(more_skipped)
 
     html = _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs)
     out_html.write_text(html, encoding="utf-8")
-    written = [out_html] + ([pdf_doc.path] if pdf_doc is not None else [])
+    written = [out_html] + ([pdf_path] if pdf_path is not None else [])
     return {
         "html": out_html,
-        "pdf": pdf_doc.path if pdf_doc is not None else None,
+        "pdf": pdf_path,
         "written": written,
         "runs": [{"path": Path(r.path), "label": lab} for r, lab in zip(results, labels)],
         "baseline": labels[base] if base is not None else None,
         "figures": [{"number": f.number, "key": f.key, "title": f.title, "paper": f.paper} for f in rendered],
         "tables": [{"key": t.key, "title": t.title} for t in tables],
         "skipped": skipped,
-        "pages": pdf_doc.pages if pdf_doc is not None else None,
+        "pages": n_pages,
     }
 
 
