@@ -42,14 +42,6 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     The figure documents are independent, so they are rendered in ``jobs`` processes; with
     one job, each document shares its own figures among the CPUs instead.
     """
-    from jinja2 import Environment, PackageLoader, select_autoescape
-
-    from tsnr_cli import __version__
-    from tsnr_cli.diagnose import diagnose
-    from tsnr_cli.report.document import _png
-    from tsnr_cli.report.sweep import axis_figure
-    from tsnr_cli.report.runs import load_run as load_result
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fig_docs = {}
@@ -60,15 +52,40 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
                       1 if jobs > 1 else None))
         for spec in st.specs:
             fig_docs[spec.name] = target.name
+    pool, futures = None, []
     if jobs > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            list(pool.map(_figure_document, tasks))
+        # the documents of most runs first, so that the last one to finish is a short one;
+        # the summary below is computed here meanwhile
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+        futures = [pool.submit(_figure_document, t) for t in sorted(tasks, key=lambda t: -len(t[0]))]
     else:
         for t in tasks:
             _figure_document(t)
+    try:
+        html = _summary_html(studies, sensitivity, verdicts, changes, mode, fig_docs)
+        for f in futures:
+            f.result()
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    target = out / "summary.html"
+    target.write_text(html)
+    return target
+
+
+def _summary_html(studies, sensitivity, verdicts, changes, mode, fig_docs) -> str:
+    """The summary document: verdicts, diagnoses of the claims that fail, sensitivity studies."""
+    from jinja2 import Environment, PackageLoader, select_autoescape
+
+    from tsnr_cli import __version__
+    from tsnr_cli.diagnose import diagnose
+    from tsnr_cli.report.document import _png
+    from tsnr_cli.report.runs import load_run as load_result
+    from tsnr_cli.report.sweep import axis_figure
+
     failed = [v for v in verdicts if not v.reproduced]
     diagnoses = []
     seen = set()
@@ -100,12 +117,9 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
         sens.append({"title": st.specs[0].config.description or st.config.stem, "file": st.config.name,
                      "axes": axes, "rows": rows, "figures": figs})
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
-    html = env.get_template("summary.html.j2").render(
+    return env.get_template("summary.html.j2").render(
         title="tsnr reproduce: the paper's claims", version=__version__, mode=mode,
         generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         verdicts=verdicts, changes=changes, fig_docs=fig_docs, diagnoses=diagnoses, sensitivity=sens,
         n_ok=sum(v.reproduced for v in verdicts), isnan=lambda x: isinstance(x, float) and np.isnan(x),
     )
-    target = out / "summary.html"
-    target.write_text(html)
-    return target
