@@ -55,12 +55,18 @@ def phasors_at(t, terms, re, im):
 
 
 @njit(cache=True)
-def phasor_steps(h, terms, wr, wi):
-    """``cos`` and ``sin`` of ``omega h`` per term (into ``wr``, ``wi``): the rotation that
-    :func:`rotate_phasors` applies to advance every term's argument by a sub-step ``h``."""
+def start_phasors(t0, h, terms, m):
+    """Phasors of ``m`` agents at ``t0`` (:func:`phasors_at`) and the rotation by a sub-step
+    ``h`` that :func:`rotate_phasors` applies: ``(re, im, wr, wi)``."""
+    re = np.empty((m, terms.shape[0]))
+    im = np.empty((m, terms.shape[0]))
+    phasors_at(t0, terms, re, im)
+    wr = np.empty(terms.shape[0])
+    wi = np.empty(terms.shape[0])
     for r in range(terms.shape[0]):
         wr[r] = math.cos(terms[r, 3] * h)
         wi[r] = math.sin(terms[r, 3] * h)
+    return re, im, wr, wi
 
 
 @njit(cache=True, inline="always")

@@ -91,14 +91,11 @@ def test_rotated_phasors_stay_on_the_exact_profile_over_a_control_step(kind, rng
     # the net plant's kernels advance the trig terms by angle addition over the 1523
     # sub-steps of a control step (twice that here, at a late time where the arguments are
     # large); the disturbance must stay the SPEC 4 profile to round-off
-    from tsnr_cli.disturbances import accel_from_phasors, phasor_steps, phasors_at, rotate_phasors
+    from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
 
     d = build_disturbance(DisturbanceConfig(kind=kind), 4, 0)
-    nr = d.terms.shape[0]
-    re, im, wr, wi = np.empty((4, nr)), np.empty((4, nr)), np.empty(nr), np.empty(nr)
     t0, h = 98.7, 0.1 / 1523
-    phasors_at(t0, d.terms, re, im)
-    phasor_steps(h, d.terms, wr, wi)
+    re, im, wr, wi = start_phasors(t0, h, d.terms, 4)
     worst = 0.0
     for s in range(1, 3047):
         rotate_phasors(re, im, wr, wi)

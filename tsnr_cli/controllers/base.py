@@ -49,37 +49,38 @@ def auxiliary_input(k_gain, tau, x_used, u_n, u_max):
     return saturate((tau - x_used) @ k_gain.T + u_n, u_max)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def model_step(a, b, x, u, out):
+    """``out = A x + B u`` (6,), summed in a fixed order, so that every kernel predicting with
+    it (this rollout, the DLMPC plan check) agrees bit for bit."""
+    for r in range(6):
+        acc = 0.0
+        for c in range(6):
+            acc += a[r, c] * x[c]
+        for c in range(3):
+            acc += b[r, c] * u[c]
+        out[r] = acc
+
+
 @njit(cache=True, error_model="numpy")
 def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding, u_seq, x_pred):
     """:func:`auxiliary_rollout` writing into ``u_seq`` (N, 3) and ``x_pred`` (N, 6); compiled,
     so that the DLMPC kernel builds its fallback plan without returning to Python."""
     n_h = u_n_seq.shape[0]
     xn = np.empty(6)
-    for r in range(6):
-        acc = 0.0
-        for c in range(6):
-            acc += a[r, c] * x[c]
-        for c in range(3):
-            acc += b[r, c] * u_hat[c]
-        xn[r] = acc - zeta[r] if embedding else acc
-    for c in range(3):
-        u_seq[0, c] = u_hat[c]
+    model_step(a, b, x, u_hat, xn)
+    if embedding:
+        for r in range(6):
+            xn[r] -= zeta[r]
+    u_seq[0, :] = u_hat
     x_pred[0, :] = xn
-    xt = np.empty(6)
     for n in range(1, n_h):
         for c in range(3):
             acc = u_n_seq[n, c]
             for r in range(6):
                 acc += k_gain[c, r] * (tau_seq[n, r] - xn[r])
             u_seq[n, c] = min(max(acc, -u_max), u_max)
-        for r in range(6):
-            acc = 0.0
-            for c in range(6):
-                acc += a[r, c] * xn[c]
-            for c in range(3):
-                acc += b[r, c] * u_seq[n, c]
-            xt[r] = acc
-        xn[:] = xt
+        model_step(a, b, x_pred[n - 1], u_seq[n], xn)
         x_pred[n, :] = xn
 
 

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from tsnr_cli.controllers import conic_ipm
-from tsnr_cli.controllers.base import rollout_into
+from tsnr_cli.controllers.base import model_step, rollout_into
 
 MODE_HARD, MODE_RELAX, MODE_FIXED = 0, 1, 2
 
@@ -370,14 +370,7 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
         flags_max[jn] = False
     for n in range(n_h):
         if n > 0:
-            xo = xn.copy()
-            for i in range(6):
-                acc = 0.0
-                for j in range(6):
-                    acc += a[i, j] * xo[j]
-                for j in range(3):
-                    acc += b[i, j] * u_seq[n, j]
-                xn[i] = acc
+            model_step(a, b, x_pred[n - 1], u_seq[n], xn)
         x_pred[n] = xn
         for j in range(3):
             box = max(box, abs(u_seq[n, j]) - u_max)

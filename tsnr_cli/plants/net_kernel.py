@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from tsnr_cli.disturbances import accel_from_phasors, phasor_steps, phasors_at, rotate_phasors
+from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
 
 
 def critical_hw(xi: float) -> float:
@@ -150,12 +150,7 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     vel_act = np.empty((n_act, 3))
     cont_act = np.empty((n_act, 3))
     f_act = np.empty((n_act, 3))
-    re = np.empty((n_act, terms.shape[0]))
-    im = np.empty((n_act, terms.shape[0]))
-    wr = np.empty(terms.shape[0])
-    wi = np.empty(terms.shape[0])
-    phasors_at(t0, terms, re, im)
-    phasor_steps(h, terms, wr, wi)
+    re, im, wr, wi = start_phasors(t0, h, terms, n_act)
     accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
     for j in range(n_act):
@@ -326,12 +321,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     eaz = np.empty(n_extra)
     vel_act = np.empty((n_act, 3))
     cont_act = np.zeros((n_act, 3))
-    re = np.empty((n_act, terms.shape[0]))
-    im = np.empty((n_act, terms.shape[0]))
-    wr = np.empty(terms.shape[0])
-    wi = np.empty(terms.shape[0])
-    phasors_at(t0, terms, re, im)
-    phasor_steps(h, terms, wr, wi)
+    re, im, wr, wi = start_phasors(t0, h, terms, n_act)
     w2 = w0 * w0
     hh = 0.5 * h
     for j in range(n_act):
