@@ -226,13 +226,14 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
     if threads > 1:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="tsnr") as pool:
-            _loop(sc, sink, progress, should_stop, pool)
+        # the calling thread works too: threads - 1 helpers, one hand-off per helper and step
+        with ThreadPoolExecutor(max_workers=threads - 1, thread_name_prefix="tsnr") as pool:
+            _loop(sc, sink, progress, should_stop, pool, threads)
     else:
-        _loop(sc, sink, progress, should_stop, None)
+        _loop(sc, sink, progress, should_stop, None, 1)
 
 
-def _loop(sc, sink, progress, should_stop, pool) -> None:
+def _loop(sc, sink, progress, should_stop, pool, threads) -> None:
     m, n_h, dt = sc.cfg.n_agents, sc.horizon, sc.cfg.simulation.dt_s
     u_max = sc.cfg.controller.u_max_mps2
     x = sc.x0.copy()
@@ -253,7 +254,14 @@ def _loop(sc, sink, progress, should_stop, pool) -> None:
             return sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],
                                              sc.u_n[k:k + n_h, i], trajs[i])
 
-        sols = list(pool.map(solve, range(m))) if pool is not None else [solve(i) for i in range(m)]
+        if pool is None:
+            sols = [solve(i) for i in range(m)]
+        else:
+            groups = [list(g) for g in np.array_split(np.arange(m), min(threads, m))]
+            helpers = [pool.submit(lambda g=g: [solve(i) for i in g]) for g in groups[1:]]
+            sols = [solve(i) for i in groups[0]]
+            for h in helpers:
+                sols += h.result()
         u = np.array([sol.u for sol in sols])
         f_held = sc.disturbance.held(k)
         plant = pool.submit(sc.plant.step, k, t, x, u, f_held) if pool is not None else None   # 7 ...
