@@ -554,25 +554,24 @@ def _render_sequential(job: _Job, pdf_path: Path | None):
     return rendered, skipped, pdf_doc.pages if pdf_doc is not None else None
 
 
-def _draw_units(job: _Job, units: list[tuple], part: Path | None, head_pages: int) -> list[RenderedFigure]:
-    """Draw ``units`` into the PDF part ``part``; :class:`_Unforeseen` when a build differs from the plan."""
-    pdf_doc = _Pdf(part, job.title) if part is not None else None
+def _draw_units(job: _Job, units: list[tuple], pdf_doc, head_pages: int) -> list[RenderedFigure]:
+    """Draw ``units`` (into ``pdf_doc``); :class:`_Unforeseen` when a build differs from the plan."""
     out: list[RenderedFigure] = []
-    try:
-        for spec, caption, run, number, count, _ in units:
-            got = _draw(job, pdf_doc, spec, caption, run, number, head_pages)
-            if isinstance(got, ResultFileError) or len(got) != count:
-                raise _Unforeseen(spec.key)
-            out.extend(got)
-    finally:
-        if pdf_doc is not None:
-            pdf_doc.close()
+    for spec, caption, run, number, count, _ in units:
+        got = _draw(job, pdf_doc, spec, caption, run, number, head_pages)
+        if isinstance(got, ResultFileError) or len(got) != count:
+            raise _Unforeseen(spec.key)
+        out.extend(got)
     return out
 
 
 def _child(conn, job: _Job, units, part, head_pages) -> None:
+    pdf_doc = _Pdf(part, job.title) if part is not None else None
     try:
-        conn.send(("ok", _draw_units(job, units, part, head_pages)))
+        rendered = _draw_units(job, units, pdf_doc, head_pages)
+        if pdf_doc is not None:
+            pdf_doc.close()
+        conn.send(("ok", rendered))
     except _Unforeseen as exc:
         conn.send(("unforeseen", str(exc)))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
@@ -606,9 +605,11 @@ def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
         b.sort(key=lambda u: u[3])
     ctx = mp.get_context("fork")
     with tempfile.TemporaryDirectory(prefix="tsnr-report-") as tmp:
+        # this process writes its figures, then the title, tables and provenance pages, into
+        # part 0 (every part embeds its fonts on close, which takes a while)
         parts = [Path(tmp) / f"part{k}.pdf" for k in range(n_workers)] if pdf_path is not None else [None] * n_workers
-        head = _Pdf(Path(tmp) / "head.pdf", job.title) if pdf_path is not None else None
-        head_pages = 1 + len(head.table_groups(job.tables)) if head is not None else 0
+        own = _Pdf(parts[0], job.title) if pdf_path is not None else None
+        head_pages = 1 + len(own.table_groups(job.tables)) if own is not None else 0
         children = []
         for k in range(1, n_workers):
             if not bins[k]:
@@ -622,15 +623,15 @@ def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
         failure = None
         try:
             try:
-                rendered.extend(_draw_units(job, bins[0], parts[0], head_pages))
+                rendered.extend(_draw_units(job, bins[0], own, head_pages))
             except _Unforeseen as exc:
                 failure = ("unforeseen", str(exc))
-            if head is not None and failure is None:
-                head.title_page(job.title, list(zip(job.labels, job.results)), job.generated, [s.title for s in job.plan])
-                head.tables_pages(job.tables)
-                head.pages = head_pages + n_figures
-                head.provenance_pages(job.provs)
-                head.close()
+            if own is not None and failure is None:
+                own.pages = 0
+                own.title_page(job.title, list(zip(job.labels, job.results)), job.generated, [s.title for s in job.plan])
+                own.tables_pages(job.tables)
+                own.pages = head_pages + n_figures
+                own.provenance_pages(job.provs)
             for proc, recv in children:
                 try:
                     status, payload = recv.recv()
@@ -641,6 +642,8 @@ def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
                 elif failure is None:
                     failure = (status, payload)
         finally:
+            if own is not None:
+                own.close()
             for proc, recv in children:
                 recv.close()
                 proc.join()
@@ -655,9 +658,10 @@ def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
             for k, b in enumerate(bins):
                 for i, u in enumerate(b):
                     where[u[3]] = (parts[k], i)
-            provenance_pages = head.pages - head_pages - n_figures
-            order = ([(head.path, i) for i in range(head_pages)] + [where[n] for n in range(1, n_figures + 1)]
-                     + [(head.path, head_pages + i) for i in range(provenance_pages)])
+            mine = len(bins[0])  # part 0: my figure pages, then the head, then the provenance
+            tail = own.pages - head_pages - n_figures
+            order = ([(parts[0], mine + i) for i in range(head_pages)] + [where[n] for n in range(1, n_figures + 1)]
+                     + [(parts[0], mine + head_pages + i) for i in range(tail)])
             n_pages = merge_pdfs(order, pdf_path)
         return rendered, [], n_pages
 
