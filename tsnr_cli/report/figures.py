@@ -276,6 +276,8 @@ def net_snapshots(res: Result, n_snapshots: int = 4):
     state = np.asarray(res["state"], dtype=float)
     for k, s in enumerate(picks):
         ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        # net_view sets the limits below: autoscaling after every artist is wasted work
+        ax.set_autoscale_on(False)
         sc = state[_sample_index(res, times[s]), :, :3]
         draw_net(ax, res, pos[s], sc, legend=k == 0)
         pts = np.vstack([pos[s], sc])
