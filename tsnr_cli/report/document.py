@@ -596,7 +596,8 @@ def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
     units = _units(job)
     n_figures = sum(u[4] for u in units)
     bins: list[list[tuple]] = [[] for _ in range(n_workers)]
-    load = [0.8] + [0.0] * (n_workers - 1)  # this process also draws the title, tables and provenance
+    # this process also draws the title, tables and provenance pages of a PDF
+    load = [0.8 if pdf_path is not None else 0.0] + [0.0] * (n_workers - 1)
     for u in sorted(units, key=lambda u: -u[5]):
         k = load.index(min(load))
         bins[k].append(u)
