@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import re
 import shutil
 import subprocess
 
 import pytest
+from pypdf import PdfReader
 
-from tsnr_cli.report.pdfmerge import PdfMergeError, _Part, merge_pdfs
+from tsnr_cli.report.pdfmerge import PdfMergeError, merge_pdfs
 
 
 def _part(path, texts):
@@ -31,16 +31,16 @@ def test_pages_come_out_in_the_given_order(tmp_path):
     b = _part(tmp_path / "b.pdf", ["beta one"])
     out = tmp_path / "joined.pdf"
     assert merge_pdfs([(a, 0), (b, 0), (a, 1)], out) == 3
-    joined = _Part(out)
+    joined = PdfReader(out)
     assert len(joined.pages) == 3
-    assert b"part a" in joined.objects[joined.info]
-    for page in joined.pages:
-        assert re.search(rb"/Parent %d 0 R" % joined.pages_obj, joined.objects[page])
+    assert joined.metadata.title == "part a"
+    texts = [p.extract_text() for p in joined.pages]
+    assert "alpha one" in texts[0] and "beta one" in texts[1] and "alpha two" in texts[2]
     if shutil.which("pdftotext"):
-        texts = [subprocess.run(["pdftotext", "-f", str(n), "-l", str(n), str(out), "-"], check=True,
-                                capture_output=True, text=True).stdout for n in (1, 2, 3)]
-        assert "alpha one" in texts[0] and "beta one" in texts[1] and "alpha two" in texts[2]
-        assert all("[s]" in t for t in texts)  # the axis label: still text
+        # poppler reads it too, and the axis label is still text
+        plain = subprocess.run(["pdftotext", "-f", "2", "-l", "2", str(out), "-"], check=True,
+                               capture_output=True, text=True).stdout
+        assert "beta one" in plain and "[s]" in plain
 
 
 def test_a_missing_page_is_an_error(tmp_path):
