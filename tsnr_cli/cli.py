@@ -51,9 +51,6 @@ def run(
     force: bool = typer.Option(False, "--force", help="Overwrite existing result files"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes for a config with several runs"),
-    threads: int = typer.Option(1, "--threads", "-t", min=1,
-                                help="Threads of a single run: agents solved side by side, the plant beside the "
-                                     "records (results do not depend on it; helps only on idle cores)"),
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study
@@ -67,10 +64,10 @@ def run(
         refuse_existing(path, force)  # before the progress bar appears
         try:
             if quiet:
-                execute(spec, path, force, threads=threads)
+                execute(spec, path, force)
             else:
                 with _progress(spec) as progress:
-                    execute(spec, path, force, progress, threads=threads)
+                    execute(spec, path, force, progress)
         except KeyboardInterrupt:
             typer.echo(f"tsnr: interrupted; the steps computed so far are in {path} (marked incomplete)", err=True)
             raise typer.Exit(130)

@@ -92,11 +92,8 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
     tmp.replace(path)
 
 
-def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threads: int = 1) -> Path:
-    """Run one experiment into ``path``; whatever happens, the file keeps every finished step.
-
-    ``threads``: see :func:`tsnr_cli.simulate.run_loop`.
-    """
+def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
+    """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
     from tsnr_cli import __version__
     from tsnr_cli.simulate import build_scenario, run_loop, static_records
     from tsnr_cli.store import RunWriter, provenance
@@ -105,7 +102,6 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threa
     refuse_existing(path, force)
     sc = build_scenario(spec.config)
     cfg = spec.config
-    threads = int(threads)
     attrs = {
         **spec_attrs(spec),
         "seed": cfg.simulation.seed,
@@ -113,7 +109,6 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threa
         **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
         "plant": cfg.simulation.plant,
         "tsnr_version": __version__,
-        "threads": threads,
         "fbar_resolved_mps2": sc.disturbance.fbar,
         "started": _now(),
         "status": "running",
@@ -136,7 +131,7 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, threa
         for sig in (signal.SIGINT, signal.SIGTERM):
             handlers[sig] = signal.signal(sig, on_signal)
     try:
-        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop), threads=threads)
+        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
         status, complete = "complete", True
     except SimulationError as exc:
         status = f"failed: {exc}"

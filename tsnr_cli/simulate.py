@@ -213,27 +213,12 @@ def sample_record(sc: Scenario, k: int, x: np.ndarray) -> dict:
 
 
 def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callable[[int, int], None] | None = None,
-             should_stop: Callable[[], bool] | None = None, threads: int = 1) -> None:
+             should_stop: Callable[[], bool] | None = None) -> None:
     """Run the closed loop, calling ``sink(record, is_step)`` for the initial sample and each step.
 
     ``should_stop`` is asked before every step; when it answers True the loop raises
     KeyboardInterrupt between steps, so a stop never lands inside a half-done step.
-    ``threads`` > 1 solves the agents' problems side by side (they are independent within a
-    step: Jacobi scheme) and advances the plant while the observer, mailbox and records of
-    the step are updated; the compiled solver and plant release the GIL. The numbers do
-    not depend on it.
     """
-    if threads > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        # the calling thread works too: threads - 1 helpers, one hand-off per helper and step
-        with ThreadPoolExecutor(max_workers=threads - 1, thread_name_prefix="tsnr") as pool:
-            _loop(sc, sink, progress, should_stop, pool, threads)
-    else:
-        _loop(sc, sink, progress, should_stop, None, 1)
-
-
-def _loop(sc, sink, progress, should_stop, pool, threads) -> None:
     m, n_h, dt = sc.cfg.n_agents, sc.horizon, sc.cfg.simulation.dt_s
     u_max = sc.cfg.controller.u_max_mps2
     x = sc.x0.copy()
@@ -248,23 +233,9 @@ def _loop(sc, sink, progress, should_stop, pool, threads) -> None:
         x_used = sc.observer.x_o if sc.aux_uses_observer else x
         tau_k, u_n_k = sc.tau[k], sc.u_n[k]
         u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_n_k, u_max)   # 3, every agent
-        trajs = [_neighbour_traj(sc, k, i) for i in range(m)]
-
-        def solve(i, k=k, x=x, u_hat=u_hat, zeta=zeta, trajs=trajs):  # 4
-            return sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],
-                                             sc.u_n[k:k + n_h, i], trajs[i])
-
-        if pool is None:
-            sols = [solve(i) for i in range(m)]
-        else:
-            groups = [list(g) for g in np.array_split(np.arange(m), min(threads, m))]
-            helpers = [pool.submit(lambda g=g: [solve(i) for i in g]) for g in groups[1:]]
-            sols = [solve(i) for i in groups[0]]
-            for h in helpers:
-                sols += h.result()
+        sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],   # 4
+                                          sc.u_n[k:k + n_h, i], _neighbour_traj(sc, k, i)) for i in range(m)]
         u = np.array([sol.u for sol in sols])
-        f_held = sc.disturbance.held(k)
-        plant = pool.submit(sc.plant.step, k, t, x, u, f_held) if pool is not None else None   # 7 ...
         psi_k = sc.observer.psi.copy()
         sc.observer.update(u, x_e, zeta)                             # 5
         if sc.mailbox is not None:                                   # 6
@@ -274,8 +245,7 @@ def _loop(sc, sink, progress, should_stop, pool, threads) -> None:
         e = tau_k - x
         lyapunov = 0.5 * np.einsum("ij,jk,ik->i", chi, sc.q_chi, chi) + 0.5 * np.einsum("ij,jk,ik->i", e, sc.q_e, e)
         record = _step_record(sc, u, u_hat, zeta, lyapunov, sols, record_prediction)
-        # ... 7: the plant, which needs only x, u and f_held, ran while 5 and 6 were done
-        x_next, f_applied = plant.result() if plant is not None else sc.plant.step(k, t, x, u, f_held)
+        x_next, f_applied = sc.plant.step(k, t, x, u, sc.disturbance.held(k))   # 7
         if not np.all(np.isfinite(x_next)):
             raise SimulationError(f"the state became non-finite at t = {t + dt:.3f} s (step {k + 1}); "
                                   "the steps before it are stored")

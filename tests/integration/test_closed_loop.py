@@ -29,19 +29,6 @@ def test_same_config_and_seed_give_identical_datasets(configs_dir, tmp_path):
     assert not np.array_equal(a["disturbance"], c["disturbance"])
 
 
-@pytest.mark.parametrize("plant", ["discrete", "net"])
-def test_threads_do_not_change_a_single_number(configs_dir, tmp_path, plant):
-    # agents solved side by side and the plant advanced beside the records: same data
-    spec = load_study(configs_dir / "f3.yaml", [f"simulation.plant={plant}", "simulation.duration_s=3"])[0]
-    one = load_result(execute(spec, tmp_path / "one.h5", threads=1))
-    two = load_result(execute(spec, tmp_path / "two.h5", threads=3))
-    assert (one.attrs["threads"], two.attrs["threads"]) == (1, 3)
-    assert set(one.data) == set(two.data)
-    for key in one.data:
-        if key not in ("solver/solve_time_s", "solver/wall_time_s"):   # clocks, not results
-            assert np.array_equal(one[key], two[key]), key
-
-
 def test_stored_f1_disturbance_is_the_spec_draw(configs_dir, tmp_path):
     res = run(configs_dir, tmp_path, "f1", "disturbance.kind=f1", "simulation.seed=11")
     rng = np.random.default_rng(11)
