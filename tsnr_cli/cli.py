@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 from pathlib import Path
@@ -368,23 +369,39 @@ def reproduce(
     log = (lambda msg: typer.echo(msg, err=True))
     studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
     sens = [] if not sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
-    outcomes = rp.run_studies(studies + sens, jobs, force, log)
-    failed = [o for o in outcomes if o[1]]
-    if failed:
-        raise TsnrError(f"{len(failed)} runs failed; first: {failed[0][0]}: {failed[0][1]}")
-    runs = rp.load_runs(studies)
-    verdicts = evaluate(runs)
-    baseline = rp.read_baseline(configs)
-    if update_baseline:
-        baseline[mode] = rp.baseline_entry(verdicts)
-        (configs / rp.BASELINE_FILE).write_text(json.dumps(baseline, indent=2) + "\n")
-        log(f"baseline for mode {mode!r} written to {configs / rp.BASELINE_FILE}")
-    changes = rp.compare_with_baseline(verdicts, baseline, mode)
-    if not no_report:
-        from tsnr_cli.reproduce_report import write_documents
+    with contextlib.ExitStack() as stack:
+        pool, started, on_study_done = None, None, None
+        if jobs > 1 and not no_report:
+            # one pool for runs and documents: a figure's document is drawn as soon as its
+            # runs are stored, beside the runs still going
+            from tsnr_cli.reproduce_report import figure_document, figure_task
+            from tsnr_cli.runner import process_pool
 
-        written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs)
-        log(f"summary: {written}")
+            pool = stack.enter_context(process_pool(jobs))
+            started = []
+            figure_studies = {id(st) for st in studies}
+
+            def on_study_done(st):
+                if id(st) in figure_studies:
+                    started.append(pool.submit(figure_document, figure_task(st, out, pdf, jobs)))
+
+        outcomes = rp.run_studies(studies + sens, jobs, force, log, pool, on_study_done)
+        failed = [o for o in outcomes if o[1]]
+        if failed:
+            raise TsnrError(f"{len(failed)} runs failed; first: {failed[0][0]}: {failed[0][1]}")
+        runs = rp.load_runs(studies)
+        verdicts = evaluate(runs)
+        baseline = rp.read_baseline(configs)
+        if update_baseline:
+            baseline[mode] = rp.baseline_entry(verdicts)
+            (configs / rp.BASELINE_FILE).write_text(json.dumps(baseline, indent=2) + "\n")
+            log(f"baseline for mode {mode!r} written to {configs / rp.BASELINE_FILE}")
+        changes = rp.compare_with_baseline(verdicts, baseline, mode)
+        if not no_report:
+            from tsnr_cli.reproduce_report import write_documents
+
+            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started)
+            log(f"summary: {written}")
     if json_out:
         typer.echo(json.dumps({str(v.number): v.to_dict() for v in verdicts}, indent=2))
     else:

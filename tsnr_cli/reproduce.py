@@ -15,15 +15,20 @@ from pathlib import Path
 
 from tsnr_cli.errors import TsnrError
 
-FIGURE_CONFIGS = (
-    "fig03-07_proposed.yaml",
-    "fig08_embedding.yaml",
-    "fig09_delay.yaml",
-    "fig10_gamma.yaml",
-    "fig11-12_disturbances.yaml",
-    "fig13_variants.yaml",
-    "fig14_trajectory2.yaml",
-)
+# figure config -> the figures its document draws (keys of tsnr_cli.report.document.FIGURES):
+# what the paper's figure shows and what its claim is judged on. None: every figure, for the
+# proposed method's own document (figs 3-7 and the diagnostics of why its claims fail);
+# `tsnr report` of any document's files draws them all.
+DOCUMENT_FIGURES = {
+    "fig03-07_proposed.yaml": None,
+    "fig08_embedding.yaml": ("centre-error", "tracking-error"),
+    "fig09_delay.yaml": ("centre-error", "tracking-error", "safety"),
+    "fig10_gamma.yaml": ("gamma-sensitivity", "estimation-error"),
+    "fig11-12_disturbances.yaml": ("centre-error", "tracking-error", "estimation-error", "safety"),
+    "fig13_variants.yaml": ("centre-error", "tracking-error", "safety", "inputs", "solver"),
+    "fig14_trajectory2.yaml": ("trajectories", "net-snapshots", "centre-error", "safety"),
+}
+FIGURE_CONFIGS = tuple(DOCUMENT_FIGURES)
 SENSITIVITY_CONFIGS = (
     "sensitivity_horizon.yaml",
     "sensitivity_umax.yaml",
@@ -56,25 +61,47 @@ def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[S
     return studies
 
 
-def run_studies(studies: list[Study], jobs: int, force: bool, log=print) -> list[tuple[str, str | None]]:
-    """Run every study's runs that are not already stored with the same config."""
-    from tsnr_cli.runner import execute_many, is_current
+def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=None,
+                on_study_done=None) -> list[tuple[str, str | None]]:
+    """Run every study's runs that are not already stored with the same config.
+
+    ``on_study_done(study)`` is called as soon as all of a study's runs are stored (at once
+    for a study with nothing to run), so that its document can be drawn while other runs
+    go on; ``pool`` is passed to :func:`tsnr_cli.runner.execute_many`.
+    """
+    from tsnr_cli.runner import execute_many, is_current, physics_key
 
     todo = [(s, p) for st in studies for s, p in zip(st.specs, st.paths) if force or not is_current(p, s)]
     skipped = sum(len(st.specs) for st in studies) - len(todo)
     if skipped:
         log(f"{skipped} runs already stored with the same config: reused")
+    waiting = {id(st): {str(p) for s, p in todo if p in st.paths} for st in studies}
+    failed = set()
+
+    def study_finished(st):
+        if on_study_done is not None and id(st) not in failed:
+            on_study_done(st)
+
+    for st in studies:
+        if not waiting[id(st)]:
+            study_finished(st)
     if not todo:
         return []
-    from tsnr_cli.runner import physics_key
-
     distinct = len({physics_key(s) for s, _ in todo})
     log(f"running {len(todo)} runs ({distinct} distinct, the others are copies) with {jobs} job(s)")
 
     def done(path, err):
         log(f"  {'FAILED: ' + err if err else 'done'}  {path}")
+        for st in studies:
+            left = waiting[id(st)]
+            if path in left:
+                left.discard(path)
+                if err:
+                    failed.add(id(st))
+                if not left:
+                    study_finished(st)
 
-    return execute_many([s for s, _ in todo], [p for _, p in todo], True, jobs, done)
+    return execute_many([s for s, _ in todo], [p for _, p in todo], True, jobs, done, pool)
 
 
 def load_runs(studies: list[Study]) -> dict:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tsnr_cli.reproduce import DOCUMENT_FIGURES
+
 
 def _sweep_runs(study):
     from tsnr_cli.metrics import summary
@@ -28,49 +30,39 @@ def _sweep_runs(study):
     return runs, steps
 
 
-def _figure_document(args):
+def figure_document(args):
     from tsnr_cli.report import render_report
 
-    paths, target, pdf, title, workers = args
-    render_report(paths, target, pdf=pdf, title=title, workers=workers)
+    paths, target, pdf, title, workers, figures = args
+    render_report(paths, target, pdf=pdf, title=title, workers=workers, figures=figures)
     return target
 
 
-def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1) -> Path:
+def figure_task(study, out: Path, pdf: bool, jobs: int) -> tuple:
+    """What :func:`figure_document` needs to draw one study's document into ``out``."""
+    return (list(study.paths), Path(out) / f"{study.config.stem}.html", pdf,
+            study.specs[0].config.description or study.config.stem, 1 if jobs > 1 else None,
+            DOCUMENT_FIGURES.get(study.config.name))
+
+
+def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1,
+                    started=None) -> Path:
     """Write ``out/<figure>.html`` per figure config and ``out/summary.html``; return the summary path.
 
-    The figure documents are independent, so they are rendered in ``jobs`` processes; with
-    one job, each document shares its own figures among the CPUs instead.
+    ``started``: futures of the figure documents, already given to a process pool as their
+    runs finished (``tsnr reproduce`` with ``--jobs`` > 1); the summary is computed here
+    meanwhile. Without, the documents are drawn here one after the other, each sharing
+    its figures among the CPUs.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fig_docs = {}
-    tasks = []
-    for st in studies:
-        target = out / f"{st.config.stem}.html"
-        tasks.append((list(st.paths), target, pdf, st.specs[0].config.description or st.config.stem,
-                      1 if jobs > 1 else None))
-        for spec in st.specs:
-            fig_docs[spec.name] = target.name
-    pool, futures = None, []
-    if jobs > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        # the documents of most runs first, so that the last one to finish is a short one;
-        # the summary below is computed here meanwhile
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
-        futures = [pool.submit(_figure_document, t) for t in sorted(tasks, key=lambda t: -len(t[0]))]
-    else:
-        for t in tasks:
-            _figure_document(t)
-    try:
-        html = _summary_html(studies, sensitivity, verdicts, changes, mode, fig_docs)
-        for f in futures:
-            f.result()
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+    fig_docs = {spec.name: f"{st.config.stem}.html" for st in studies for spec in st.specs}
+    if started is None:
+        for st in studies:
+            figure_document(figure_task(st, out, pdf, jobs))
+    html = _summary_html(studies, sensitivity, verdicts, changes, mode, fig_docs)
+    for f in started or ():
+        f.result()
     target = out / "summary.html"
     target.write_text(html)
     return target
@@ -88,17 +80,21 @@ def _summary_html(studies, sensitivity, verdicts, changes, mode, fig_docs) -> st
 
     failed = [v for v in verdicts if not v.reproduced]
     diagnoses = []
-    seen = set()
+    seen = {}   # computed file -> the claim whose diagnosis shows it (copies share their data)
     for v in failed:
         for name in v.runs:
-            if name in seen:
-                continue
             path = next(p for st in studies for s, p in zip(st.specs, st.paths) if s.name == name)
             res = load_result(path)
             if res.attrs.get("variant") == "auxiliary":
                 continue
-            seen.add(name)
-            diagnoses.append({"claim": v.number, "run": name, "d": diagnose(res)})
+            computed = str(res.attrs.get("computed_as", Path(path).name))
+            if computed in seen and seen[computed]["run"] == name:
+                break   # diagnosed above, for an earlier claim
+            if computed in seen:
+                diagnoses.append({"claim": v.number, "run": name, "same_as": seen[computed]})
+            else:
+                seen[computed] = {"claim": v.number, "run": name}
+                diagnoses.append({"claim": v.number, "run": name, "d": diagnose(res)})
             break
     sens = []
     for st in sensitivity:

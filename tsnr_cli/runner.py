@@ -167,8 +167,20 @@ def run_to_file(args):
         return str(path), f"{type(exc).__name__}: {exc}"
 
 
-def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None) -> list[tuple[str, str | None]]:
+def process_pool(jobs: int):
+    """The process pool of ``jobs`` workers that execute_many uses (spawned: no forked state)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+
+
+def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None,
+                 pool=None) -> list[tuple[str, str | None]]:
     """Run several experiments in ``jobs`` processes; failures are collected, not fatal.
+
+    ``pool``: a :func:`process_pool` to run in (the caller may give it other work as runs
+    finish, from ``on_done``); by default one is made for the call when ``jobs`` > 1.
 
     Runs whose :func:`physics_key` equals an earlier one's are not computed again: once the
     first has finished, each is stored as its :func:`copy_run` (the paper study names the
@@ -183,7 +195,8 @@ def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int
             copies.setdefault(first[key], []).append(n)
         else:
             first[key] = n
-    unique = sorted(first.values())
+    # longest first, so that no long run is left to finish alone at the end
+    unique = sorted(first.values(), key=lambda n: -specs[n].config.simulation.duration_s)
 
     def finish(res):
         out = [res]
@@ -200,28 +213,33 @@ def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int
         return out
 
     results = _execute_unique([specs[n] for n in unique], [paths[n] for n in unique], force, jobs,
-                              finish, on_done)
+                              finish, on_done, pool)
     order = {str(p): i for i, p in enumerate(paths)}
     return sorted(results, key=lambda r: order[r[0]])
 
 
-def _execute_unique(specs, paths, force, jobs, finish, on_done) -> list[tuple[str, str | None]]:
+def _execute_unique(specs, paths, force, jobs, finish, on_done, pool) -> list[tuple[str, str | None]]:
+    from concurrent.futures import as_completed
+
     results = []
+
     def collect(res):
         for r in finish(res):
             results.append(r)
             if on_done:
                 on_done(*r)
 
-    if jobs <= 1 or len(specs) == 1:
+    if pool is None and (jobs <= 1 or len(specs) == 1):
         for spec, p in zip(specs, paths):
             collect(run_to_file((spec, p, force)))
         return results
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=mp.get_context("spawn")) as pool:
+    own = pool is None
+    pool = process_pool(min(jobs, len(specs))) if own else pool
+    try:
         futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
         for fut in as_completed(futures):
             collect(fut.result())
+    finally:
+        if own:
+            pool.shutdown(cancel_futures=True)
     return results

@@ -1,5 +1,6 @@
-"""`tsnr reproduce --quick` in CI: every claim's verdict equals the recorded baseline, and the
-headline numbers stay within stated tolerances of the recorded golden values."""
+"""`tsnr reproduce --quick` in CI: every claim's verdict equals the recorded baseline, the
+headline numbers stay within stated tolerances of the recorded golden values, and the
+documents are written (one per figure config, with the figures that figure is judged on)."""
 
 import json
 import math
@@ -21,9 +22,10 @@ def quick(tmp_path_factory):
     from tsnr_cli.cli import app
 
     out = tmp_path_factory.mktemp("paper")
-    res = CliRunner().invoke(app, ["reproduce", "--quick", "--no-report", "--jobs", "2",
+    res = CliRunner().invoke(app, ["reproduce", "--quick", "--jobs", "2",
                                    "--out", str(out), "--configs", str(REPO / "configs" / "paper"), "--json"],
                              catch_exceptions=False)
+    res.out_dir = out
     return res
 
 
@@ -43,3 +45,24 @@ def test_quick_reproduction_numbers_match_the_golden_values(quick):
         want, got = recorded[number]["value"], v["value"]
         assert math.isclose(got, want, rel_tol=REL_TOL, abs_tol=1e-6), (
             f"claim {number}: headline value {got:.6g} vs golden {want:.6g} ({v['measured']})")
+
+
+def test_each_figure_document_draws_what_its_figure_is_judged_on(quick):
+    import re
+
+    from tsnr_cli.report.document import FIGURES
+    from tsnr_cli.reproduce import DOCUMENT_FIGURES
+
+    titles = {spec.key: spec.title for spec in FIGURES}
+    summary = (quick.out_dir / "summary.html").read_text()
+    for config, keys in DOCUMENT_FIGURES.items():
+        doc = quick.out_dir / f"{Path(config).stem}.html"
+        assert doc.exists(), doc
+        assert f'href="{doc.name}' in summary, f"summary does not link {doc.name}"
+        html = doc.read_text()
+        drawn = {t.split(":")[0] for t in re.findall(r"Figure \d+\. ([^.<]*)", html)}
+        wanted = {titles[k] for k in (keys or titles)}
+        assert drawn and drawn <= wanted, (config, drawn - wanted)
+        if keys is not None:
+            assert len(drawn) >= len(wanted) - 1, (config, wanted - drawn)   # at most one without data
+            assert "tsnr report" in html        # the pointer to the full report, under "Not shown"

@@ -677,7 +677,8 @@ def _load(paths: Sequence[Path | str]) -> list[Result]:
 
 
 def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,
-                  baseline: str | None = None, window: float = 0.3, workers: int | None = None) -> dict:
+                  baseline: str | None = None, window: float = 0.3, workers: int | None = None,
+                  figures: Sequence[str] | None = None) -> dict:
     """Write a report of stored runs: a self-contained HTML file and optionally a PDF.
 
     One run gives a single-run report; several give a comparison in which the runs are
@@ -705,6 +706,9 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
         Processes that draw the figures (forked; the PDF parts are joined page by page).
         Default: the CPUs this process may use, at most 2; 1 draws everything here
         (callers that already render several documents side by side pass 1).
+    figures : sequence of str, optional
+        Keys of :data:`FIGURES` to draw (default all); the others are listed under "Not
+        shown", with a pointer to the full report.
 
     Returns
     -------
@@ -713,7 +717,7 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
         (list of dicts with ``path`` and ``label``), ``baseline`` (label or None),
         ``figures`` (list of dicts with ``number``, ``key``, ``title``, ``paper``),
         ``tables`` (list of dicts with ``key`` and ``title``) and ``skipped`` (list of
-        dicts with ``title`` and ``reason``: figures the runs have no data for).
+        dicts with ``title`` and ``reason``: figures not drawn: no data, or not asked for).
 
     Raises
     ------
@@ -744,7 +748,15 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
 
     skipped = []
     plan = []
+    if figures is not None:
+        unknown = set(figures) - {spec.key for spec in FIGURES}
+        if unknown:
+            raise ReportError(f"unknown figure keys {sorted(unknown)}; known: {[spec.key for spec in FIGURES]}")
     for spec in FIGURES:
+        if figures is not None and spec.key not in figures:
+            skipped.append({"title": spec.title, "reason": "not part of this document; `tsnr report` of the same "
+                                                            "files draws every figure"})
+            continue
         reason = spec.skip(results)
         if reason:
             skipped.append({"title": spec.title, "reason": reason})
