@@ -22,6 +22,13 @@ BOUNDED_ERROR_M = 1.0
 FEW_SECONDS_S = 5.0
 #: "only slightly" of claim 5: delayed / undelayed steady-state tracking RMS at most this
 SLIGHT_RATIO = 1.25
+#: settling metric of claims 3 and 6: the error has settled once it no longer exceeds
+#: SETTLE_FACTOR x its peak over the last SETTLE_WINDOW of the run
+SETTLE_FACTOR, SETTLE_WINDOW = 2.0, 0.3
+#: the other choices of (factor, window) a settling verdict is re-judged with: when they
+#: disagree, the verdict hangs on the metric rather than on the runs (on the net, on when a
+#: cable snaps taut) and is marked fragile
+SETTLE_ALTERNATIVES = tuple((f, w) for f in (1.5, 2.0, 3.0) for w in (0.2, 0.3, 0.4))
 
 
 @dataclass
@@ -33,6 +40,9 @@ class Verdict:
     reproduced: bool
     value: float  # the headline number (for golden comparisons)
     runs: list[str]
+    #: the verdict changes under another reasonable choice of the metric's parameters
+    #: (see SETTLE_ALTERNATIVES): read it as undecided
+    fragile: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -48,20 +58,20 @@ def estimation_error_norm(res: Result) -> np.ndarray:
     return np.linalg.norm(res["observer/x_e"][..., :3], axis=-1).max(axis=1)
 
 
-def convergence_time(res: Result, window: float = 0.3) -> float:
-    """First time after which the estimation error stays below twice its steady-state peak level.
+def convergence_time(res: Result, window: float = SETTLE_WINDOW, factor: float = SETTLE_FACTOR) -> float:
+    """First time after which the estimation error stays below ``factor`` x its steady-state peak.
 
     The steady level is the largest error in the last ``window`` of the run; the error has
-    converged once it no longer leaves ``2 x`` that level (plus 1 um to ignore round-off).
+    converged once it no longer leaves ``factor x`` that level (plus 1 um to ignore round-off).
     """
     err = estimation_error_norm(res)
-    level = 2.0 * float(err[steady_window(res, window)].max()) + 1e-6
+    level = factor * float(err[steady_window(res, window)].max()) + 1e-6
     above = np.nonzero(err > level)[0]
     t = res["time"]
     return float(t[0]) if above.size == 0 else float(t[min(above[-1] + 1, t.size - 1)])
 
 
-def oscillation(res: Result, window: float = 0.3) -> float:
+def oscillation(res: Result, window: float = SETTLE_WINDOW) -> float:
     """Steady-state RMS of the estimation error's step-to-step change [m] (how much it rings)."""
     err = res["observer/x_e"][steady_window(res, window), :, :3]
     return float(np.sqrt(np.mean(np.sum(np.diff(err, axis=0) ** 2, axis=-1))))
@@ -90,11 +100,18 @@ def claim2(runs):
                    f"both < {SMALL_ERROR_M} m", worst < SMALL_ERROR_M, worst, [name])
 
 
+def _fragile(judge) -> bool:
+    """Whether ``judge(factor, window)`` gives more than one verdict over SETTLE_ALTERNATIVES."""
+    return len({bool(judge(f, w)) for f, w in SETTLE_ALTERNATIVES}) > 1
+
+
 def claim3(runs):
     name = _find(runs, "fig03-07")[0]
     t = convergence_time(runs[name])
+    fragile = _fragile(lambda f, w: convergence_time(runs[name], w, f) <= FEW_SECONDS_S)
     return Verdict(3, "the observer estimation error converges within a few seconds (fig 7)",
-                   f"estimation error settles after {t:.1f} s", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t, [name])
+                   f"estimation error settles after {t:.1f} s", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t, [name],
+                   fragile)
 
 
 def claim4(runs):
@@ -125,10 +142,16 @@ def claim6(runs):
     osc = [oscillation(runs[n]) for n in names]
     faster = all(a <= b for a, b in zip(t, t[1:]))
     rings_more = all(a >= b for a, b in zip(osc, osc[1:]))
+
+    def judge(f, w):
+        tw = [convergence_time(runs[n], w, f) for n in names]
+        ow = [oscillation(runs[n], w) for n in names]
+        return all(a <= b for a, b in zip(tw, tw[1:])) and all(a >= b for a, b in zip(ow, ow[1:]))
+
     measured = ", ".join(f"gamma {g:g}: settles {ti:.1f} s, oscillation {o:.2e} m" for g, ti, o in zip(gammas, t, osc))
     return Verdict(6, "smaller gamma converges faster but oscillates more (fig 10)", measured,
                    "settling time non-decreasing and oscillation non-increasing in gamma", faster and rings_more,
-                   float(faster) + float(rings_more), names)
+                   float(faster) + float(rings_more), names, _fragile(judge))
 
 
 def claim7(runs):

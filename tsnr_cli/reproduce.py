@@ -146,4 +146,7 @@ def format_table(verdicts) -> str:
         lines.append(f"{v.number}  {'reproduced    ' if v.reproduced else 'NOT reproduced'}  {v.claim}")
         lines.append(f"   measured:  {v.measured}")
         lines.append(f"   threshold: {v.threshold}")
+        if v.fragile:
+            lines.append("   fragile:   another choice of the settling metric's factor or window gives the other "
+                         "verdict; read it as undecided")
     return "\n".join(lines)
