@@ -69,12 +69,25 @@ def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=No
     for a study with nothing to run), so that its document can be drawn while other runs
     go on; ``pool`` is passed to :func:`tsnr_cli.runner.execute_many`.
     """
-    from tsnr_cli.runner import execute_many, is_current, physics_key
+    from tsnr_cli.runner import copy_run, execute_many, is_current, physics_key
 
-    todo = [(s, p) for st in studies for s, p in zip(st.specs, st.paths) if force or not is_current(p, s)]
+    stored, todo = {}, []
+    for st in studies:
+        for s, p in zip(st.specs, st.paths):
+            if not force and is_current(p, s):
+                stored.setdefault(physics_key(s), p)
+            else:
+                todo.append((s, p))
     skipped = sum(len(st.specs) for st in studies) - len(todo)
     if skipped:
         log(f"{skipped} runs already stored with the same config: reused")
+    # a missing run whose twin is stored (an interrupted study) is a copy, not a new run
+    copied = [(s, p) for s, p in todo if physics_key(s) in stored]
+    for s, p in copied:
+        copy_run(stored[physics_key(s)], s, p)
+    if copied:
+        log(f"{len(copied)} runs stored as copies of stored runs with the same physics")
+    todo = [(s, p) for s, p in todo if physics_key(s) not in stored]
     waiting = {id(st): {str(p) for s, p in todo if p in st.paths} for st in studies}
     failed = set()
 

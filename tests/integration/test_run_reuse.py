@@ -40,3 +40,20 @@ def test_same_physics_is_computed_once_and_copied(tmp_path, configs_dir):
     assert not np.array_equal(first.data["state"], other.data["state"])
     assert all(is_current(p, s) for p, s in zip(paths, specs))
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_reproduce_copies_a_missing_run_from_its_stored_twin(tmp_path, configs_dir):
+    # an interrupted study: the computed run is there, its copy under another name is not
+    from tsnr_cli.reproduce import Study, run_studies
+
+    cfg = tmp_path / "reuse.yaml"
+    cfg.write_text(STUDY.format(base=configs_dir / "base.yaml"))
+    specs = load_study(cfg, [])[:2]
+    paths = [tmp_path / f"{s.name}.h5" for s in specs]
+    execute_many(specs[:1], paths[:1], False, 1)
+    lines = []
+    outcomes = run_studies([Study(cfg, specs, paths)], 1, False, lines.append)
+    assert outcomes == [] and any("copies of stored runs" in line for line in lines), lines
+    with h5py.File(paths[1]) as b:
+        assert b.attrs["computed_as"] == paths[0].name
+    assert is_current(paths[1], specs[1])
