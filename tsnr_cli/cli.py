@@ -209,6 +209,8 @@ def show(
         typer.echo(f"{path}: {a.get('name')}  [{a.get('status')}]  {res.n_steps} steps")
         typer.echo(f"  variant {a.get('variant')}, plant {a.get('plant')}, seed {a.get('seed')}, "
                    f"started {a.get('started')}, wall {a.get('wall_time_s', float('nan')):.2f} s, commit {a.get('git_commit') or '-'}")
+        if a.get("computed_as"):
+            typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
         typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
         typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
         typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
