@@ -166,6 +166,17 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
     return not (best > fhat * (1.0 + 1e-6) + 1e-9)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _cone_body(gc, hc, mc, cmap, mat, vhat):
+    """Rows 1-3 of the cone starting at row ``mc``: ``mat (v0 - vhat)``, as ``h - G v``."""
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            gc[mc + 1 + i, cmap[j]] = -mat[i, j]
+            acc += mat[i, j] * vhat[j]
+        hc[mc + 1 + i] = -acc
+
+
 @njit(cache=True, error_model="numpy")
 def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, penalty_hat,
              contraction_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws,
@@ -308,12 +319,7 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
                     gc[mc + r, cmap[col]] = 0.0
         gc[mc, cmap[m]] = -1.0
         hc[mc] = 0.0
-        for i in range(3):
-            acc = 0.0
-            for j in range(3):
-                gc[mc + 1 + i, cmap[j]] = -mt[i, j]
-                acc += mt[i, j] * vhat[j]
-            hc[mc + 1 + i] = -acc
+        _cone_body(gc, hc, mc, cmap, mt, vhat)
         dims[nc] = _NORM_DIM
         nc += 1
         mc += _NORM_DIM
@@ -332,12 +338,7 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
             if mode == MODE_RELAX:
                 gc[mc + sgn_row, cmap[m + 1]] = -SQRT_HALF / penalty_hat
             hc[mc + sgn_row] = (const + gv) * SQRT_HALF
-        for i in range(3):
-            acc = 0.0
-            for j in range(3):
-                gc[mc + 1 + i, cmap[j]] = -lt[i, j]
-                acc += lt[i, j] * vhat[j]
-            hc[mc + 1 + i] = -acc
+        _cone_body(gc, hc, mc, cmap, lt, vhat)
         dims[nc] = _QUAD_DIM
         nc += 1
         mc += _QUAD_DIM
