@@ -88,16 +88,16 @@ def test_explicit_fbar_and_scale():
 
 @pytest.mark.parametrize("kind", ["f2", "f3"])
 def test_rotated_phasors_stay_on_the_exact_profile_over_a_control_step(kind, rng):
-    # the net plant's kernels advance the trig terms by angle addition over the 1523
+    # the net plant's kernels advance the trig terms by angle addition over the 1258
     # sub-steps of a control step (twice that here, at a late time where the arguments are
     # large); the disturbance must stay the SPEC 4 profile to round-off
     from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
 
     d = build_disturbance(DisturbanceConfig(kind=kind), 4, 0)
-    t0, h = 98.7, 0.1 / 1523
+    t0, h = 98.7, 0.1 / 1258
     re, im, wr, wi = start_phasors(t0, h, d.terms, 4)
     worst = 0.0
-    for s in range(1, 3047):
+    for s in range(1, 2517):
         rotate_phasors(re, im, wr, wi)
         vel = rng.normal(scale=0.05, size=(4, 3))
         got = np.zeros((4, 3))

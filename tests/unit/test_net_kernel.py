@@ -125,20 +125,21 @@ def test_stability_limit_is_exact_for_a_single_mode(xi):
 
 
 def test_critical_hw_matches_eigenvalues_of_the_scheme():
-    # one sub-step of the kernel's scheme on q'' = -q - 2 xi q', state (q, v, a carried)
-    for xi in (0.0, 0.1, 0.2, 0.7):
+    # one sub-step of the kernel's scheme on q'' = -q - 2 xi q', state (q, v, a, a_prev)
+    for xi in (0.0, 0.1, 0.2, 0.7, 1.5):
         def radius(hw):
-            mat = np.zeros((3, 3))
-            for j in range(3):
-                q, v, a = np.eye(3)[j]
+            mat = np.zeros((4, 4))
+            for j in range(4):
+                q, v, a, a_prev = np.eye(4)[j]
                 vh = v + hw / 2 * a
                 q1 = q + hw * vh
-                a1 = -q1 - 2 * xi * (vh + hw / 2 * a)
-                mat[:, j] = [q1, vh + hw / 2 * a1, a1]
+                a1 = -q1 - 2 * xi * (vh + hw / 4 * (a + a_prev))
+                mat[:, j] = [q1, vh + hw / 2 * a1, a1, a]
             return max(abs(np.linalg.eigvals(mat)))
 
         hc = critical_hw(xi)
-        assert radius(0.999 * hc) <= 1.0 + 1e-9
+        # stable everywhere below the limit, not only just below it
+        assert max(radius(f * hc) for f in np.linspace(0.01, 0.999, 200)) <= 1.0 + 1e-9
         assert radius(1.001 * hc) > 1.0 + 1e-6
 
 

@@ -273,7 +273,7 @@ def _tow_just_taut(segments, generic):
 @pytest.mark.parametrize("segments", [1, 3])
 def test_grid_fast_path_and_generic_kernel_agree_on_a_towed_net(segments):
     # the plant's structured fast path against the generic bodies+elements kernel over one
-    # control step (1523 sub-steps) with cables going taut, f2 at every sub-step, Hill terms,
+    # control step (1258 sub-steps) with cables going taut, f2 at every sub-step, Hill terms,
     # cable-mass shares and, with 3 segments, inner cable bodies off the grid. Only the
     # summation order of the element forces on a node differs: round-off in the positions
     # (measured 7e-15 of their scale). Cables snapping taut within the step amplify it in

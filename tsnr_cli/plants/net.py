@@ -83,6 +83,12 @@ class LumpedSystem:
         bodies must lie off the grid. The fast path keeps its own copies of the element
         constants: after changing ``mass``, the elements or their ``l0``, ``k``, ``c``, call
         ``__post_init__()`` again (as for the generic kernel's derived arrays).
+
+    The integrator carries the acceleration of the last sub-step from one :meth:`advance`
+    to the next (its predictor averages two accelerations, see
+    :mod:`~tsnr_cli.plants.net_kernel`). It is used only when the call continues the last
+    one: same sub-step, and ``pos`` and ``vel`` exactly as that call left them; a state set
+    from outside starts a new history.
     """
 
     pos: np.ndarray
@@ -127,6 +133,8 @@ class LumpedSystem:
         self._eb = self.eb.astype(np.uint32)
         self.w0 = float(self.w0)
         self._grid = None if self.grid is None else self._grid_families()
+        self._acc_prev = np.zeros((n, 3))
+        self._left = None  # (h, pos, vel) as the last advance left them
 
     def _grid_families(self):
         """Per-family element constants of the grid fast path and the remaining elements."""
@@ -200,14 +208,19 @@ class LumpedSystem:
         comps = disturbance.comps if has_cont else _EMPTY_COMPS
         f_avg = np.zeros((n_act, 3))
         c_avg = np.zeros((n_act, 3))
+        left = self._left
+        restart = not (left is not None and left[0] == h and np.array_equal(left[1], self.pos)
+                       and np.array_equal(left[2], self.vel))
         if self._grid is not None and not generic:
             net_kernel.advance_grid(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass,
-                                    *self._grid, self.w0, self.act_scale, ext, has_cont, terms, comps, f_avg, c_avg)
+                                    *self._grid, self.w0, self.act_scale, ext, has_cont, terms, comps,
+                                    self._acc_prev, restart, f_avg, c_avg)
         else:
             net_kernel.advance(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass, self._free,
                                self._ea, self._eb,
                                self.l0, self.k, self.c, self.w0, self.act_idx, self.act_scale, ext, has_cont,
-                               terms, comps, f_avg, c_avg)
+                               terms, comps, self._acc_prev, restart, f_avg, c_avg)
+        self._left = (h, self.pos.copy(), self.vel.copy())
         return f_avg, c_avg
 
     def element_state(self) -> tuple[np.ndarray, np.ndarray]:

@@ -10,20 +10,24 @@ current velocities; its trigonometric terms start exact at the beginning of each
 advance by angle addition (:func:`tsnr_cli.disturbances.rotate_phasors`), not by calls of
 sin and cos, which took a third of the time of a run under f3.
 
-Integrator (one sub-step of length h, state x, v and the acceleration a carried along)::
+Integrator (one sub-step of length h, state x, v, the acceleration a and the acceleration
+a_prev of the sub-step before carried along)::
 
     v_half = v + h/2 a
     x'     = x + h v_half
-    v_pred = v_half + h/2 a              (= v + h a, predictor for velocity-dependent terms)
+    v_pred = v_half + h/4 (a + a_prev)   (predictor for velocity-dependent terms)
     a'     = acc(t + h, x', v_pred)
     v'     = v_half + h/2 a'
 
 For position-only forces this is velocity Verlet (symplectic, second order). The damping
 forces, the Coriolis terms and the state-dependent disturbance need a velocity at the end
-of the sub-step; the explicit predictor ``v_pred`` differs from ``v'`` by O(h^2), so the
-local error stays O(h^3) and the method stays second order (using ``v_half`` instead would
-make it first order). The price is a smaller stability limit for damped modes, see
-:func:`critical_hw`.
+of the sub-step; ``v_pred`` differs from ``v'`` by O(h^2), so the local error stays O(h^3)
+and the method stays second order (using ``v_half`` alone would make it first order).
+Averaging the last two accelerations in the predictor, instead of taking ``v + h a``,
+keeps the damped modes stable up to the limit of central differences with lagged damping,
+21 % more than ``v + h a`` allows at the damping of the paper's net, see
+:func:`critical_hw`. The caller passes ``a_prev`` in and gets it back (``acc_prev``);
+with ``restart`` the history is unknown and ``a_prev = a`` is taken at the first sub-step.
 """
 
 from __future__ import annotations
@@ -40,11 +44,12 @@ def critical_hw(xi: float) -> float:
     """Largest stable ``h * omega`` of the integrator for a damped linear oscillator.
 
     For ``q'' = -omega^2 q - 2 xi omega q'`` the one-step map of the scheme in the module
-    docstring has spectral radius <= 1 exactly when ``h omega <= 2 (sqrt(1 + 4 xi^2) - 2 xi)``:
-    the limit of central differences with the damping ratio doubled, because the predicted
-    velocity ``v + h a`` overshoots the damping by one step. At ``xi = 0`` this is the
-    leapfrog limit 2. ``tests/unit/test_net_kernel.py`` checks it against the eigenvalues
-    of the kernel's own one-step map and against a run just above the limit.
+    docstring (state ``q, v, a, a_prev``) has spectral radius <= 1 exactly when
+    ``h omega <= 2 (sqrt(1 + xi^2) - xi)``, the limit of central differences with the
+    damping evaluated at the lagged half-step velocity, but at second order. At ``xi = 0``
+    this is the leapfrog limit 2. ``tests/unit/test_net_kernel.py`` checks it against the
+    eigenvalues of the scheme's one-step map for xi from 0 to 1.5 and against a run just
+    above the limit.
 
     Parameters
     ----------
@@ -56,7 +61,7 @@ def critical_hw(xi: float) -> float:
     float
         Critical ``h * omega``.
     """
-    return 2.0 * (math.sqrt(1.0 + 4.0 * xi * xi) - 2.0 * xi)
+    return 2.0 * (math.sqrt(1.0 + xi * xi) - xi)
 
 
 @njit(cache=True, error_model="numpy")
@@ -129,13 +134,15 @@ def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_s
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-            has_cont, terms, comps, f_act_avg, cont_avg):
+            has_cont, terms, comps, acc_prev, restart, f_act_avg, cont_avg):
     """Integrate ``nsub`` sub-steps of length ``h`` from ``t0``, ``ext`` held (ZOH).
 
-    ``pos`` and ``vel`` (n, 3) are updated in place. ``f_act_avg`` and ``cont_avg``
-    (n_act, 3) receive the time averages over the call of the element force on, and the
-    continuous disturbance acceleration of, the actuated bodies, with the trapezoidal
-    weights the velocity update uses, so that for every body
+    ``pos`` and ``vel`` (n, 3) are updated in place, and so is ``acc_prev`` (n, 3), the
+    acceleration at the start of the last sub-step, which the predictor of the next call's
+    first sub-step uses; with ``restart`` it is not read (the call starts the history).
+    ``f_act_avg`` and ``cont_avg`` (n_act, 3) receive the time averages over the call of the
+    element force on, and the continuous disturbance acceleration of, the actuated bodies,
+    with the trapezoidal weights the velocity update uses, so that for every body
     ``v_end - v_start = sum over sub-steps of h (a_n + a_n+1) / 2`` holds with these
     averages exactly (up to round-off).
 
@@ -153,11 +160,14 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     re, im, wr, wi = start_phasors(t0, h, terms, n_act)
     accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
+    if restart:
+        acc_prev[:, :] = acc
     for j in range(n_act):
         for d in range(3):
             f_act_avg[j, d] = 0.5 * f_act[j, d]
             cont_avg[j, d] = 0.5 * cont_act[j, d]
     hh = 0.5 * h
+    hq = 0.25 * h
     for s in range(nsub):
         for i in range(n):
             for d in range(3):
@@ -165,7 +175,8 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
                 v_half = vel[i, d] + hh * a
                 vel[i, d] = v_half
                 pos[i, d] += h * v_half
-                vp[i, d] = v_half + hh * a
+                vp[i, d] = v_half + hq * (a + acc_prev[i, d])
+                acc_prev[i, d] = a
         rotate_phasors(re, im, wr, wi)
         accelerations(pos, vp, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                       has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
@@ -245,20 +256,24 @@ def _force_over_length(dx, dy, dz, dvx, dvy, dvz, l0, k, c):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _kick(fin, st, h, n, a, v, p, q):
-    """Kick-drift of one coordinate of ``n`` bodies with acceleration ``a`` (see advance_grid)."""
+def _kick(fin, st, h, n, a, ap, v, p, q):
+    """Kick-drift of one coordinate of ``n`` bodies with acceleration ``a`` and the one of
+    the sub-step before ``ap`` (see advance_grid); ``ap`` moves on only while a sub-step
+    follows (``st``)."""
     hh = 0.5 * h
+    hq = 0.25 * h
     for j in range(n):
         u = v[j] + fin * (hh * a[j]) + st * (hh * a[j])
         v[j] = u
         p[j] += st * (h * u)
-        q[j] = u + hh * a[j]
+        q[j] = u + hq * (a[j] + ap[j])
+        ap[j] = a[j] if st > 0.0 else ap[j]
 
 
 @njit(cache=True, error_model="numpy", boundscheck=False, nogil=True)
 def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, kv, cv,
                  ea, eb, l0, k, c, extra, pinned, w0, act_scale, ext, has_cont, terms, comps,
-                 f_act_avg, cont_avg):
+                 acc_prev, restart, f_act_avg, cont_avg):
     """:func:`advance` for bodies ``g0 .. g0 + n_side^2 - 1`` forming a regular grid.
 
     Grid elements are given per family: horizontal ``(l0h, kh, ch)`` of length
@@ -266,7 +281,8 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     vertical ``(l0v, kv, cv)`` of length ``n_side^2 - n_side`` (j and j + n_side). Every other
     element is in ``ea, eb, l0, k, c`` (body indices). ``extra`` lists the bodies off the grid,
     the actuated ones first in their order (``act_scale``, ``ext``, the outputs); ``pinned``
-    the grid nodes (0-based in the grid) with inverse mass 0. Same outputs as :func:`advance`.
+    the grid nodes (0-based in the grid) with inverse mass 0. Same outputs and ``acc_prev``,
+    ``restart`` as :func:`advance`.
     """
     nb = pos.shape[0]
     n_act = act_scale.shape[0]
@@ -293,6 +309,14 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     qx = vx.copy()
     qy = vy.copy()
     qz = vz.copy()
+    # acceleration of the sub-step before (predictor history)
+    apx = np.empty(nb)
+    apy = np.empty(nb)
+    apz = np.empty(nb)
+    for i in range(nb):
+        apx[i] = acc_prev[i, 0]
+        apy[i] = acc_prev[i, 1]
+        apz[i] = acc_prev[i, 2]
     # force on end a of horizontal element j at fh*[1 + j], of vertical element j at fv*[n + j];
     # the zero padding lets node j take fh[j + 1] - fh[j] + fv[j + n] - fv[j] everywhere
     fhx = np.zeros(ng + 1)
@@ -309,6 +333,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     gpx, gpy, gpz = px[g0:g0 + ng], py[g0:g0 + ng], pz[g0:g0 + ng]
     gvx, gvy, gvz = vx[g0:g0 + ng], vy[g0:g0 + ng], vz[g0:g0 + ng]
     gqx, gqy, gqz = qx[g0:g0 + ng], qy[g0:g0 + ng], qz[g0:g0 + ng]
+    gapx, gapy, gapz = apx[g0:g0 + ng], apy[g0:g0 + ng], apz[g0:g0 + ng]
     gim = inv_mass[g0:g0 + ng]
     vbx, vby, vbz = px[g0 + n:g0 + ng], py[g0 + n:g0 + ng], pz[g0 + n:g0 + ng]
     vqx, vqy, vqz = qx[g0 + n:g0 + ng], qy[g0 + n:g0 + ng], qz[g0 + n:g0 + ng]
@@ -411,9 +436,20 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
             eax[i] = ax
             eay[i] = ay
             eaz[i] = az
-        _kick(fin, st, h, ng, gax, gvx, gpx, gqx)
-        _kick(fin, st, h, ng, gay, gvy, gpy, gqy)
-        _kick(fin, st, h, ng, gaz, gvz, gpz, gqz)
+        if s == 0 and restart:
+            for j in range(ng):
+                gapx[j] = gax[j]
+                gapy[j] = gay[j]
+                gapz[j] = gaz[j]
+            for i in range(n_extra):
+                b = extra[i]
+                apx[b] = eax[i]
+                apy[b] = eay[i]
+                apz[b] = eaz[i]
+        _kick(fin, st, h, ng, gax, gapx, gvx, gpx, gqx)
+        _kick(fin, st, h, ng, gay, gapy, gvy, gpy, gqy)
+        _kick(fin, st, h, ng, gaz, gapz, gvz, gpz, gqz)
+        hq = 0.25 * h
         for i in range(n_extra):
             b = extra[i]
             ux = vx[b] + fin * (hh * eax[i]) + st * (hh * eax[i])
@@ -425,9 +461,13 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
             px[b] += st * (h * ux)
             py[b] += st * (h * uy)
             pz[b] += st * (h * uz)
-            qx[b] = ux + hh * eax[i]
-            qy[b] = uy + hh * eay[i]
-            qz[b] = uz + hh * eaz[i]
+            qx[b] = ux + hq * (eax[i] + apx[b])
+            qy[b] = uy + hq * (eay[i] + apy[b])
+            qz[b] = uz + hq * (eaz[i] + apz[b])
+            if st > 0.0:
+                apx[b] = eax[i]
+                apy[b] = eay[i]
+                apz[b] = eaz[i]
         # trapezoidal time averages: the two ends of the call count once, inner ends twice
         wgt = 0.5 if (s == 0 or s == nsub) else 1.0
         for j in range(n_act):
@@ -457,3 +497,6 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
         vel[i, 0] = vx[i]
         vel[i, 1] = vy[i]
         vel[i, 2] = vz[i]
+        acc_prev[i, 0] = apx[i]
+        acc_prev[i, 1] = apy[i]
+        acc_prev[i, 2] = apz[i]
