@@ -8,8 +8,8 @@ A disturbance has two parts:
   two small numeric tables so that the same code (:func:`accel_from_phasors`, compiled
   with numba) serves the discrete plant and the integrators of the continuous and net
   plants at every sub-step. Its time terms come as phasors (cos and sin of each term's
-  argument): exact from :func:`phasors_at`, or advanced sub-step by sub-step with
-  :func:`rotate_phasors` inside the net plant's kernels.
+  argument) in a plan (:func:`start_phasors`): exact at its start, then advanced sub-step
+  by sub-step with :func:`rotate_phasors` inside the net plant's kernels.
 
 Term table rows ``[component, axis, amplitude, omega, phase_per_agent, trig]`` contribute
 ``amplitude * trig(omega t + i phase_per_agent)`` (trig 0 = sin, 1 = cos, i = 1-based agent).
@@ -46,85 +46,101 @@ _F3_TERMS = [
 @njit(cache=True)
 def phasors_at(t, terms, re, im):
     """Write ``cos`` and ``sin`` of every term's argument ``omega t + i phase`` at time ``t``
-    into ``re``, ``im`` (M, n_terms), agent ``i`` 1-based in the argument."""
-    for i in range(re.shape[0]):
-        for r in range(terms.shape[0]):
+    into ``re``, ``im`` (flat, entry ``(i - 1) * n_terms + r`` for agent ``i``, 1-based in the
+    argument, and term row ``r``)."""
+    nt = terms.shape[0]
+    for i in range(re.shape[0] // max(nt, 1)):
+        for r in range(nt):
             arg = terms[r, 3] * t + (i + 1) * terms[r, 4]
-            re[i, r] = math.cos(arg)
-            im[i, r] = math.sin(arg)
+            re[i * nt + r] = math.cos(arg)
+            im[i * nt + r] = math.sin(arg)
 
 
 @njit(cache=True)
-def start_phasors(t0, h, terms, m):
-    """Phasors of ``m`` agents at ``t0`` (:func:`phasors_at`) and the rotation by a sub-step
-    ``h`` that :func:`rotate_phasors` applies: ``(re, im, wr, wi)``."""
-    re = np.empty((m, terms.shape[0]))
-    im = np.empty((m, terms.shape[0]))
-    phasors_at(t0, terms, re, im)
-    wr = np.empty(terms.shape[0])
-    wi = np.empty(terms.shape[0])
-    for r in range(terms.shape[0]):
-        wr[r] = math.cos(terms[r, 3] * h)
-        wi[r] = math.sin(terms[r, 3] * h)
-    return re, im, wr, wi
+def start_phasors(t0, h, terms, comps, m):
+    """The phasor plan of ``m`` agents at ``t0``, which :func:`rotate_phasors` advances by
+    sub-steps ``h`` and :func:`accel_from_phasors` evaluates.
 
-
-@njit(cache=True, inline="always")
-def rotate_phasors(re, im, wr, wi):
-    """Advance the phasors by one sub-step (angle addition: 4 products instead of two calls
-    of sin/cos per term). Over the up to a few thousand sub-steps of one control step,
-    after which the integrators start again from :func:`phasors_at`, the round-off stays
-    below 1e-12 relative (``tests/unit/test_disturbances.py``)."""
-    for i in range(re.shape[0]):
-        for r in range(wr.shape[0]):
-            c = re[i, r]
-            s = im[i, r]
-            re[i, r] = c * wr[r] - s * wi[r]
-            im[i, r] = c * wi[r] + s * wr[r]
-
-
-@njit(cache=True, inline="always")
-def accel_from_phasors(vel, terms, comps, re, im, out):
-    """Add the continuous disturbance for velocities ``vel`` (M, 3) into ``out``, the time
-    terms taken from the phasors ``re`` = cos, ``im`` = sin of their arguments.
-
-    Called at every integration sub-step of the net plant: scalars only, no allocation, and
-    inlined (passing its six arrays cost 15 % of the call).
+    A tuple of flat arrays over the (agent, term) pairs, so that the per-sub-step loops run
+    over contiguous memory without branches: ``re``, ``im`` (cos and sin of the argument,
+    :func:`phasors_at`), ``wr``, ``wi`` (the rotation by ``h``), ``amp_cos``, ``amp_sin``
+    (the term's amplitude on its cos or its sin, the other 0), ``slot`` (where the term adds
+    in ``acc``: agent, component, axis) and ``acc`` (scratch, ``m * n_comps * 3``).
     """
-    m = vel.shape[0]
+    nt = terms.shape[0]
+    nc = comps.shape[0]
+    n = m * nt
+    re = np.empty(n)
+    im = np.empty(n)
+    phasors_at(t0, terms, re, im)
+    wr = np.empty(n)
+    wi = np.empty(n)
+    amp_cos = np.zeros(n)
+    amp_sin = np.zeros(n)
+    slot = np.empty(n, dtype=np.int64)
     for i in range(m):
-        for c in range(comps.shape[0]):
-            a0 = a1 = a2 = 0.0
-            if comps[c, 0] == 1.0:
-                xd, yd, zd = vel[i, 0], vel[i, 1], vel[i, 2]
-                a0 = xd * yd
-                a1 = xd * yd * zd
-                a2 = xd + yd * zd
-            for r in range(terms.shape[0]):
-                if terms[r, 0] != c:
-                    continue
-                val = terms[r, 2] * (im[i, r] if terms[r, 5] == 0.0 else re[i, r])
-                axis = int(terms[r, 1])
-                if axis == 0:
-                    a0 += val
-                elif axis == 1:
-                    a1 += val
-                else:
-                    a2 += val
+        for r in range(nt):
+            k = i * nt + r
+            wr[k] = math.cos(terms[r, 3] * h)
+            wi[k] = math.sin(terms[r, 3] * h)
+            if terms[r, 5] == 0.0:
+                amp_sin[k] = terms[r, 2]
+            else:
+                amp_cos[k] = terms[r, 2]
+            slot[k] = (i * nc + int(terms[r, 0])) * 3 + int(terms[r, 1])
+    return re, im, wr, wi, amp_cos, amp_sin, slot, np.zeros(m * nc * 3)
+
+
+@njit(cache=True, inline="always")
+def rotate_phasors(plan):
+    """Advance the phasors of a plan by one sub-step (angle addition: 4 products instead of
+    two calls of sin/cos per term). Over the up to a few thousand sub-steps of one control
+    step, after which the integrators start again from :func:`start_phasors`, the
+    round-off stays below 1e-12 relative (``tests/unit/test_disturbances.py``)."""
+    re, im, wr, wi = plan[0], plan[1], plan[2], plan[3]
+    for k in range(re.shape[0]):
+        c = re[k]
+        s = im[k]
+        re[k] = c * wr[k] - s * wi[k]
+        im[k] = c * wi[k] + s * wr[k]
+
+
+@njit(cache=True, inline="always")
+def accel_from_phasors(vel, comps, plan, out):
+    """Add the continuous disturbance for velocities ``vel`` (M, 3) into ``out``, the time
+    terms taken from the phasor plan (:func:`start_phasors`).
+
+    Called at every integration sub-step of the net plant: no allocation, no branch per
+    term, and inlined (passing arrays to a call cost 15 % of it).
+    """
+    re, im, amp_cos, amp_sin, slot, acc = plan[0], plan[1], plan[4], plan[5], plan[6], plan[7]
+    m = vel.shape[0]
+    nc = comps.shape[0]
+    # the f3 velocity polynomial first, then the time terms in table order
+    for i in range(m):
+        xd, yd, zd = vel[i, 0], vel[i, 1], vel[i, 2]
+        for c in range(nc):
+            j = (i * nc + c) * 3
+            poly = comps[c, 0] == 1.0
+            acc[j] = xd * yd if poly else 0.0
+            acc[j + 1] = xd * yd * zd if poly else 0.0
+            acc[j + 2] = xd + yd * zd if poly else 0.0
+    for k in range(re.shape[0]):
+        acc[slot[k]] += amp_cos[k] * re[k] + amp_sin[k] * im[k]
+    for i in range(m):
+        for c in range(nc):
+            j = (i * nc + c) * 3
             clip, scale = comps[c, 2], comps[c, 1]
-            out[i, 0] += scale * min(max(a0, -clip), clip)
-            out[i, 1] += scale * min(max(a1, -clip), clip)
-            out[i, 2] += scale * min(max(a2, -clip), clip)
+            out[i, 0] += scale * min(max(acc[j], -clip), clip)
+            out[i, 1] += scale * min(max(acc[j + 1], -clip), clip)
+            out[i, 2] += scale * min(max(acc[j + 2], -clip), clip)
 
 
 @njit(cache=True)
 def continuous_accel(t, vel, terms, comps, out):
     """Add the continuous disturbance at time ``t`` for velocities ``vel`` (M, 3) into ``out``
     (trigonometric terms evaluated exactly)."""
-    re = np.empty((vel.shape[0], terms.shape[0]))
-    im = np.empty((vel.shape[0], terms.shape[0]))
-    phasors_at(t, terms, re, im)
-    accel_from_phasors(vel, terms, comps, re, im, out)
+    accel_from_phasors(vel, comps, start_phasors(t, 0.0, terms, comps, vel.shape[0]), out)
 
 
 class Disturbance:

@@ -95,13 +95,14 @@ def test_rotated_phasors_stay_on_the_exact_profile_over_a_control_step(kind, rng
 
     d = build_disturbance(DisturbanceConfig(kind=kind), 4, 0)
     t0, h = 98.7, 0.1 / 1258
-    re, im, wr, wi = start_phasors(t0, h, d.terms, 4)
+    plan = start_phasors(t0, h, d.terms, d.comps, 4)
+    re, im = plan[0], plan[1]
     worst = 0.0
     for s in range(1, 2517):
-        rotate_phasors(re, im, wr, wi)
+        rotate_phasors(plan)
         vel = rng.normal(scale=0.05, size=(4, 3))
         got = np.zeros((4, 3))
-        accel_from_phasors(vel, d.terms, d.comps, re, im, got)
+        accel_from_phasors(vel, d.comps, plan, got)
         worst = max(worst, float(np.max(np.abs(got - d.continuous(t0 + s * h, vel)))))
     assert worst < 1e-14          # measured 4e-16 (f3) and 1.2e-15 (f2) m/s^2 on ~1e-2
     assert np.allclose(re**2 + im**2, 1.0, atol=1e-13)

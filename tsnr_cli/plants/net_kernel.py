@@ -66,9 +66,9 @@ def critical_hw(xi: float) -> float:
 
 @njit(cache=True, error_model="numpy")
 def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-                  has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act):
+                  has_cont, comps, plan, vel_act, cont_act, frc, acc, f_act):
     """Accelerations of all bodies for ``pos``, ``vel`` (written into ``acc``), the
-    continuous disturbance's time terms given by the phasors ``re``, ``im`` of the time.
+    continuous disturbance's time terms given by the phasor ``plan`` of the time.
 
     ``free`` is 1.0 for a free body and 0.0 for a pinned one (inverse mass 0), which then
     does not move, not even under the Hill terms. ``ea``, ``eb`` are unsigned so that the
@@ -124,7 +124,7 @@ def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_s
             vel_act[j, d] = vel[b, d]
             cont_act[j, d] = 0.0
     if has_cont:
-        accel_from_phasors(vel_act, terms, comps, re, im, cont_act)
+        accel_from_phasors(vel_act, comps, plan, cont_act)
     for j in range(n_act):
         b = act_idx[j]
         for d in range(3):
@@ -157,9 +157,9 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     vel_act = np.empty((n_act, 3))
     cont_act = np.empty((n_act, 3))
     f_act = np.empty((n_act, 3))
-    re, im, wr, wi = start_phasors(t0, h, terms, n_act)
+    plan = start_phasors(t0, h, terms, comps, n_act)
     accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-                  has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
+                  has_cont, comps, plan, vel_act, cont_act, frc, acc, f_act)
     if restart:
         acc_prev[:, :] = acc
     for j in range(n_act):
@@ -177,9 +177,9 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
                 pos[i, d] += h * v_half
                 vp[i, d] = v_half + hq * (a + acc_prev[i, d])
                 acc_prev[i, d] = a
-        rotate_phasors(re, im, wr, wi)
+        rotate_phasors(plan)
         accelerations(pos, vp, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-                      has_cont, terms, comps, re, im, vel_act, cont_act, frc, acc, f_act)
+                      has_cont, comps, plan, vel_act, cont_act, frc, acc, f_act)
         for i in range(n):
             for d in range(3):
                 vel[i, d] += hh * acc[i, d]
@@ -346,7 +346,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     eaz = np.empty(n_extra)
     vel_act = np.empty((n_act, 3))
     cont_act = np.zeros((n_act, 3))
-    re, im, wr, wi = start_phasors(t0, h, terms, n_act)
+    plan = start_phasors(t0, h, terms, comps, n_act)
     w2 = w0 * w0
     hh = 0.5 * h
     for j in range(n_act):
@@ -360,7 +360,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
         fin = 0.0 if s == 0 else 1.0
         st = 0.0 if s == nsub else 1.0
         if s > 0:
-            rotate_phasors(re, im, wr, wi)
+            rotate_phasors(plan)
         # horizontal family: end b of element j is grid node j + 1 (same arrays, offset 1,
         # which keeps the loop's base pointers few enough to stay in registers)
         for j in range(nh):
@@ -402,7 +402,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
                 cont_act[j, 0] = 0.0
                 cont_act[j, 1] = 0.0
                 cont_act[j, 2] = 0.0
-            accel_from_phasors(vel_act, terms, comps, re, im, cont_act)
+            accel_from_phasors(vel_act, comps, plan, cont_act)
         # grid nodes, one coordinate per loop: each loop touches few arrays, so the
         # compiler's run-time overlap checks stay within its limit and the loops vectorise
         for j in range(ng):
