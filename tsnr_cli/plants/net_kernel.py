@@ -64,7 +64,7 @@ def critical_hw(xi: float) -> float:
     return 2.0 * (math.sqrt(1.0 + xi * xi) - xi)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, comps, plan, vel_act, cont_act, frc, acc, f_act):
     """Accelerations of all bodies for ``pos``, ``vel`` (written into ``acc``), the
@@ -132,7 +132,7 @@ def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_s
             f_act[j, d] = frc[b, d]
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
+@njit(cache=True, error_model="numpy", nogil=True, fastmath={"contract"})
 def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
             has_cont, terms, comps, acc_prev, restart, f_act_avg, cont_avg):
     """Integrate ``nsub`` sub-steps of length ``h`` from ``t0``, ``ext`` held (ZOH).
@@ -270,7 +270,10 @@ def _kick(fin, st, h, n, a, ap, v, p, q):
         ap[j] = a[j] if st > 0.0 else ap[j]
 
 
-@njit(cache=True, error_model="numpy", boundscheck=False, nogil=True)
+# fastmath "contract" only: products and sums fuse into FMAs (each rounded once, so
+# round-off differs from the generic kernel), nothing is reordered or assumed finite; 7 %
+# of the sub-step (ratio of medians, interleaved runs)
+@njit(cache=True, error_model="numpy", boundscheck=False, nogil=True, fastmath={"contract"})
 def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, kv, cv,
                  ea, eb, l0, k, c, extra, pinned, w0, act_scale, ext, has_cont, terms, comps,
                  acc_prev, restart, f_act_avg, cont_avg):
