@@ -270,9 +270,9 @@ def _kick(fin, st, h, n, a, ap, v, p, q):
         ap[j] = a[j] if st > 0.0 else ap[j]
 
 
-# fastmath "contract" only: products and sums fuse into FMAs (each rounded once, so
-# round-off differs from the generic kernel), nothing is reordered or assumed finite; 7 %
-# of the sub-step (ratio of medians, interleaved runs)
+# fastmath "contract" only (here and in the generic kernel): products and sums fuse into
+# FMAs, each rounded once; nothing is reordered or assumed finite. 7 % of the sub-step
+# (median ratio of interleaved runs)
 @njit(cache=True, error_model="numpy", boundscheck=False, nogil=True, fastmath={"contract"})
 def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, kv, cv,
                  ea, eb, l0, k, c, extra, pinned, w0, act_scale, ext, has_cont, terms, comps,
