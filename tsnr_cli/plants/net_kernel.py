@@ -296,30 +296,11 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     nv = ng - n
     # state, structure of arrays: position p, velocity v (v_half between sub-steps), and
     # predicted velocity q (velocity argument of the forces)
-    px = np.empty(nb)
-    py = np.empty(nb)
-    pz = np.empty(nb)
-    vx = np.empty(nb)
-    vy = np.empty(nb)
-    vz = np.empty(nb)
-    for i in range(nb):
-        px[i] = pos[i, 0]
-        py[i] = pos[i, 1]
-        pz[i] = pos[i, 2]
-        vx[i] = vel[i, 0]
-        vy[i] = vel[i, 1]
-        vz[i] = vel[i, 2]
-    qx = vx.copy()
-    qy = vy.copy()
-    qz = vz.copy()
+    px, py, pz = pos[:, 0].copy(), pos[:, 1].copy(), pos[:, 2].copy()
+    vx, vy, vz = vel[:, 0].copy(), vel[:, 1].copy(), vel[:, 2].copy()
+    qx, qy, qz = vx.copy(), vy.copy(), vz.copy()
     # acceleration of the sub-step before (predictor history)
-    apx = np.empty(nb)
-    apy = np.empty(nb)
-    apz = np.empty(nb)
-    for i in range(nb):
-        apx[i] = acc_prev[i, 0]
-        apy[i] = acc_prev[i, 1]
-        apz[i] = acc_prev[i, 2]
+    apx, apy, apz = acc_prev[:, 0].copy(), acc_prev[:, 1].copy(), acc_prev[:, 2].copy()
     # force on end a of horizontal element j at fh*[1 + j], of vertical element j at fv*[n + j];
     # the zero padding lets node j take fh[j + 1] - fh[j] + fv[j + n] - fv[j] everywhere
     fhx = np.zeros(ng + 1)
@@ -493,13 +474,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
         for d in range(3):
             f_act_avg[j, d] *= inv_n
             cont_avg[j, d] *= inv_n
-    for i in range(nb):
-        pos[i, 0] = px[i]
-        pos[i, 1] = py[i]
-        pos[i, 2] = pz[i]
-        vel[i, 0] = vx[i]
-        vel[i, 1] = vy[i]
-        vel[i, 2] = vz[i]
-        acc_prev[i, 0] = apx[i]
-        acc_prev[i, 1] = apy[i]
-        acc_prev[i, 2] = apz[i]
+    for out, cx, cy, cz in ((pos, px, py, pz), (vel, vx, vy, vz), (acc_prev, apx, apy, apz)):
+        out[:, 0] = cx
+        out[:, 1] = cy
+        out[:, 2] = cz
