@@ -240,7 +240,9 @@ def net_view(ax, mid: np.ndarray, half: float, labelpad: float = 4) -> None:
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
-    ax.set_box_aspect((1, 1, 1))
+    # constrained layout does not see 3D axis labels: shrink the box so that the z label
+    # of a right-hand panel stays on the page
+    ax.set_box_aspect((1, 1, 1), zoom=0.88)
     # look at the net (initially in the y-z plane) from the +x side, a little above
     ax.view_init(elev=18, azim=-28)
     for setter, text in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), AXIS_LABELS_3D):
