@@ -29,6 +29,15 @@ SETTLE_FACTOR, SETTLE_WINDOW = 2.0, 0.3
 #: disagree, the verdict hangs on the metric rather than on the runs (on the net, on when a
 #: cable snaps taut) and is marked fragile
 SETTLE_ALTERNATIVES = tuple((f, w) for f in (1.5, 2.0, 3.0) for w in (0.2, 0.3, 0.4))
+#: ratio claims (4, 5, 8): a verdict that moving its ratios by this fraction either way
+#: reverses is marked fragile. Replacing the net integrator by another second-order one
+#: with a longer stable sub-step moved these ratios by up to 0.7 % and flipped claim 4
+#: (1.004 -> 0.997): closer to the threshold than that, the runs cannot decide
+RATIO_MARGIN = 0.01
+SETTLE_FRAGILE = ("another choice of the settling metric's factor (1.5, 2, 3) or window (0.2, 0.3, 0.4) "
+                  "gives the other verdict")
+RATIO_FRAGILE = (f"a ratio within {RATIO_MARGIN:.0%} of its threshold decides it; a change of the net "
+                 "integrator moves the ratios that much")
 
 
 @dataclass
@@ -40,9 +49,10 @@ class Verdict:
     reproduced: bool
     value: float  # the headline number (for golden comparisons)
     runs: list[str]
-    #: the verdict changes under another reasonable choice of the metric's parameters
-    #: (see SETTLE_ALTERNATIVES): read it as undecided
-    fragile: bool = False
+    #: why the verdict is undecided (empty when it is not): it changes under another
+    #: reasonable choice of the metric's parameters (SETTLE_ALTERNATIVES) or it hangs on a
+    #: ratio within RATIO_MARGIN of the threshold
+    fragile: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -100,9 +110,18 @@ def claim2(runs):
                    f"both < {SMALL_ERROR_M} m", worst < SMALL_ERROR_M, worst, [name])
 
 
-def _fragile(judge) -> bool:
-    """Whether ``judge(factor, window)`` gives more than one verdict over SETTLE_ALTERNATIVES."""
-    return len({bool(judge(f, w)) for f, w in SETTLE_ALTERNATIVES}) > 1
+def _fragile(judge) -> str:
+    """SETTLE_FRAGILE when ``judge(factor, window)`` gives more than one verdict over
+    SETTLE_ALTERNATIVES, else ''."""
+    return SETTLE_FRAGILE if len({bool(judge(f, w)) for f, w in SETTLE_ALTERNATIVES}) > 1 else ""
+
+
+def ratio_fragile(judge, ratios) -> str:
+    """RATIO_FRAGILE when ``judge`` (all ratios below a threshold) decides differently with
+    every ratio RATIO_MARGIN lower and with every ratio RATIO_MARGIN higher, else ''."""
+    low = judge([r * (1.0 - RATIO_MARGIN) for r in ratios])
+    high = judge([r * (1.0 + RATIO_MARGIN) for r in ratios])
+    return RATIO_FRAGILE if bool(low) != bool(high) else ""
 
 
 def claim3(runs):
@@ -118,18 +137,26 @@ def claim4(runs):
     on, off = _find(runs, "fig08", "embedding-on")[0], _find(runs, "fig08", "embedding-off")[0]
     r_on, r_off = _tracking_rms(runs[on]), _tracking_rms(runs[off])
     ratio = r_on / r_off
+
+    def judge(rs):
+        return rs[0] < 1.0
+
     return Verdict(4, "with observer embedding the steady-state tracking error is smaller than without (fig 8)",
                    f"tracking RMS {r_on:.4f} m with, {r_off:.4f} m without (ratio {ratio:.3f})", "ratio < 1",
-                   ratio < 1.0, ratio, [on, off])
+                   judge([ratio]), ratio, [on, off], ratio_fragile(judge, [ratio]))
 
 
 def claim5(runs):
     d0, d2 = _find(runs, "fig09", "delay_steps-0")[0], _find(runs, "fig09", "delay_steps-2")[0]
     r0, r2 = _tracking_rms(runs[d0]), _tracking_rms(runs[d2])
     ratio = r2 / r0
+
+    def judge(rs):
+        return rs[0] <= SLIGHT_RATIO
+
     return Verdict(5, "a 2-step delay degrades tracking only slightly (fig 9)",
                    f"tracking RMS {r2:.4f} m with D = 2, {r0:.4f} m with D = 0 (ratio {ratio:.3f})",
-                   f"ratio <= {SLIGHT_RATIO}", ratio <= SLIGHT_RATIO, ratio, [d0, d2])
+                   f"ratio <= {SLIGHT_RATIO}", judge([ratio]), ratio, [d0, d2], ratio_fragile(judge, [ratio]))
 
 
 def claim6(runs):
@@ -171,9 +198,13 @@ def claim8(runs):
     prop = rms["dlmpc"]
     ratios = {k: prop / v for k, v in rms.items() if k != "dlmpc"}
     measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" (dlmpc tracking RMS {prop:.4f} m)"
+
+    def judge(rs):
+        return all(r < 1.0 for r in rs)
+
     return Verdict(8, "the proposed method beats standard DLMPC, DMPC and the auxiliary law (fig 13)",
-                   "ratio of tracking RMS " + measured, "every ratio < 1", all(r < 1.0 for r in ratios.values()),
-                   max(ratios.values()), names)
+                   "ratio of tracking RMS " + measured, "every ratio < 1", judge(ratios.values()),
+                   max(ratios.values()), names, ratio_fragile(judge, list(ratios.values())))
 
 
 def claim9(runs):

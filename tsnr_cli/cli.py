@@ -398,16 +398,18 @@ def reproduce(
             baseline[mode] = rp.baseline_entry(verdicts)
             (configs / rp.BASELINE_FILE).write_text(json.dumps(baseline, indent=2) + "\n")
             log(f"baseline for mode {mode!r} written to {configs / rp.BASELINE_FILE}")
-        changes = rp.compare_with_baseline(verdicts, baseline, mode)
+        changes, notes = rp.compare_with_baseline(verdicts, baseline, mode)
         if not no_report:
             from tsnr_cli.reproduce_report import write_documents
 
-            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started)
+            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes)
             log(f"summary: {written}")
     if json_out:
         typer.echo(json.dumps({str(v.number): v.to_dict() for v in verdicts}, indent=2))
     else:
         typer.echo(rp.format_table(verdicts))
+    for n in notes:
+        typer.echo(f"tsnr: note: {n}", err=True)
     if changes:
         for c in changes:
             typer.echo(f"tsnr: verdict changed: {c}", err=True)

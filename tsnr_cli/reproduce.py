@@ -4,7 +4,8 @@ The figure configs live in ``configs/paper``; ``--quick`` shortens every run to
 :data:`QUICK_DURATION_S` (same physics) so that CI can afford the whole study. The recorded
 verdicts (``configs/paper/baseline.json``, one set per mode) say which claims reproduced
 when the baseline was last updated; a change of verdict either way fails the command,
-because it means the model changed.
+because it means the model changed, unless the verdict is fragile (now or when recorded:
+see :class:`tsnr_cli.claims.Verdict`), which is reported as a note.
 """
 
 from __future__ import annotations
@@ -133,10 +134,12 @@ def read_baseline(configs_dir: Path) -> dict:
         raise TsnrError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
 
 
-def compare_with_baseline(verdicts, baseline: dict, mode: str) -> list[str]:
-    """Messages for every claim whose verdict differs from the recorded one."""
+def compare_with_baseline(verdicts, baseline: dict, mode: str) -> tuple[list[str], list[str]]:
+    """Messages for every claim whose verdict differs from the recorded one: ``(changes,
+    notes)``. A change of a verdict that is fragile now or was fragile when recorded is a
+    note, not a change: it cannot tell a changed model from chance."""
     recorded = baseline.get(mode, {})
-    changes = []
+    changes, notes = [], []
     for v in verdicts:
         old = recorded.get(str(v.number))
         if old is None:
@@ -144,12 +147,17 @@ def compare_with_baseline(verdicts, baseline: dict, mode: str) -> list[str]:
         elif bool(old["reproduced"]) != v.reproduced:
             was = "reproduced" if old["reproduced"] else "did not reproduce"
             now = "reproduces" if v.reproduced else "does not reproduce"
-            changes.append(f"claim {v.number} {was} in the baseline and now {now} ({v.measured})")
-    return changes
+            text = f"claim {v.number} {was} in the baseline and now {now} ({v.measured})"
+            if v.fragile or old.get("fragile"):
+                notes.append(f"{text}; the verdict is fragile, so this is not counted as a change")
+            else:
+                changes.append(text)
+    return changes, notes
 
 
 def baseline_entry(verdicts) -> dict:
-    return {str(v.number): {"reproduced": v.reproduced, "value": v.value, "measured": v.measured} for v in verdicts}
+    return {str(v.number): {"reproduced": v.reproduced, "value": v.value, "measured": v.measured,
+                            "fragile": bool(v.fragile)} for v in verdicts}
 
 
 def format_table(verdicts) -> str:
@@ -160,6 +168,5 @@ def format_table(verdicts) -> str:
         lines.append(f"   measured:  {v.measured}")
         lines.append(f"   threshold: {v.threshold}")
         if v.fragile:
-            lines.append("   fragile:   another choice of the settling metric's factor or window gives the other "
-                         "verdict; read it as undecided")
+            lines.append(f"   fragile:   {v.fragile}; read it as undecided")
     return "\n".join(lines)

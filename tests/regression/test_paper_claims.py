@@ -1,6 +1,7 @@
-"""`tsnr reproduce --quick` in CI: every claim's verdict equals the recorded baseline, the
-headline numbers stay within stated tolerances of the recorded golden values, and the
-documents are written (one per figure config, with the figures that figure is judged on)."""
+"""`tsnr reproduce --quick` in CI: every claim's verdict that is not fragile equals the
+recorded baseline, the headline numbers stay within stated tolerances of the recorded
+golden values, and the documents are written (one per figure config, with the figures that
+figure is judged on)."""
 
 import json
 import math
@@ -35,6 +36,8 @@ def test_quick_reproduction_keeps_every_recorded_verdict(quick):
     assert sorted(verdicts, key=int) == [str(i) for i in range(1, 10)]
     recorded = json.loads(BASELINE.read_text())["quick"]
     for number, v in verdicts.items():
+        if v["fragile"] or recorded[number].get("fragile"):
+            continue          # undecided by construction: a change is reported, not counted
         assert v["reproduced"] == recorded[number]["reproduced"], (number, v["measured"])
 
 

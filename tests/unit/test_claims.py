@@ -1,6 +1,7 @@
 """The settling metric of claims 3 and 6 on synthetic estimation errors with known answers,
-and its fragility flag: a verdict that another choice of the metric's factor or window
-reverses is marked."""
+and the fragility flags: a verdict that another choice of the metric's factor or window
+reverses, or that hangs on a ratio within RATIO_MARGIN of its threshold, is marked, and its
+change against the baseline is a note, not a failure."""
 
 from pathlib import Path
 
@@ -45,3 +46,28 @@ def test_a_verdict_that_hangs_on_the_window_is_fragile():
     assert claims.convergence_time(res, 0.2, 2.0) == 75.1
     v = claims.claim3({"fig03-07": res})
     assert v.reproduced and v.fragile
+
+
+def test_a_ratio_close_to_its_threshold_is_fragile():
+    def below_one(rs):
+        return all(r < 1.0 for r in rs)
+
+    assert claims.ratio_fragile(below_one, [0.997])              # 0.7 % below: either side within 1 %
+    assert claims.ratio_fragile(below_one, [0.41, 1.003, 0.46])  # one ratio decides, and it is close
+    assert not claims.ratio_fragile(below_one, [0.95])
+    assert not claims.ratio_fragile(below_one, [0.41, 1.05, 0.46])   # fails clearly
+    assert not claims.ratio_fragile(below_one, [0.41, 0.979])      # passes clearly
+
+
+def test_fragile_verdict_changes_are_notes_not_changes():
+    from tsnr_cli.claims import Verdict
+    from tsnr_cli.reproduce import compare_with_baseline
+
+    robust = Verdict(1, "c", "m", "t", True, 0.5, [])
+    fragile = Verdict(4, "c", "m", "t", True, 0.997, [], claims.RATIO_FRAGILE)
+    was_fragile = Verdict(6, "c", "m", "t", False, 1.0, [])
+    baseline = {"full": {"1": {"reproduced": False}, "4": {"reproduced": False},
+                         "6": {"reproduced": True, "fragile": True}}}
+    changes, notes = compare_with_baseline([robust, fragile, was_fragile], baseline, "full")
+    assert [c.split()[1] for c in changes] == ["1"]
+    assert [n.split()[1] for n in notes] == ["4", "6"]
