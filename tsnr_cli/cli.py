@@ -355,7 +355,7 @@ def reproduce(
     json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number"),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents"),
     sensitivity: bool = typer.Option(False, "--sensitivity",
-                                     help="Also run the four sensitivity studies (14 runs, N up to 48: minutes)"),
+                                     help="Also run the four sensitivity studies (14 runs, N up to 48: 15-65 s)"),
     pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
     force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
     update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
