@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import sys
+import gc
 from pathlib import Path
 from typing import List, Optional
 
@@ -416,9 +416,16 @@ def reproduce(
         raise typer.Exit(1)
 
 
-def main() -> None:  # pragma: no cover - console entry point alias
-    app()
+def main() -> None:  # pragma: no cover - the console script and ``python -m tsnr_cli.cli``
+    try:
+        app()
+    finally:
+        # On its way out the interpreter runs full garbage collections over every live
+        # object: after a run some 130 000, most of them numba's compiler state, which cost
+        # 0.15-0.2 s of `tsnr run`. Frozen objects are skipped (the OS frees the memory);
+        # atexit handlers still run and every result file is closed before this point.
+        gc.freeze()
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(app())
+    main()
