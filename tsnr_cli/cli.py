@@ -131,10 +131,10 @@ class _progress:
 
 
 def _print_headline(path: Path) -> None:
-    from tsnr_cli.metrics import summary
+    from tsnr_cli.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
-    s = summary(load_result(path))
+    s = summary(load_result(path, SUMMARY_KEYS))
     line = (f"centre RMS {s['centre_rms_m']:.4g} m, formation RMS {s['formation_rms_m']:.4g} m, "
             f"distance [{s['min_distance_m']:.3f}, {s['max_distance_m']:.3f}] m")
     if "fallback_count" in s:
@@ -195,12 +195,12 @@ def show(
     """Print what a stored run was, whether it completed, and its headline metrics."""
     import json
 
-    from tsnr_cli.metrics import summary
+    from tsnr_cli.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
     out = {}
     for path in results:
-        res = load_result(path)
+        res = load_result(path, SUMMARY_KEYS)
         s = summary(res, window)
         out[str(path)] = {"name": res.attrs.get("name"), "status": res.attrs.get("status"), **s}
         if json_out:

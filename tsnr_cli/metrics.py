@@ -51,6 +51,11 @@ def settling_time(res: Result, tolerance_m: float = 0.1) -> float:
     return float(t[last + 1]) if last + 1 < t.shape[0] else float("nan")
 
 
+#: the datasets :func:`summary` uses: ``summary(load_result(path, SUMMARY_KEYS))``
+SUMMARY_KEYS = ("time", "state", "reference", "input", "distance", "distance_pairs", "offsets",
+                "solver/wall_time_s", "solver/path", "solver/violation")
+
+
 def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict:
     """Headline metrics of a run (steady state = the last ``window`` of it)."""
     cfg = res.config

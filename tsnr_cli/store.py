@@ -163,7 +163,10 @@ class Result:
     def config(self) -> dict:
         import yaml
 
-        return yaml.safe_load(self.attrs.get("config_resolved", "{}")) or {}
+        # libyaml's parser when PyYAML was built with it: the same values in a tenth of the
+        # time (5-10 ms for a resolved config)
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+        return yaml.load(self.attrs.get("config_resolved", "{}"), Loader=loader) or {}
 
     @property
     def n_steps(self) -> int:
@@ -202,8 +205,13 @@ def read_attrs(path: str | Path) -> dict:
     return attrs
 
 
-def load_result(path: str | Path) -> Result:
-    """Read a result file, truncating per-sample datasets to the steps actually done."""
+def load_result(path: str | Path, keys=None) -> Result:
+    """Read a result file, truncating per-sample datasets to the steps actually done.
+
+    ``keys``: read only these datasets (those the file lacks are left out), e.g.
+    :data:`tsnr_cli.metrics.SUMMARY_KEYS`; by default every dataset. Reading a dataset costs
+    a fraction of a millisecond, and a net run stores some fifty.
+    """
     path = Path(path)
     if not path.exists():
         raise ResultFileError(f"{path}: no such result file (run `tsnr run CONFIG` first)")
@@ -227,7 +235,12 @@ def load_result(path: str | Path) -> Result:
                         arr = np.array(flat, dtype=object).reshape(np.shape(arr))
                     data[name] = arr
 
-            f.visititems(visit)
+            if keys is None:
+                f.visititems(visit)
+            else:
+                for key in keys:
+                    if key in f:
+                        visit(key, f[key])
     except ResultFileError:
         raise
     except (OSError, KeyError, ValueError) as exc:

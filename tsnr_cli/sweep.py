@@ -108,7 +108,7 @@ def _cell(value) -> str:
 
 def write_index(specs, outcomes: list[Outcome], out_dir: Path) -> Path:
     """One CSV row per run: its axes (asked), status, headline metrics and file (pandas / spreadsheet)."""
-    from tsnr_cli.metrics import summary
+    from tsnr_cli.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
     axes = list(dict.fromkeys(k for s in specs for k in s.overrides))
@@ -121,7 +121,7 @@ def write_index(specs, outcomes: list[Outcome], out_dir: Path) -> Path:
             status = oc.status if oc.error is None else f"failed: {oc.error}"
             if oc.path.exists():
                 try:
-                    res = load_result(oc.path)
+                    res = load_result(oc.path, SUMMARY_KEYS)
                     metrics = summary(res)
                     if not res.complete:
                         status = res.attrs.get("status", "incomplete")
