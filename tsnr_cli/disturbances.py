@@ -24,6 +24,8 @@ import math
 import numpy as np
 from numba import njit
 
+from tsnr_cli.kernel_cache import drop_if_stale
+
 PI3 = math.pi / 3.0
 
 # f2 of SPEC section 4: (axis, amplitude, omega, phase_per_agent, trig)
@@ -223,3 +225,7 @@ def build_disturbance(cfg, n_agents: int, seed: int) -> Disturbance:
     return Disturbance(
         n_agents, np.vstack(terms), np.vstack(comps), amplitude, constant, seed, cfg.resolved_fbar(n_agents)
     )
+
+
+# numba keys its cache on this file alone; kernels here may use the other kernel modules
+drop_if_stale(globals())

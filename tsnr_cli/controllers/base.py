@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from tsnr_cli.kernel_cache import drop_if_stale
+
 PATHS = ("optimal", "relaxed", "auxiliary")
 
 
@@ -124,3 +126,7 @@ class AuxiliaryController:
             u=u_seq[0], x_pred=x_pred, path="auxiliary", status="auxiliary-law",
             wall_time_s=time.perf_counter() - t0,
         )
+
+
+# numba keys its cache on this file alone; kernels here may use the other kernel modules
+drop_if_stale(globals())

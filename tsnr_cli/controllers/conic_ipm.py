@@ -40,6 +40,8 @@ import math
 import numpy as np
 from numba import njit
 
+from tsnr_cli.kernel_cache import drop_if_stale
+
 CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE, ALMOST = 0, 1, 2, 3, 4
 #: not returned by :func:`solve`: the caller's own certificate before solving, that some
 #: single constraint cannot be met anywhere in the input box (see dlmpc_kernels.assemble)
@@ -726,3 +728,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
     if info.shape[0] > 3:
         info[3] = cert_best
     return status, it
+
+
+# numba keys its cache on this file alone; kernels here may use the other kernel modules
+drop_if_stale(globals())

@@ -36,6 +36,7 @@ from numba import njit
 
 from tsnr_cli.controllers import conic_ipm
 from tsnr_cli.controllers.base import model_step, rollout_into
+from tsnr_cli.kernel_cache import drop_if_stale
 
 MODE_HARD, MODE_RELAX, MODE_FIXED = 0, 1, 2
 
@@ -644,3 +645,7 @@ def evaluate_packed(cpack, ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq, o
         c = c - zeta
     evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, sc[0], a_nb, d_nb, tau_seq, nb, sc[1], r_lo,
              r_hi, qe, sc[3], sc[7], c_on, x, u_hat, u_n_seq[0], out_x, out_min, out_max, out_metrics)
+
+
+# numba keys its cache on this file alone; kernels here may use the other kernel modules
+drop_if_stale(globals())

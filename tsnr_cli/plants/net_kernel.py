@@ -38,6 +38,7 @@ import numpy as np
 from numba import njit
 
 from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
+from tsnr_cli.kernel_cache import drop_if_stale
 
 
 def critical_hw(xi: float) -> float:
@@ -478,3 +479,7 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
         out[:, 0] = cx
         out[:, 1] = cy
         out[:, 2] = cz
+
+
+# numba keys its cache on this file alone; kernels here may use the other kernel modules
+drop_if_stale(globals())
