@@ -451,7 +451,9 @@ def pack_constants(blocks: dict, n_h: int, n_nb: int, ints: tuple) -> tuple[np.n
     return cpack, ipack
 
 
-@njit(cache=True, error_model="numpy")
+# inlined: its callers pass literal indices, and as a function of its own numba compiled
+# (and cached) it once per index, 22 times
+@njit(cache=True, error_model="numpy", inline="always")
 def _blk(cpack, ipack, idx):
     return cpack[ipack[5 + idx]:ipack[6 + idx]]
 
