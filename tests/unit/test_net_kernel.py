@@ -143,6 +143,31 @@ def test_critical_hw_matches_eigenvalues_of_the_scheme():
         assert radius(1.001 * hc) > 1.0 + 1e-6
 
 
+@pytest.mark.parametrize("generic", [False, True])
+def test_predictor_history_is_carried_only_while_the_state_is_untouched(generic):
+    # the predictor uses the acceleration of the sub-step before, carried from one advance
+    # to the next; a state set from outside (or another sub-step) must start a new history,
+    # exactly as a fresh system would
+    def line():
+        s, _, h = _taut_line(0.5, 0.5)
+        return s, h
+
+    s, h = line()
+    s.advance(0.0, h, 40, generic=generic)
+    mid_pos, mid_vel = s.pos.copy(), s.vel.copy()
+    s.advance(40 * h, h, 40, generic=generic)            # continues the history
+    fresh, _ = line()
+    fresh.pos[:], fresh.vel[:] = mid_pos, mid_vel
+    fresh.advance(40 * h, h, 40, generic=generic)        # starts one
+    assert not np.array_equal(s.pos, fresh.pos)           # the history did change the result
+    np.testing.assert_allclose(s.pos, fresh.pos, rtol=0, atol=1e-5)   # a first-sub-step O(h^2): 2e-7 m
+
+    s.pos[:], s.vel[:] = mid_pos, mid_vel                 # set from outside: restart
+    s.advance(40 * h, h, 40, generic=generic)
+    np.testing.assert_array_equal(s.pos, fresh.pos)
+    np.testing.assert_array_equal(s.vel, fresh.vel)
+
+
 def _taut_line(h_frac, w0):
     """A five-body line pulled apart at both ends, with transverse motion, damping and f2."""
     n = 5
