@@ -144,6 +144,22 @@ def test_critical_hw_matches_eigenvalues_of_the_scheme():
 
 
 @pytest.mark.parametrize("generic", [False, True])
+def test_calls_in_sequence_integrate_exactly_like_one_long_call(generic):
+    # the carried history (last acceleration, predicted velocity) makes a control step's
+    # split into calls invisible, so the stability limit of the scheme holds for any number
+    # of sub-steps per call (recomputing the start's forces with the velocity itself would
+    # lower it: measured spectral radius 1.39 at 0.95 of the limit with a few sub-steps per call)
+    ext = np.array([[-30.0, 0, 0], [30.0, 0, 0]])
+    one, _, h = _taut_line(0.95, 0.5)
+    one.advance(0.0, h, 12, ext, generic=generic)
+    split, _, _ = _taut_line(0.95, 0.5)
+    for i in range(4):
+        split.advance(3 * i * h, h, 3, ext, generic=generic)
+    np.testing.assert_array_equal(split.pos, one.pos)
+    np.testing.assert_array_equal(split.vel, one.vel)
+
+
+@pytest.mark.parametrize("generic", [False, True])
 def test_predictor_history_is_carried_only_while_the_state_is_untouched(generic):
     # the predictor uses the acceleration of the sub-step before, carried from one advance
     # to the next; a state set from outside (or another sub-step) must start a new history,

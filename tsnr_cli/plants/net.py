@@ -84,11 +84,11 @@ class LumpedSystem:
         constants: after changing ``mass``, the elements or their ``l0``, ``k``, ``c``, call
         ``__post_init__()`` again (as for the generic kernel's derived arrays).
 
-    The integrator carries the acceleration of the last sub-step from one :meth:`advance`
-    to the next (its predictor averages two accelerations, see
-    :mod:`~tsnr_cli.plants.net_kernel`). It is used only when the call continues the last
-    one: same sub-step, and ``pos`` and ``vel`` exactly as that call left them; a state set
-    from outside starts a new history.
+    The integrator carries a history from one :meth:`advance` to the next (the last
+    sub-step's acceleration and predicted velocity, see :mod:`~tsnr_cli.plants.net_kernel`),
+    so that calls in sequence integrate exactly like one long call. It is used only when
+    the call continues the last one: same sub-step, and ``pos`` and ``vel`` exactly as that
+    call left them; a state set from outside starts a new history.
     """
 
     pos: np.ndarray
@@ -134,6 +134,7 @@ class LumpedSystem:
         self.w0 = float(self.w0)
         self._grid = None if self.grid is None else self._grid_families()
         self._acc_prev = np.zeros((n, 3))
+        self._vel_pred = np.zeros((n, 3))
         self._left = None  # (h, pos, vel) as the last advance left them
 
     def _grid_families(self):
@@ -214,12 +215,12 @@ class LumpedSystem:
         if self._grid is not None and not generic:
             net_kernel.advance_grid(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass,
                                     *self._grid, self.w0, self.act_scale, ext, has_cont, terms, comps,
-                                    self._acc_prev, restart, f_avg, c_avg)
+                                    self._acc_prev, self._vel_pred, restart, f_avg, c_avg)
         else:
             net_kernel.advance(float(t0), float(h), int(nsub), self.pos, self.vel, self.inv_mass, self._free,
                                self._ea, self._eb,
                                self.l0, self.k, self.c, self.w0, self.act_idx, self.act_scale, ext, has_cont,
-                               terms, comps, self._acc_prev, restart, f_avg, c_avg)
+                               terms, comps, self._acc_prev, self._vel_pred, restart, f_avg, c_avg)
         self._left = (h, self.pos.copy(), self.vel.copy())
         return f_avg, c_avg
 

@@ -26,8 +26,11 @@ and the method stays second order (using ``v_half`` alone would make it first or
 Averaging the last two accelerations in the predictor, instead of taking ``v + h a``,
 keeps the damped modes stable up to the limit of central differences with lagged damping,
 21 % more than ``v + h a`` allows at the damping of the paper's net, see
-:func:`critical_hw`. The caller passes ``a_prev`` in and gets it back (``acc_prev``);
-with ``restart`` the history is unknown and ``a_prev = a`` is taken at the first sub-step.
+:func:`critical_hw`. The history a call continues from, ``a_prev`` and the predicted
+velocity the last forces were evaluated with, goes in and out through ``acc_prev`` and
+``vel_pred``, so that a sequence of calls takes exactly the sub-steps of one long call;
+with ``restart`` it is unknown, and the first sub-step takes ``a_prev = a`` and the
+velocity itself.
 """
 
 from __future__ import annotations
@@ -135,12 +138,14 @@ def accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_s
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath={"contract"})
 def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
-            has_cont, terms, comps, acc_prev, restart, f_act_avg, cont_avg):
+            has_cont, terms, comps, acc_prev, vel_pred, restart, f_act_avg, cont_avg):
     """Integrate ``nsub`` sub-steps of length ``h`` from ``t0``, ``ext`` held (ZOH).
 
-    ``pos`` and ``vel`` (n, 3) are updated in place, and so is ``acc_prev`` (n, 3), the
-    acceleration at the start of the last sub-step, which the predictor of the next call's
-    first sub-step uses; with ``restart`` it is not read (the call starts the history).
+    ``pos`` and ``vel`` (n, 3) are updated in place, and so is the history the next call
+    continues from (see the module docstring): ``acc_prev`` (n, 3), the acceleration at the
+    start of the last sub-step, and ``vel_pred`` (n, 3), the predicted velocity the forces
+    at the end of the call were evaluated with. With ``restart`` neither is read: the call
+    starts a history (``vel_pred = vel``, ``a_prev = a``).
     ``f_act_avg`` and ``cont_avg`` (n_act, 3) receive the time averages over the call of the
     element force on, and the continuous disturbance acceleration of, the actuated bodies,
     with the trapezoidal weights the velocity update uses, so that for every body
@@ -148,7 +153,9 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     averages exactly (up to round-off).
 
     The acceleration at ``t0`` is recomputed from the state passed in, so that a changed
-    held input takes effect at the start of the call and no stale acceleration survives.
+    held input takes effect at the start of the call; continuing a history, its velocity
+    argument is ``vel_pred``, so that calls in sequence take exactly the sub-steps of one
+    long call (and its stability limit, which recomputing with ``vel`` would lower).
     """
     n = pos.shape[0]
     n_act = act_idx.shape[0]
@@ -159,7 +166,9 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     cont_act = np.empty((n_act, 3))
     f_act = np.empty((n_act, 3))
     plan = start_phasors(t0, h, terms, comps, n_act)
-    accelerations(pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
+    if restart:
+        vel_pred[:, :] = vel
+    accelerations(pos, vel_pred, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, comps, plan, vel_act, cont_act, frc, acc, f_act)
     if restart:
         acc_prev[:, :] = acc
@@ -190,6 +199,8 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
             for d in range(3):
                 f_act_avg[j, d] += wgt * f_act[j, d]
                 cont_avg[j, d] += wgt * cont_act[j, d]
+    if nsub > 0:
+        vel_pred[:, :] = vp
     inv_n = 1.0 / nsub
     for j in range(n_act):
         for d in range(3):
@@ -277,7 +288,7 @@ def _kick(fin, st, h, n, a, ap, v, p, q):
 @njit(cache=True, error_model="numpy", boundscheck=False, nogil=True, fastmath={"contract"})
 def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, kv, cv,
                  ea, eb, l0, k, c, extra, pinned, w0, act_scale, ext, has_cont, terms, comps,
-                 acc_prev, restart, f_act_avg, cont_avg):
+                 acc_prev, vel_pred, restart, f_act_avg, cont_avg):
     """:func:`advance` for bodies ``g0 .. g0 + n_side^2 - 1`` forming a regular grid.
 
     Grid elements are given per family: horizontal ``(l0h, kh, ch)`` of length
@@ -285,8 +296,8 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     vertical ``(l0v, kv, cv)`` of length ``n_side^2 - n_side`` (j and j + n_side). Every other
     element is in ``ea, eb, l0, k, c`` (body indices). ``extra`` lists the bodies off the grid,
     the actuated ones first in their order (``act_scale``, ``ext``, the outputs); ``pinned``
-    the grid nodes (0-based in the grid) with inverse mass 0. Same outputs and ``acc_prev``,
-    ``restart`` as :func:`advance`.
+    the grid nodes (0-based in the grid) with inverse mass 0. Same outputs and history
+    (``acc_prev``, ``vel_pred``, ``restart``) as :func:`advance`.
     """
     nb = pos.shape[0]
     n_act = act_scale.shape[0]
@@ -299,7 +310,10 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
     # predicted velocity q (velocity argument of the forces)
     px, py, pz = pos[:, 0].copy(), pos[:, 1].copy(), pos[:, 2].copy()
     vx, vy, vz = vel[:, 0].copy(), vel[:, 1].copy(), vel[:, 2].copy()
-    qx, qy, qz = vx.copy(), vy.copy(), vz.copy()
+    if restart:
+        qx, qy, qz = vx.copy(), vy.copy(), vz.copy()
+    else:
+        qx, qy, qz = vel_pred[:, 0].copy(), vel_pred[:, 1].copy(), vel_pred[:, 2].copy()
     # acceleration of the sub-step before (predictor history)
     apx, apy, apz = acc_prev[:, 0].copy(), acc_prev[:, 1].copy(), acc_prev[:, 2].copy()
     # force on end a of horizontal element j at fh*[1 + j], of vertical element j at fv*[n + j];
@@ -431,6 +445,11 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
                 apx[b] = eax[i]
                 apy[b] = eay[i]
                 apz[b] = eaz[i]
+        if s == nsub:
+            # the velocity the last forces were evaluated with: the next call's start
+            vel_pred[:, 0] = qx
+            vel_pred[:, 1] = qy
+            vel_pred[:, 2] = qz
         _kick(fin, st, h, ng, gax, gapx, gvx, gpx, gqx)
         _kick(fin, st, h, ng, gay, gapy, gvy, gpy, gqy)
         _kick(fin, st, h, ng, gaz, gapz, gvz, gpz, gqz)
