@@ -86,7 +86,9 @@ def _run_dask(todo, scheduler, cluster, jobs, record, run_to_file) -> None:
             raise TsnrError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc}); "
                             "start one with `dask scheduler` (example: --scheduler tcp://10.0.0.5:8786)") from None
     else:
-        local = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
+        # ":0": a free port for the scheduler's HTTP server; None still binds 8787, so a second
+        # sweep (or test run) on the same machine failed with "Port 8787 is already in use"
+        local = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=":0")
         client = Client(local)
     try:
         futures = [client.submit(run_to_file, item, key=f"tsnr-{item[1].stem}", pure=False) for item in todo]
