@@ -52,7 +52,24 @@ def drop_if_stale(namespace: dict) -> None:
         for d in own:
             if getattr(d._cache, "_cache_path", None) == path:
                 d._cache.flush()
+                _remove_data_files(d._cache)
         try:
             stamp.write_text(fingerprint())
         except OSError:
             pass  # numba cannot cache there either
+
+
+def _remove_data_files(cache) -> None:
+    """Delete the compiled-code files of a flushed cache. numba writes a new index entry
+    before the code file it names, and file names are reused from 1: while an old file is
+    still there, a process reading the cache in between (a pool worker starting at the same
+    time) would load the old code without any check."""
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    if index is None:
+        return
+    index = Path(index)
+    for data in index.parent.glob(f"{index.stem}.*.nbc"):
+        try:
+            data.unlink()
+        except OSError:
+            pass

@@ -30,9 +30,12 @@ def test_entries_are_dropped_once_when_the_kernel_sources_change(tmp_path, monke
     cache_file = mod.plus_one._cache._cache_file
     assert cache_file._load_index()                 # one overload recorded
 
+    code_files = list((tmp_path / "__pycache__").glob("kmod.plus_one-*.nbc"))
+    assert code_files
     kernel_cache.drop_if_stale(vars(mod))           # no stamp yet: dropped, stamp written
     stamp = tmp_path / "__pycache__" / "kmod.kernel-sources"
     assert not cache_file._load_index()
+    assert not any(f.exists() for f in code_files)  # no old code left for a reader to load
     assert stamp.read_text() == kernel_cache.fingerprint()
 
     mod.plus_one._cache.save_overload(mod.plus_one.signatures[0], mod.plus_one.overloads[mod.plus_one.signatures[0]])
