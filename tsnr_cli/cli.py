@@ -131,7 +131,7 @@ class _progress:
 
 
 def _print_headline(path: Path) -> None:
-    from tsnr_cli.metrics import SUMMARY_KEYS, summary
+    from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
     s = summary(load_result(path, SUMMARY_KEYS))
@@ -195,7 +195,7 @@ def show(
     """Print what a stored run was, whether it completed, and its headline metrics."""
     import json
 
-    from tsnr_cli.metrics import SUMMARY_KEYS, summary
+    from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
     out = {}
@@ -364,7 +364,7 @@ def reproduce(
     import json
 
     from tsnr_cli import reproduce as rp
-    from tsnr_cli.claims import evaluate
+    from tsnr_cli.analysis.claims import evaluate
 
     mode = "quick" if quick else "full"
     results_dir = out / "results"

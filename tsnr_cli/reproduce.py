@@ -5,7 +5,7 @@ The figure configs live in ``configs/paper``; ``--quick`` shortens every run to
 verdicts (``configs/paper/baseline.json``, one set per mode) say which claims reproduced
 when the baseline was last updated; a change of verdict either way fails the command,
 because it means the model changed, unless the verdict is fragile (now or when recorded:
-see :class:`tsnr_cli.claims.Verdict`), which is reported as a note.
+see :class:`tsnr_cli.analysis.claims.Verdict`), which is reported as a note.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from tsnr_cli.reproduce import DOCUMENT_FIGURES
 
 
 def _sweep_runs(study):
-    from tsnr_cli.metrics import summary
+    from tsnr_cli.analysis.metrics import summary
     from tsnr_cli.report.sweep import SweepRun
     from tsnr_cli.report.runs import load_run as load_result
 
@@ -74,7 +74,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.diagnose import diagnose
+    from tsnr_cli.analysis.diagnosis import diagnose
     from tsnr_cli.report.document import _png
     from tsnr_cli.report.runs import load_run as load_result
     from tsnr_cli.report.sweep import axis_figure

@@ -209,7 +209,7 @@ def load_result(path: str | Path, keys=None) -> Result:
     """Read a result file, truncating per-sample datasets to the steps actually done.
 
     ``keys``: read only these datasets (those the file lacks are left out), e.g.
-    :data:`tsnr_cli.metrics.SUMMARY_KEYS`; by default every dataset. Reading a dataset costs
+    :data:`tsnr_cli.analysis.metrics.SUMMARY_KEYS`; by default every dataset. Reading a dataset costs
     a fraction of a millisecond, and a net run stores some fifty.
     """
     path = Path(path)

@@ -2,7 +2,7 @@
 
 Synthetic in-memory results with random data: every check compares what a figure or
 table holds with the value computed independently from the arrays (or by
-tsnr_cli.metrics), so a figure that plotted the wrong dataset, axis or run would fail.
+tsnr_cli.analysis.metrics), so a figure that plotted the wrong dataset, axis or run would fail.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tsnr_cli import metrics
+from tsnr_cli.analysis import metrics
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.report import figures as F
 from tsnr_cli.report.runs import ReportError, config_differences, resolve_baseline, run_labels

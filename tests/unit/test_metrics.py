@@ -1,11 +1,11 @@
-"""Headline metrics of stored runs (tsnr_cli.metrics)."""
+"""Headline metrics of stored runs (tsnr_cli.analysis.metrics)."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tsnr_cli.metrics import SUMMARY_KEYS, summary
+from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
 from tsnr_cli.store import load_result
 
 GOLDEN = Path(__file__).resolve().parents[1] / "regression" / "golden"

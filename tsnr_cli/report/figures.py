@@ -1,7 +1,7 @@
 """Figures of stored runs: each function takes Result(s) and returns a matplotlib Figure.
 
 Nothing here simulates: every curve is read from the result file or computed from it by
-:mod:`tsnr_cli.metrics`. A function given several runs overlays them (one colour per run,
+:mod:`tsnr_cli.analysis.metrics`. A function given several runs overlays them (one colour per run,
 labelled by :func:`tsnr_cli.report.runs.run_labels` unless labels are passed); given one
 run it shows the per-spacecraft or per-axis detail instead. The paper figure each one
 corresponds to is in :data:`PAPER_FIGURES` and in the document captions.
@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError
-from tsnr_cli.metrics import centre_error, formation_errors, steady_window, tracking_errors
+from tsnr_cli.analysis.metrics import centre_error, formation_errors, steady_window, tracking_errors
 from tsnr_cli.report.runs import run_labels
 from tsnr_cli.report.style import (
     AXIS_COLOURS, AXIS_NAMES, BOUND_COLOUR, SAFE_BAND_COLOUR, WINDOW_COLOUR, agent_colour, grid_shape,
@@ -310,7 +310,7 @@ def centre_error_figure(results: Result | Sequence[Result], labels: Sequence[str
     Returns
     -------
     matplotlib.figure.Figure
-        Axes 0-2: the x, y, z components of :func:`~tsnr_cli.metrics.centre_error`
+        Axes 0-2: the x, y, z components of :func:`~tsnr_cli.analysis.metrics.centre_error`
         against time, one line per run; axes 3: its norm on a log scale.
     """
     rs, labs = _runs(results, labels)

@@ -1,6 +1,6 @@
 """Metric tables of one or several runs, with best values and ratios to a baseline.
 
-Every number comes from :func:`tsnr_cli.metrics.summary`; this module only arranges
+Every number comes from :func:`tsnr_cli.analysis.metrics.summary`; this module only arranges
 them, decides which value of a column is best and divides by the baseline run.
 """
 
@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
-from tsnr_cli.metrics import summary
+from tsnr_cli.analysis.metrics import summary
 from tsnr_cli.store import Result
 
 
@@ -21,7 +21,7 @@ class Column:
     Attributes
     ----------
     key : str
-        Identifier (usually the :func:`~tsnr_cli.metrics.summary` key).
+        Identifier (usually the :func:`~tsnr_cli.analysis.metrics.summary` key).
     header : str
         Column title with its unit.
     better : {"min", "max", None}

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tsnr_cli.metrics import steady_window, summary, tracking_errors
+from tsnr_cli.analysis.metrics import steady_window, summary, tracking_errors
 from tsnr_cli.store import Result
 
 #: "small neighbourhood" of claims 2 and 9: steady-state RMS below this [m]
