@@ -18,7 +18,7 @@ from tsnr_cli.reproduce import DOCUMENT_FIGURES
 def _sweep_runs(study):
     from tsnr_cli.analysis.metrics import summary
     from tsnr_cli.report.sweep import SweepRun
-    from tsnr_cli.report.runs import load_run as load_result
+    from tsnr_cli.store import load_result
 
     runs, steps = [], {}
     for spec, path in zip(study.specs, study.paths):
@@ -76,7 +76,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     from tsnr_cli import __version__
     from tsnr_cli.analysis.diagnosis import diagnose
     from tsnr_cli.report.document import _png
-    from tsnr_cli.report.runs import load_run as load_result
+    from tsnr_cli.store import load_result
     from tsnr_cli.report.sweep import axis_figure
 
     failed = [v for v in verdicts if not v.reproduced]
@@ -86,7 +86,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
         for name in v.runs:
             path = next(p for st in studies for s, p in zip(st.specs, st.paths) if s.name == name)
             res = load_result(path)
-            if res.attrs.get("variant") == "auxiliary":
+            if res.is_auxiliary:
                 continue
             computed = str(res.attrs.get("computed_as", Path(path).name))
             if computed in seen and seen[computed]["run"] == name:

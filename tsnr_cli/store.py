@@ -9,14 +9,19 @@ and every step written so far; ``steps_done`` says how many.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError
+
+if TYPE_CHECKING:
+    from tsnr_cli.config.schema import ExperimentConfig
 
 SCHEMA_VERSION = 1
 FORMAT_NAME = "tsnr-result"
@@ -159,14 +164,35 @@ class Result:
     def complete(self) -> bool:
         return bool(self.attrs.get("complete", False))
 
-    @property
-    def config(self) -> dict:
+    @functools.cached_property
+    def config(self) -> ExperimentConfig:
+        """The resolved config the run used, validated again (the one typed view of it)."""
         import yaml
+        from pydantic import ValidationError
+
+        from tsnr_cli.config.schema import ExperimentConfig
 
         # libyaml's parser when PyYAML was built with it: the same values in a tenth of the
         # time (5-10 ms for a resolved config)
         loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-        return yaml.load(self.attrs.get("config_resolved", "{}"), Loader=loader) or {}
+        raw = yaml.load(self.attrs.get("config_resolved", "{}"), Loader=loader) or {}
+        try:
+            return ExperimentConfig.model_validate(raw)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = ".".join(str(p) for p in err["loc"])
+            raise ResultFileError(f"{self.path}: its stored config does not validate under this tsnr "
+                                  f"({where}: {err['msg']}); open it with the tsnr version that wrote it") from None
+
+    @functools.cached_property
+    def config_dict(self) -> dict:
+        """:attr:`config` as plain JSON-like data (for comparing runs key by key)."""
+        return self.config.model_dump(mode="json")
+
+    @property
+    def is_auxiliary(self) -> bool:
+        """Whether the run applied the auxiliary law alone (nothing was optimised, nothing fell back)."""
+        return self.config.controller.variant == "auxiliary"
 
     @property
     def n_steps(self) -> int:

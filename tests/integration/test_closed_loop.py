@@ -51,7 +51,7 @@ def test_records_have_the_documented_shapes_and_provenance(configs_dir, tmp_path
     assert res.complete and res.attrs["status"] == "complete"
     for attr in ("config_resolved", "config_sources", "versions", "seed", "started", "finished", "wall_time_s", "schema_version"):
         assert attr in res.attrs
-    assert res.config["controller"]["variant"] == "auxiliary"
+    assert res.config.controller.variant == "auxiliary" and res.is_auxiliary
     assert np.all(np.abs(res["input"]) <= 0.02 + 1e-15)
     # distance dataset is the neighbour distance of the stored states
     assert np.allclose(res["distance"][:, 0], np.linalg.norm(res["state"][:, 0, :3] - res["state"][:, 1, :3], axis=1))

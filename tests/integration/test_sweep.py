@@ -62,7 +62,7 @@ def test_sweep_expands_and_applies_every_dispersion(sweep_file, tmp_path):
         import json
 
         asked = json.loads(asked)
-        resolved = res.config
+        resolved = res.config_dict
         for key, value in asked.items():  # what was asked is what the run used
             assert _get(resolved, key) == value, key
         # ... and it reached the physics, not only the record

@@ -221,7 +221,7 @@ def test_net_snapshot_mesh_is_drawn_from_the_stored_nodes(rng):
 def test_labels_from_config_differences(rng):
     a = make_result(rng, "a", **{"disturbance.kind": "f1"})
     b = make_result(rng, "b", **{"disturbance.kind": "f3", "communication.delay_steps": 2})
-    assert config_differences([a.config, b.config]) == ["disturbance.kind", "communication.delay_steps"]
+    assert config_differences([a.config_dict, b.config_dict]) == ["disturbance.kind", "communication.delay_steps"]
     assert run_labels([a, b]) == ["disturbance=f1, delay=0", "disturbance=f3, delay=2"]
     # identical configs: run names; free text (name, description) never makes a difference
     assert run_labels([make_result(rng, "x"), make_result(rng, "y")]) == ["x", "y"]

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tsnr_cli.analysis.metrics import steady_window, summary, tracking_errors
+from tsnr_cli.analysis.metrics import estimation_errors, steady_window, summary, tracking_errors, tracking_rms
 from tsnr_cli.store import Result
 
 #: "small neighbourhood" of claims 2 and 9: steady-state RMS below this [m]
@@ -58,14 +58,9 @@ class Verdict:
         return asdict(self)
 
 
-def _tracking_rms(res: Result, window: float = 0.3) -> float:
-    e = tracking_errors(res)[steady_window(res, window)]
-    return float(np.sqrt(np.mean(np.sum(e**2, axis=-1))))
-
-
 def estimation_error_norm(res: Result) -> np.ndarray:
     """Largest position estimation error over the spacecraft, ||p - p_o||, per sample [m]."""
-    return np.linalg.norm(res["observer/x_e"][..., :3], axis=-1).max(axis=1)
+    return np.linalg.norm(estimation_errors(res)[..., :3], axis=-1).max(axis=1)
 
 
 def convergence_time(res: Result, window: float = SETTLE_WINDOW, factor: float = SETTLE_FACTOR) -> float:
@@ -83,7 +78,7 @@ def convergence_time(res: Result, window: float = SETTLE_WINDOW, factor: float =
 
 def oscillation(res: Result, window: float = SETTLE_WINDOW) -> float:
     """Steady-state RMS of the estimation error's step-to-step change [m] (how much it rings)."""
-    err = res["observer/x_e"][steady_window(res, window), :, :3]
+    err = estimation_errors(res)[steady_window(res, window), :, :3]
     return float(np.sqrt(np.mean(np.sum(np.diff(err, axis=0) ** 2, axis=-1))))
 
 
@@ -135,7 +130,7 @@ def claim3(runs):
 
 def claim4(runs):
     on, off = _find(runs, "fig08", "embedding-on")[0], _find(runs, "fig08", "embedding-off")[0]
-    r_on, r_off = _tracking_rms(runs[on]), _tracking_rms(runs[off])
+    r_on, r_off = tracking_rms(runs[on]), tracking_rms(runs[off])
     ratio = r_on / r_off
 
     def judge(rs):
@@ -148,7 +143,7 @@ def claim4(runs):
 
 def claim5(runs):
     d0, d2 = _find(runs, "fig09", "delay_steps-0")[0], _find(runs, "fig09", "delay_steps-2")[0]
-    r0, r2 = _tracking_rms(runs[d0]), _tracking_rms(runs[d2])
+    r0, r2 = tracking_rms(runs[d0]), tracking_rms(runs[d2])
     ratio = r2 / r0
 
     def judge(rs):
@@ -194,7 +189,7 @@ def claim7(runs):
 
 def claim8(runs):
     names = _find(runs, "fig13")
-    rms = {n.rsplit("variant-", 1)[1]: _tracking_rms(runs[n]) for n in names}
+    rms = {n.rsplit("variant-", 1)[1]: tracking_rms(runs[n]) for n in names}
     prop = rms["dlmpc"]
     ratios = {k: prop / v for k, v in rms.items() if k != "dlmpc"}
     measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" (dlmpc tracking RMS {prop:.4f} m)"

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from tsnr_cli.analysis.metrics import violation_mask
 from tsnr_cli.store import Result
 
 
@@ -42,10 +43,10 @@ def _assumed(res: Result, k: int, i: int, a: np.ndarray) -> np.ndarray:
     cfg = res.config
     pred = res["prediction"]
     adj = np.asarray(res["adjacency"], dtype=bool)[1:, 1:]
-    com = cfg.get("communication", {})
-    if com.get("drop_probability", 0.0):
+    com = cfg.communication
+    if com.drop_probability:
         raise ValueError("replay of dropped messages is not supported")
-    box = Mailbox(a, res["state"][0], pred.shape[2], com.get("delay_steps", 0), 0.0, 0, adj)
+    box = Mailbox(a, res["state"][0], pred.shape[2], com.delay_steps, 0.0, 0, adj)
     for s in range(k):
         for j in range(pred.shape[1]):
             box.broadcast(s, j, pred[s, j])
@@ -64,8 +65,8 @@ def safety_only_feasible(res: Result, k: int, i: int) -> tuple[bool, str]:
     cfg = res.config
     a, b = np.asarray(res["model/A"]), np.asarray(res["model/B"])
     n_h = res["prediction"].shape[2]
-    u_max = cfg["controller"]["u_max_mps2"]
-    r_min, r_max = cfg["safety"]["r_min_m"], cfg["safety"]["r_max_m"]
+    u_max = cfg.controller.u_max_mps2
+    r_min, r_max = cfg.safety.r_min_m, cfg.safety.r_max_m
     embedding = bool(res.attrs["embedding"])
     x = res["state"][k, i]
     zeta = res["observer/zeta"][k, i]
@@ -99,13 +100,11 @@ def safety_only_feasible(res: Result, k: int, i: int) -> tuple[bool, str]:
 def diagnose(res: Result, check_safety: bool = True) -> Diagnosis:
     """The first departure from the optimal path and what constrained it."""
     path = np.asarray(res["solver/path"]) if "solver/path" in res else None
-    u_max = res.config["controller"]["u_max_mps2"]
+    u_max = res.config.controller.u_max_mps2
     sat = float(np.mean(np.any(np.abs(res["input"]) >= u_max * (1 - 1e-9), axis=-1)))
-    dist = res["distance"]
-    r_min, r_max = res.config["safety"]["r_min_m"], res.config["safety"]["r_max_m"]
-    viol = np.nonzero(((dist < r_min - 1e-9) | (dist > r_max + 1e-9)).any(axis=1))[0]
+    viol = np.nonzero(violation_mask(res).any(axis=1))[0]
     first_viol = float(res["time"][viol[0]]) if viol.size else None
-    if path is None or res.config["controller"]["variant"] == "auxiliary":
+    if path is None or res.is_auxiliary:
         return Diagnosis(None, None, None, "auxiliary law: no optimisation", {}, 1.0, 0.0, 0.0, sat, None, "", first_viol)
     counts = {p: int(np.count_nonzero(path == p)) for p in ("optimal", "relaxed", "auxiliary")}
     bad = np.argwhere(path != "optimal")

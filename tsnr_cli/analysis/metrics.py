@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tsnr_cli.errors import ResultFileError
 from tsnr_cli.store import Result
 
 
@@ -25,6 +26,76 @@ def formation_errors(res: Result) -> np.ndarray:
     return (p[:, pairs[:, 0]] - p[:, pairs[:, 1]]) - (d[pairs[:, 0]] - d[pairs[:, 1]])[None]
 
 
+def reference_centre(res: Result) -> np.ndarray:
+    """Reference of the geometric centre, mean over agents of tau_i - d_i: (K+1, 3) [m]."""
+    ref = np.asarray(res["reference"], dtype=float)[..., :3]
+    offsets = res.get("offsets")
+    if offsets is not None:
+        ref = ref - np.asarray(offsets, dtype=float)[None]
+    return ref.mean(axis=1)
+
+
+def estimation_errors(res: Result) -> np.ndarray:
+    """Observer state-estimation error x_e = x - x_o: (K+1, M, 6) [m, m/s] (paper fig 7)."""
+    if "observer/x_e" in res:
+        return np.asarray(res["observer/x_e"], dtype=float)
+    if "observer/x_o" in res:
+        return np.asarray(res["state"], dtype=float) - np.asarray(res["observer/x_o"], dtype=float)
+    raise ResultFileError(f"{res.path}: the run has no observer datasets (observer/x_e or observer/x_o)")
+
+
+def gamma_of(res: Result) -> float | None:
+    """The scalar gamma of A_psi = gamma I, or None when A_psi is not a multiple of I."""
+    a_psi = res.config.observer.a_psi
+    if isinstance(a_psi, (int, float)) and not isinstance(a_psi, bool):
+        return float(a_psi)
+    if isinstance(a_psi, list) and a_psi and all(isinstance(v, (int, float)) for v in a_psi) and len(set(a_psi)) == 1:
+        return float(a_psi[0])
+    return None
+
+
+def disturbance_estimates(res: Result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Applied disturbance and the observer's estimate of it, aligned in time.
+
+    The observer's ``-zeta(k)`` estimates ``B f``; ``f_hat(k) = pinv(B) (-zeta(k))``. It is
+    computed from ``x_e(k)``, which holds the disturbance of step k-1 at the latest, so
+    ``f_hat(k)`` is compared with ``f(k-1)``.
+
+    Returns
+    -------
+    t : ndarray, shape (K-1,)
+        Times t_k, k = 1..K-1 [s].
+    f : ndarray, shape (K-1, M, 3)
+        f(k-1) as applied by the plant [m/s^2].
+    f_hat : ndarray, shape (K-1, M, 3)
+        pinv(B) (-zeta(k)) [m/s^2].
+    """
+    for key in ("observer/zeta", "disturbance", "model/B"):
+        if key not in res:
+            raise ResultFileError(f"{res.path}: dataset {key!r} is missing; cannot compare the disturbance estimate")
+    zeta = np.asarray(res["observer/zeta"], dtype=float)
+    f = np.asarray(res["disturbance"], dtype=float)
+    f_hat = np.einsum("ij,kmj->kmi", np.linalg.pinv(np.asarray(res["model/B"], dtype=float)), -zeta)
+    n = min(zeta.shape[0], f.shape[0])
+    return np.asarray(res["time"], dtype=float)[1:n], f[: n - 1], f_hat[1:n]
+
+
+def closest_approach(res: Result) -> tuple[float, float, int]:
+    """Smallest neighbour distance: (distance [m], time [s], pair index)."""
+    d = np.asarray(res["distance"], dtype=float)
+    k, n = np.unravel_index(int(np.argmin(d)), d.shape)
+    return float(d[k, n]), float(res["time"][k]), int(n)
+
+
+def violation_mask(res: Result) -> np.ndarray:
+    """(K+1, P) True where a neighbour distance lies outside [R_min, R_max]."""
+    r_min, r_max = res.config.safety.r_min_m, res.config.safety.r_max_m
+    d = np.asarray(res["distance"], dtype=float)
+    with np.errstate(invalid="ignore"):
+        return (d < r_min - 1e-9) | (d > r_max + 1e-9)
+
+
+
 def steady_window(res: Result, fraction: float = 0.3) -> slice:
     """The last ``fraction`` of the samples."""
     n = res["time"].shape[0]
@@ -38,6 +109,11 @@ def _rms(err: np.ndarray) -> float:
 
 def _max(err: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(err, axis=-1))) if err.size else float("nan")
+
+
+def tracking_rms(res: Result, window: float = 0.3) -> float:
+    """Steady-state RMS of the per-spacecraft tracking error over the last ``window`` [m]."""
+    return _rms(tracking_errors(res)[steady_window(res, window)])
 
 
 def settling_time(res: Result, tolerance_m: float = 0.1) -> float:
@@ -59,12 +135,11 @@ SUMMARY_KEYS = ("time", "state", "reference", "input", "distance", "distance_pai
 def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict:
     """Headline metrics of a run (steady state = the last ``window`` of it)."""
     cfg = res.config
-    safety = cfg.get("safety", {})
-    r_min, r_max = safety.get("r_min_m", float("nan")), safety.get("r_max_m", float("nan"))
+    r_min, r_max = cfg.safety.r_min_m, cfg.safety.r_max_m
     w = steady_window(res, window)
     ce, fe = centre_error(res), formation_errors(res)
     dist = res["distance"]
-    dt = cfg.get("simulation", {}).get("dt_s", float(np.diff(res["time"][:2])[0]) if res["time"].size > 1 else 0.0)
+    dt = cfg.simulation.dt_s
     below = np.clip(r_min - dist, 0, None)
     above = np.clip(dist - r_max, 0, None)
     out = {
@@ -74,11 +149,11 @@ def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict
         "centre_max_m": _max(ce[w]),
         "formation_rms_m": _rms(fe[w]),
         "formation_max_m": _max(fe[w]),
-        "tracking_rms_m": _rms(tracking_errors(res)[w]),
+        "tracking_rms_m": tracking_rms(res, window),
         "settling_time_s": settling_time(res, settle_tol_m),
         "min_distance_m": float(dist.min()) if dist.size else float("nan"),
         "max_distance_m": float(dist.max()) if dist.size else float("nan"),
-        "violation_samples": int(np.count_nonzero((below > 1e-9) | (above > 1e-9))),
+        "violation_samples": int(np.count_nonzero(violation_mask(res))),
         "violation_max_m": float(max(below.max(initial=0.0), above.max(initial=0.0))),
         "fuel_mps": (np.linalg.norm(res["input"], axis=-1).sum(axis=0) * dt).tolist(),
     }
@@ -86,7 +161,7 @@ def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict
     if "solver/wall_time_s" in res:
         wall = np.asarray(res["solver/wall_time_s"], dtype=float)
         path = np.asarray(res["solver/path"])
-        by_design = res.attrs.get("variant") == "auxiliary"  # uhat is the law: nothing falls back
+        by_design = res.is_auxiliary  # uhat is the law: nothing falls back
         out.update({
             "solve_ms_median": float(np.median(wall) * 1e3) if wall.size else float("nan"),
             "solve_ms_p95": float(np.percentile(wall, 95) * 1e3) if wall.size else float("nan"),

@@ -22,11 +22,11 @@ import numpy as np
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.report import figures as F
 from tsnr_cli.report.runs import (
-    ReportError, difference_rows, load_run, provenance, resolve_baseline, run_labels,
+    ReportError, difference_rows, provenance, resolve_baseline, run_labels,
 )
 from tsnr_cli.report.style import PNG_DPI, drawing_into, run_colour, styled
 from tsnr_cli.report.tables import Table, differences_table, metric_tables
-from tsnr_cli.store import Result
+from tsnr_cli.store import Result, load_result
 
 Built = list[tuple[str, str, object]]  # (key suffix, title suffix, Figure)
 
@@ -87,7 +87,7 @@ def _missing(rs: list[Result], ok: Callable[[Result], bool], what: str) -> str |
 
 
 def _variant(res: Result) -> str:
-    return str(res.config.get("controller", {}).get("variant", ""))
+    return res.config.controller.variant
 
 
 FIGURES: list[FigureSpec] = [
@@ -673,7 +673,7 @@ def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
 def _load(paths: Sequence[Path | str]) -> list[Result]:
     if not paths:
         raise ReportError("no result files given; pass one or more .h5 files written by `tsnr run`")
-    return [load_run(p) for p in paths]
+    return [load_result(p) for p in paths]
 
 
 def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,
@@ -811,7 +811,7 @@ def _coverage_note(spec: FigureSpec, results: list[Result], labels: list[str]) -
         if aux and len(aux) < len(results):
             notes.append(f" No fallback row for the auxiliary variant (uhat by design): {', '.join(aux)}.")
     if spec.key == "safety":
-        bands = {(r.config.get("safety", {}).get("r_min_m"), r.config.get("safety", {}).get("r_max_m")) for r in results}
+        bands = {(r.config.safety.r_min_m, r.config.safety.r_max_m) for r in results}
         if len(bands) > 1:
             notes.append(f" The runs use different bands; the band shaded is that of '{labels[0]}'.")
     return "".join(notes)

@@ -14,7 +14,10 @@ from typing import Sequence
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError
-from tsnr_cli.analysis.metrics import centre_error, formation_errors, steady_window, tracking_errors
+from tsnr_cli.analysis.metrics import (
+    centre_error, closest_approach, disturbance_estimates, estimation_errors, formation_errors, gamma_of,
+    reference_centre, steady_window, tracking_errors, violation_mask,
+)
 from tsnr_cli.report.runs import run_labels
 from tsnr_cli.report.style import (
     AXIS_COLOURS, AXIS_NAMES, BOUND_COLOUR, SAFE_BAND_COLOUR, WINDOW_COLOUR, agent_colour, grid_shape,
@@ -49,12 +52,11 @@ def _pair_names(res: Result) -> list[str]:
 
 
 def _safety_band(res: Result) -> tuple[float, float]:
-    s = res.config.get("safety", {})
-    return float(s.get("r_min_m", np.nan)), float(s.get("r_max_m", np.nan))
+    return res.config.safety.r_min_m, res.config.safety.r_max_m
 
 
 def _u_max(res: Result) -> float:
-    return float(res.config.get("controller", {}).get("u_max_mps2", np.nan))
+    return res.config.controller.u_max_mps2
 
 
 def _shade_window(ax, results: Sequence[Result], window: float) -> None:
@@ -115,15 +117,6 @@ def _norm(e: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- trajectories
-
-
-def reference_centre(res: Result) -> np.ndarray:
-    """Reference of the geometric centre, mean over agents of tau_i - d_i: (K+1, 3) [m]."""
-    ref = np.asarray(res["reference"], dtype=float)[..., :3]
-    offsets = res.get("offsets")
-    if offsets is not None:
-        ref = ref - np.asarray(offsets, dtype=float)[None]
-    return ref.mean(axis=1)
 
 
 @with_style
@@ -441,15 +434,6 @@ def tracking_error_figure(results: Result | Sequence[Result], labels: Sequence[s
     return fig
 
 
-def estimation_errors(res: Result) -> np.ndarray:
-    """Observer state-estimation error x_e = x - x_o: (K+1, M, 6) [m, m/s] (paper fig 7)."""
-    if "observer/x_e" in res:
-        return np.asarray(res["observer/x_e"], dtype=float)
-    if "observer/x_o" in res:
-        return np.asarray(res["state"], dtype=float) - np.asarray(res["observer/x_o"], dtype=float)
-    raise ResultFileError(f"{res.path}: the run has no observer datasets (observer/x_e or observer/x_o)")
-
-
 @with_style
 def estimation_error_figure(results: Result | Sequence[Result], labels: Sequence[str] | None = None,
                             colours: Sequence[str] | None = None):
@@ -496,21 +480,11 @@ def estimation_error_figure(results: Result | Sequence[Result], labels: Sequence
     return fig
 
 
-def gamma_of(res: Result) -> float | None:
-    """The scalar gamma of A_psi = gamma I, or None when A_psi is not a multiple of I."""
-    a_psi = res.config.get("observer", {}).get("a_psi")
-    if isinstance(a_psi, (int, float)) and not isinstance(a_psi, bool):
-        return float(a_psi)
-    if isinstance(a_psi, list) and a_psi and all(isinstance(v, (int, float)) for v in a_psi) and len(set(a_psi)) == 1:
-        return float(a_psi[0])
-    return None
-
-
 def differ_in_gamma(results: Sequence[Result]) -> bool:
     """Whether the runs differ in observer.a_psi."""
     import json
 
-    return len({json.dumps(r.config.get("observer", {}).get("a_psi"), default=str) for r in results}) > 1
+    return len({json.dumps(r.config.observer.a_psi, default=str) for r in results}) > 1
 
 
 @with_style
@@ -546,7 +520,7 @@ def gamma_sensitivity_figure(results: Sequence[Result], labels: Sequence[str] | 
         if res.n_agents != m:
             continue
         g = gammas[k]
-        name = f"γ = {g:g}" if g is not None else "A_psi = " + str(res.config.get("observer", {}).get("a_psi"))
+        name = f"γ = {g:g}" if g is not None else "A_psi = " + str(res.config.observer.a_psi)
         other = ", ".join(p for p in labs[k].split(", ") if not p.startswith("a_psi="))
         xe = estimation_errors(res)
         for i in range(m):
@@ -562,32 +536,6 @@ def gamma_sensitivity_figure(results: Sequence[Result], labels: Sequence[str] | 
     _hide_unused(axs, m)
     _figure_legend(fig, axs)
     return fig
-
-
-def disturbance_estimates(res: Result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Applied disturbance and the observer's estimate of it, aligned in time.
-
-    The observer's ``-zeta(k)`` estimates ``B f``; ``f_hat(k) = pinv(B) (-zeta(k))``. It is
-    computed from ``x_e(k)``, which holds the disturbance of step k-1 at the latest, so
-    ``f_hat(k)`` is compared with ``f(k-1)``.
-
-    Returns
-    -------
-    t : ndarray, shape (K-1,)
-        Times t_k, k = 1..K-1 [s].
-    f : ndarray, shape (K-1, M, 3)
-        f(k-1) as applied by the plant [m/s^2].
-    f_hat : ndarray, shape (K-1, M, 3)
-        pinv(B) (-zeta(k)) [m/s^2].
-    """
-    for key in ("observer/zeta", "disturbance", "model/B"):
-        if key not in res:
-            raise ResultFileError(f"{res.path}: dataset {key!r} is missing; cannot compare the disturbance estimate")
-    zeta = np.asarray(res["observer/zeta"], dtype=float)
-    f = np.asarray(res["disturbance"], dtype=float)
-    f_hat = np.einsum("ij,kmj->kmi", np.linalg.pinv(np.asarray(res["model/B"], dtype=float)), -zeta)
-    n = min(zeta.shape[0], f.shape[0])
-    return _step_time(res, n)[1:], f[: n - 1], f_hat[1:n]
 
 
 @with_style
@@ -620,21 +568,6 @@ def disturbance_estimate_figure(res: Result):
 
 
 # --------------------------------------------------------------------------- safety and effort
-
-
-def closest_approach(res: Result) -> tuple[float, float, int]:
-    """Smallest neighbour distance: (distance [m], time [s], pair index)."""
-    d = np.asarray(res["distance"], dtype=float)
-    k, n = np.unravel_index(int(np.argmin(d)), d.shape)
-    return float(d[k, n]), float(res["time"][k]), int(n)
-
-
-def violation_mask(res: Result) -> np.ndarray:
-    """(K+1, P) True where a neighbour distance lies outside [R_min, R_max]."""
-    r_min, r_max = _safety_band(res)
-    d = np.asarray(res["distance"], dtype=float)
-    with np.errstate(invalid="ignore"):
-        return (d < r_min - 1e-9) | (d > r_max + 1e-9)
 
 
 def _band(ax, res: Result) -> None:
@@ -843,7 +776,7 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
     rs_labs = [(r, lab, k) for k, (r, lab) in enumerate(zip(rs, labs)) if "solver/wall_time_s" in r]
     if not rs_labs:
         raise ResultFileError(f"{rs[0].path}: no solver datasets stored")
-    optimising = [(r, lab, k) for r, lab, k in rs_labs if r.config.get("controller", {}).get("variant") != "auxiliary"]
+    optimising = [(r, lab, k) for r, lab, k in rs_labs if not r.is_auxiliary]
     n_rows = sum(r.n_agents for r, _, _ in optimising)
     if optimising:
         fig = new_figure(3.4 + 0.32 * n_rows + 1.0)
@@ -929,7 +862,7 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
     sc_of = [None] * n_cables
     for res, lab, k in pairs:
         tension = np.asarray(res["net/cable_tension"], dtype=float)
-        t = _step_time(res, tension.shape[0]) + float(res.config.get("simulation", {}).get("dt_s", 0.0))
+        t = _step_time(res, tension.shape[0]) + res.config.simulation.dt_s
         sc = np.asarray(res.get("net/cable_spacecraft", np.arange(n_cables)), dtype=int)
         c = run_colour(k) if len(rs) > 1 else "black"
         for n in range(min(n_cables, tension.shape[1])):

@@ -7,38 +7,17 @@ dotted keys and keeping the keys whose values are not all equal.
 
 from __future__ import annotations
 
-import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 from tsnr_cli.errors import TsnrError
-from tsnr_cli.store import Result, load_result
+from tsnr_cli.store import Result
 
 
 class ReportError(TsnrError, ValueError):
     """A report was asked for something the stored runs cannot give (bad baseline, no runs)."""
-
-class _LoadedResult(Result):
-    """A :class:`Result` that parses its stored config once.
-
-    ``Result.config`` parses the ``config_resolved`` YAML on every access; a report asks
-    for it some sixty times per run (labels, tables, every figure), which cost more than
-    reading the HDF5 file. The config is only read, never changed, by the report code.
-    """
-
-    @functools.cached_property
-    def config(self) -> dict:  # type: ignore[override]
-        return Result.config.fget(self)
-
-
-def load_run(path) -> Result:
-    """:func:`tsnr_cli.store.load_result` with the parsed config kept (see :class:`_LoadedResult`)."""
-    res = load_result(path)
-    res.__class__ = _LoadedResult
-    return res
-
 
 #: Keys that never distinguish runs (free text and where the output went).
 IGNORED_KEYS = ("name", "description")
@@ -66,7 +45,7 @@ def flatten_config(cfg: dict, prefix: str = "") -> dict[str, Any]:
     Parameters
     ----------
     cfg : dict
-        A resolved config (``Result.config``).
+        A resolved config (``Result.config_dict``).
     prefix : str
         Prefix of the keys (used by the recursion).
 
@@ -170,12 +149,12 @@ def run_labels(results: Sequence[Result], max_keys: int = 3) -> list[str]:
     results = list(results)
     if len(results) <= 1:
         return [run_name(r) for r in results]
-    keys = config_differences([r.config for r in results])
+    keys = config_differences([r.config_dict for r in results])
     if not keys:
         names = [run_name(r) for r in results]
         labels = names if len(set(names)) == len(names) else [Path(r.path).stem for r in results]
     else:
-        flats = [flatten_config(r.config) for r in results]
+        flats = [flatten_config(r.config_dict) for r in results]
         shown = keys[:max_keys]
         labels = []
         for flat in flats:
@@ -200,8 +179,8 @@ def difference_rows(results: Sequence[Result]) -> tuple[list[str], list[list[str
     rows : list of list of str
         Per run, the formatted value of each key.
     """
-    keys = config_differences([r.config for r in results])
-    flats = [flatten_config(r.config) for r in results]
+    keys = config_differences([r.config_dict for r in results])
+    flats = [flatten_config(r.config_dict) for r in results]
     return keys, [[format_value(f.get(k, _MISSING)) for k in keys] for f in flats]
 
 

@@ -86,14 +86,10 @@ def _get(key: str) -> Callable[[dict, Result], object]:
     return lambda s, r: s.get(key)
 
 
-def _is_auxiliary(res: Result) -> bool:
-    return res.config.get("controller", {}).get("variant") == "auxiliary"
-
-
 def _fallbacks(s: dict, res: Result):
     if "fallback_count" not in s:
         return None
-    if _is_auxiliary(res):
+    if res.is_auxiliary:
         return "n/a (uhat by design)"
     return s["fallback_count"]
 
