@@ -1,3 +1,18 @@
-"""tsnr: observer-embedded distributed Lyapunov MPC for tethered space net robots."""
+"""tsnr: observer-embedded distributed Lyapunov MPC for tethered space net robots.
+
+The Python API (see :mod:`tsnr_cli.api`): ``load_config``, ``load_study``, ``run`` and
+``open_result``, imported on first use so that ``tsnr --help`` stays fast.
+"""
 
 __version__ = "0.1.0"
+
+_API = ("load_config", "load_study", "run", "open_result")
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name):
+    if name in _API:
+        from tsnr_cli import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'tsnr_cli' has no attribute {name!r}")

@@ -118,10 +118,10 @@ def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=No
     return execute_many([s for s, _ in todo], [p for _, p in todo], True, jobs, done, pool)
 
 
-def load_runs(studies: list[Study]) -> dict:
+def load_runs(studies: list[Study]) -> list:
     from tsnr_cli.store import load_result
 
-    return {s.name: load_result(p) for st in studies for s, p in zip(st.specs, st.paths)}
+    return [load_result(p) for st in studies for p in st.paths]
 
 
 def read_baseline(configs_dir: Path) -> dict:

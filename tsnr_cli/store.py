@@ -189,6 +189,11 @@ class Result:
         """:attr:`config` as plain JSON-like data (for comparing runs key by key)."""
         return self.config.model_dump(mode="json")
 
+    @functools.cached_property
+    def overrides(self) -> dict:
+        """The dotted keys the run was asked to set (its study's axes and ``--set``), as stored."""
+        return json.loads(self.attrs.get("overrides") or "{}")
+
     @property
     def is_auxiliary(self) -> bool:
         """Whether the run applied the auxiliary law alone (nothing was optimised, nothing fell back)."""

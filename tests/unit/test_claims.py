@@ -30,7 +30,7 @@ def test_settling_time_is_the_end_of_the_last_excursion():
     err[T < 3.0] = 1.0                        # converges at 3 s, then stays at its steady level
     res = run_with_error(err)
     assert claims.convergence_time(res) == 3.0
-    v = claims.claim3({"fig03-07": res})
+    v = claims.claim3([res])
     assert v.reproduced and not v.fragile    # every factor and window agree: 3 s <= 5 s
 
 
@@ -44,7 +44,7 @@ def test_a_verdict_that_hangs_on_the_window_is_fragile():
     assert claims.convergence_time(res, 0.3, 2.0) == 3.0
     # window 0.2: level 2 x 0.01 -> the snap at 75 s exceeds it: settles at 75.1 s
     assert claims.convergence_time(res, 0.2, 2.0) == 75.1
-    v = claims.claim3({"fig03-07": res})
+    v = claims.claim3([res])
     assert v.reproduced and v.fragile
 
 

@@ -1,8 +1,10 @@
 """The paper's nine claims (its section 4) as small functions of stored runs with stated thresholds.
 
-Each claim takes the loaded results of the figure configs it needs (a dict from run name
-to :class:`~tsnr_cli.store.Result`) and returns a :class:`Verdict`. The thresholds are
-ours (the paper gives none) and are stated with every verdict.
+Each claim takes the loaded results of the figure config it is judged on
+(:data:`CLAIM_CONFIGS`) and returns a :class:`Verdict`; inside a figure's study it tells
+the runs apart by the overrides each one stored (``controller.variant``,
+``communication.delay_steps``, ...), never by run names. The thresholds are ours (the
+paper gives none) and are stated with every verdict.
 """
 
 from __future__ import annotations
@@ -82,27 +84,49 @@ def oscillation(res: Result, window: float = SETTLE_WINDOW) -> float:
     return float(np.sqrt(np.mean(np.sum(np.diff(err, axis=0) ** 2, axis=-1))))
 
 
-def _find(runs: dict[str, Result], prefix: str, contains: str = "") -> list[str]:
-    return sorted(n for n in runs if n.startswith(prefix) and contains in n)
+#: the figure config (configs/paper/) whose runs each claim is judged on
+CLAIM_CONFIGS = {1: "fig03-07_proposed.yaml", 2: "fig03-07_proposed.yaml", 3: "fig03-07_proposed.yaml",
+                 4: "fig08_embedding.yaml", 5: "fig09_delay.yaml", 6: "fig10_gamma.yaml",
+                 7: "fig11-12_disturbances.yaml", 8: "fig13_variants.yaml", 9: "fig14_trajectory2.yaml"}
+
+
+def _only(results: list[Result]) -> Result:
+    if len(results) != 1:
+        raise ValueError(f"expected the one run of a single-run figure config, got {len(results)}")
+    return results[0]
+
+
+def _by(results: list[Result], key: str) -> dict:
+    """The runs of one study keyed by the value each stored for the override ``key``."""
+    out = {}
+    for res in results:
+        if key not in res.overrides:
+            raise ValueError(f"{res.path}: the run does not set {key}, which tells the runs of its figure apart")
+        out[res.overrides[key]] = res
+    return out
+
+
+def _name(res: Result) -> str:
+    return str(res.attrs.get("name", res.path))
 
 
 def claim1(runs):
-    name = _find(runs, "fig03-07")[0]
-    s = summary(runs[name])
+    res = _only(runs)
+    s = summary(res)
     ok = s["violation_samples"] == 0
     return Verdict(1, "under f3 with the net, all neighbour distances stay inside [R_min, R_max] (figs 3-6)",
                    f"distance in [{s['min_distance_m']:.3f}, {s['max_distance_m']:.3f}] m, {s['violation_samples']} "
                    f"violating samples (largest {s['violation_max_m']:.3f} m)",
-                   "0 violating samples", ok, float(s["violation_samples"]), [name])
+                   "0 violating samples", ok, float(s["violation_samples"]), [_name(res)])
 
 
 def claim2(runs):
-    name = _find(runs, "fig03-07")[0]
-    s = summary(runs[name])
+    res = _only(runs)
+    s = summary(res)
     worst = max(s["centre_rms_m"], s["formation_rms_m"])
     return Verdict(2, "centre and formation errors converge to a small neighbourhood (figs 5-6)",
                    f"steady-state RMS: centre {s['centre_rms_m']:.4f} m, formation {s['formation_rms_m']:.4f} m",
-                   f"both < {SMALL_ERROR_M} m", worst < SMALL_ERROR_M, worst, [name])
+                   f"both < {SMALL_ERROR_M} m", worst < SMALL_ERROR_M, worst, [_name(res)])
 
 
 def _fragile(judge) -> str:
@@ -120,17 +144,18 @@ def ratio_fragile(judge, ratios) -> str:
 
 
 def claim3(runs):
-    name = _find(runs, "fig03-07")[0]
-    t = convergence_time(runs[name])
-    fragile = _fragile(lambda f, w: convergence_time(runs[name], w, f) <= FEW_SECONDS_S)
+    res = _only(runs)
+    t = convergence_time(res)
+    fragile = _fragile(lambda f, w: convergence_time(res, w, f) <= FEW_SECONDS_S)
     return Verdict(3, "the observer estimation error converges within a few seconds (fig 7)",
-                   f"estimation error settles after {t:.1f} s", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t, [name],
+                   f"estimation error settles after {t:.1f} s", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t, [_name(res)],
                    fragile)
 
 
 def claim4(runs):
-    on, off = _find(runs, "fig08", "embedding-on")[0], _find(runs, "fig08", "embedding-off")[0]
-    r_on, r_off = tracking_rms(runs[on]), tracking_rms(runs[off])
+    by = _by(runs, "controller.embedding")
+    on, off = by[True], by[False]
+    r_on, r_off = tracking_rms(on), tracking_rms(off)
     ratio = r_on / r_off
 
     def judge(rs):
@@ -138,12 +163,13 @@ def claim4(runs):
 
     return Verdict(4, "with observer embedding the steady-state tracking error is smaller than without (fig 8)",
                    f"tracking RMS {r_on:.4f} m with, {r_off:.4f} m without (ratio {ratio:.3f})", "ratio < 1",
-                   judge([ratio]), ratio, [on, off], ratio_fragile(judge, [ratio]))
+                   judge([ratio]), ratio, [_name(on), _name(off)], ratio_fragile(judge, [ratio]))
 
 
 def claim5(runs):
-    d0, d2 = _find(runs, "fig09", "delay_steps-0")[0], _find(runs, "fig09", "delay_steps-2")[0]
-    r0, r2 = tracking_rms(runs[d0]), tracking_rms(runs[d2])
+    by = _by(runs, "communication.delay_steps")
+    d0, d2 = by[0], by[2]
+    r0, r2 = tracking_rms(d0), tracking_rms(d2)
     ratio = r2 / r0
 
     def judge(rs):
@@ -151,45 +177,45 @@ def claim5(runs):
 
     return Verdict(5, "a 2-step delay degrades tracking only slightly (fig 9)",
                    f"tracking RMS {r2:.4f} m with D = 2, {r0:.4f} m with D = 0 (ratio {ratio:.3f})",
-                   f"ratio <= {SLIGHT_RATIO}", judge([ratio]), ratio, [d0, d2], ratio_fragile(judge, [ratio]))
+                   f"ratio <= {SLIGHT_RATIO}", judge([ratio]), ratio, [_name(d0), _name(d2)],
+                   ratio_fragile(judge, [ratio]))
 
 
 def claim6(runs):
-    names = _find(runs, "fig10")
-    gammas = [float(n.rsplit("-", 1)[1]) for n in names]
-    order = np.argsort(gammas)
-    names = [names[i] for i in order]
-    gammas = [gammas[i] for i in order]
-    t = [convergence_time(runs[n]) for n in names]
-    osc = [oscillation(runs[n]) for n in names]
+    by = _by(runs, "observer.a_psi")
+    gammas = sorted(by)
+    rs = [by[g] for g in gammas]
+    t = [convergence_time(r) for r in rs]
+    osc = [oscillation(r) for r in rs]
     faster = all(a <= b for a, b in zip(t, t[1:]))
     rings_more = all(a >= b for a, b in zip(osc, osc[1:]))
 
     def judge(f, w):
-        tw = [convergence_time(runs[n], w, f) for n in names]
-        ow = [oscillation(runs[n], w) for n in names]
+        tw = [convergence_time(r, w, f) for r in rs]
+        ow = [oscillation(r, w) for r in rs]
         return all(a <= b for a, b in zip(tw, tw[1:])) and all(a >= b for a, b in zip(ow, ow[1:]))
 
     measured = ", ".join(f"gamma {g:g}: settles {ti:.1f} s, oscillation {o:.2e} m" for g, ti, o in zip(gammas, t, osc))
     return Verdict(6, "smaller gamma converges faster but oscillates more (fig 10)", measured,
                    "settling time non-decreasing and oscillation non-increasing in gamma", faster and rings_more,
-                   float(faster) + float(rings_more), names, _fragile(judge))
+                   float(faster) + float(rings_more), [_name(r) for r in rs], _fragile(judge))
 
 
 def claim7(runs):
-    names = _find(runs, "fig11-12")
-    maxes = {n: summary(runs[n])["centre_max_m"] for n in names}
-    track = {n: float(np.max(np.linalg.norm(tracking_errors(runs[n])[steady_window(runs[n])], axis=-1))) for n in names}
+    by = _by(runs, "disturbance.kind")
+    kinds = sorted(by)
+    maxes = {k: summary(by[k])["centre_max_m"] for k in kinds}
+    track = {k: float(np.max(np.linalg.norm(tracking_errors(by[k])[steady_window(by[k])], axis=-1))) for k in kinds}
     worst = max(track.values())
-    measured = ", ".join(f"{n.rsplit('-', 1)[1]}: max {track[n]:.3f} m" for n in names)
+    measured = ", ".join(f"{k}: max {track[k]:.3f} m" for k in kinds)
     return Verdict(7, "errors stay bounded under f1, f2 and f3 (figs 11-12)", measured + " (steady-state, per spacecraft)",
                    f"all < {BOUNDED_ERROR_M} m and finite", bool(np.isfinite(worst) and worst < BOUNDED_ERROR_M and all(np.isfinite(list(maxes.values())))),
-                   worst, names)
+                   worst, [_name(by[k]) for k in kinds])
 
 
 def claim8(runs):
-    names = _find(runs, "fig13")
-    rms = {n.rsplit("variant-", 1)[1]: tracking_rms(runs[n]) for n in names}
+    by = _by(runs, "controller.variant")
+    rms = {v: tracking_rms(by[v]) for v in sorted(by)}
     prop = rms["dlmpc"]
     ratios = {k: prop / v for k, v in rms.items() if k != "dlmpc"}
     measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" (dlmpc tracking RMS {prop:.4f} m)"
@@ -199,22 +225,34 @@ def claim8(runs):
 
     return Verdict(8, "the proposed method beats standard DLMPC, DMPC and the auxiliary law (fig 13)",
                    "ratio of tracking RMS " + measured, "every ratio < 1", judge(ratios.values()),
-                   max(ratios.values()), names, ratio_fragile(judge, list(ratios.values())))
+                   max(ratios.values()), [_name(by[v]) for v in sorted(by)],
+                   ratio_fragile(judge, list(ratios.values())))
 
 
 def claim9(runs):
-    name = _find(runs, "fig14")[0]
-    s = summary(runs[name])
+    res = _only(runs)
+    s = summary(res)
     ok = s["violation_samples"] == 0 and s["centre_rms_m"] < SMALL_ERROR_M
     return Verdict(9, "trajectory 2 is tracked with the constraints held (fig 14)",
                    f"centre RMS {s['centre_rms_m']:.4f} m, {s['violation_samples']} violating samples, distance in "
                    f"[{s['min_distance_m']:.3f}, {s['max_distance_m']:.3f}] m",
-                   f"centre RMS < {SMALL_ERROR_M} m and 0 violations", ok, s["centre_rms_m"], [name])
+                   f"centre RMS < {SMALL_ERROR_M} m and 0 violations", ok, s["centre_rms_m"], [_name(res)])
 
 
 CLAIMS = (claim1, claim2, claim3, claim4, claim5, claim6, claim7, claim8, claim9)
 
 
-def evaluate(runs: dict[str, Result]) -> list[Verdict]:
-    """Every claim's verdict from the loaded runs of the figure configs."""
-    return [claim(runs) for claim in CLAIMS]
+def by_figure_config(results) -> dict[str, list[Result]]:
+    """Loaded runs grouped by the file name of the figure config each one came from."""
+    from pathlib import Path
+
+    groups: dict[str, list[Result]] = {}
+    for res in results:
+        groups.setdefault(Path(str(res.attrs.get("config_file", ""))).name, []).append(res)
+    return groups
+
+
+def evaluate(results) -> list[Verdict]:
+    """Every claim's verdict from the loaded runs of the figure configs (any order)."""
+    groups = by_figure_config(results)
+    return [claim(groups.get(CLAIM_CONFIGS[n], [])) for n, claim in enumerate(CLAIMS, start=1)]

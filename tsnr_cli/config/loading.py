@@ -453,11 +453,14 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
     return rows
 
 
-def load_study(path: str | Path, overrides: list[str] | None = None) -> list[RunSpec]:
-    """Every validated run a config file declares, command-line ``--set`` applied last."""
+def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None) -> list[RunSpec]:
+    """Every validated run a config file declares, command-line ``--set`` applied last.
+
+    ``overrides``: ``--set`` texts (``"a.b=value"``, the value read as YAML) or a mapping
+    from dotted keys to values."""
     path = Path(path)
     raw = load_raw(path)
-    cli = dict(parse_override(o) for o in overrides or [])
+    cli = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides or [])
     # overrides of the study itself (grid.*, monte_carlo.samples ...) change the expansion
     study_sets = {k: v for k, v in cli.items() if k.split(".")[0] in STUDY_KEYS}
     cli = {k: v for k, v in cli.items() if k not in study_sets}

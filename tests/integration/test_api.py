@@ -1,0 +1,59 @@
+"""The public Python API (tsnr_cli.load_config / load_study / run / open_result): the same
+validation, messages and result files as the command line."""
+
+import numpy as np
+import pytest
+
+import tsnr_cli
+from tsnr_cli import load_config, load_study, open_result, run
+from tsnr_cli.config.schema import ExperimentConfig
+from tsnr_cli.errors import ConfigError
+
+SHORT = {"simulation.duration_s": 2.0, "simulation.plant": "discrete", "disturbance.kind": "f2"}
+
+
+def test_api_run_equals_the_cli_run_and_records_what_was_asked(configs_dir, tmp_path, cli):
+    cfg = load_config(configs_dir / "f3.yaml", SHORT)
+    assert isinstance(cfg, ExperimentConfig) and cfg.simulation.duration_s == 2.0
+    res = open_result(run(cfg, tmp_path / "api.h5"))
+    code, _, err = cli("run", configs_dir / "f3.yaml", "-q", "-o", tmp_path / "cli.h5",
+                       *[a for k, v in SHORT.items() for a in ("--set", f"{k}={v}")])
+    assert code == 0, err
+    ref = open_result(tmp_path / "cli.h5")
+    assert res.complete and isinstance(res.config, ExperimentConfig)
+    assert res.config.disturbance.kind == "f2" and res.n_steps == 20
+    for key in ("state", "input", "disturbance", "observer/x_e", "solver/path"):
+        assert np.array_equal(res[key], ref[key]), key
+    # the file, its overrides and the resolved config are recorded as by the CLI
+    assert res.overrides == SHORT and res.attrs["config_file"].endswith("f3.yaml")
+    assert res.attrs["config_resolved"] == ref.attrs["config_resolved"]
+
+
+def test_a_config_changed_in_python_records_its_resolved_config(configs_dir, tmp_path):
+    cfg = load_config(configs_dir / "f3.yaml", SHORT)
+    changed = cfg.model_copy(update={"name": "changed", "simulation": cfg.simulation.model_copy(update={"seed": 7})})
+    res = open_result(run(changed, tmp_path / "changed.h5"))
+    assert res.config.simulation.seed == 7 and res.attrs["config_file"] == "<python>" and res.overrides == {}
+    with pytest.raises(Exception, match="exists; pass --force"):
+        run(changed, tmp_path / "changed.h5")
+
+
+def test_api_errors_are_the_cli_messages(configs_dir):
+    with pytest.raises(ConfigError, match=r"controller\.horizn: unknown key; did you mean 'horizon'\?"):
+        load_config(configs_dir / "f3.yaml", {"controller.horizn": 3})
+    with pytest.raises(ConfigError, match="declares 4 runs; load_study"):
+        load_config(configs_dir / "compare.yaml")
+    specs = load_study(configs_dir / "compare.yaml", {"simulation.duration_s": 1.0})
+    assert [s.config.controller.variant for s in specs] == ["dlmpc", "dlmpc-nominal", "dmpc", "auxiliary"]
+
+
+def test_the_package_imports_the_api_lazily():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", "import sys, tsnr_cli; print('tsnr_cli.api' in sys.modules, "
+                          "'numpy' in sys.modules); tsnr_cli.load_config; print('tsnr_cli.api' in sys.modules)"],
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False", "True"]
+    with pytest.raises(AttributeError):
+        tsnr_cli.no_such_function

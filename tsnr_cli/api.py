@@ -1,0 +1,74 @@
+"""The Python API: what ``tsnr run`` and ``tsnr show`` do, for scripts and notebooks.
+
+    from tsnr_cli import load_config, run, open_result
+    cfg = load_config("configs/f3.yaml", {"simulation.duration_s": 20})
+    res = open_result(run(cfg, "results/f3-20s.h5"))
+
+The same validation, messages and result files as the command line: a bad config raises
+:class:`~tsnr_cli.errors.ConfigError` with the message ``tsnr`` would print.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import weakref
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from tsnr_cli.errors import ConfigError
+
+if TYPE_CHECKING:
+    from tsnr_cli.config.loading import RunSpec
+    from tsnr_cli.config.schema import ExperimentConfig
+    from tsnr_cli.store import Result
+
+#: id of a loaded config -> (a weak reference to it, the spec it was loaded as), so that
+#: run() records the file, its text and the overrides asked for; the entry goes with the config
+_ORIGIN: dict[int, tuple] = {}
+
+
+def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> list[RunSpec]:
+    """Every validated run a config file declares (``runs`` / ``zip`` / ``grid`` /
+    ``monte_carlo``), ``overrides`` (dotted key -> value, like ``--set``) applied to each.
+    A run's config is ``spec.config``; ``run(spec, path)`` runs it."""
+    from tsnr_cli.config.loading import load_study as _load
+
+    return _load(path, overrides or {})
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentConfig:
+    """The validated config of a single-run config file, ``overrides`` (dotted key ->
+    value, like ``--set``) applied; raises ConfigError as the command line would report it.
+    A file declaring several runs is refused: :func:`load_study` returns them all."""
+    specs = load_study(path, overrides)
+    if len(specs) != 1:
+        raise ConfigError(f"{path}: declares {len(specs)} runs; load_study() returns each of them")
+    spec = specs[0]
+    _ORIGIN[id(spec.config)] = (weakref.ref(spec.config), dataclasses.replace(spec, config=None))
+    weakref.finalize(spec.config, _ORIGIN.pop, id(spec.config), None)
+    return spec.config
+
+
+def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = False) -> Path:
+    """Run one experiment into the HDF5 file ``out_path`` (refused if it exists, unless
+    ``force``) and return its path. ``cfg``: a config from :func:`load_config`, one changed
+    with ``cfg.model_copy(update=...)``, or a spec from :func:`load_study`."""
+    from tsnr_cli.config.loading import RunSpec as _Spec
+    from tsnr_cli.runner import execute
+
+    ref, meta = _ORIGIN.get(id(cfg), (lambda: None, None))
+    if isinstance(cfg, _Spec):
+        spec = cfg
+    elif ref() is cfg:
+        spec = dataclasses.replace(meta, config=cfg)
+    else:  # built or changed in Python (model_copy): the resolved config is the whole record
+        spec = _Spec(cfg.name or "run", "", {}, cfg, "<python>", {})
+    return execute(spec, Path(out_path), force)
+
+
+def open_result(path: str | Path) -> Result:
+    """A stored run: ``.config`` (the ExperimentConfig it used), ``.complete``, ``.attrs``
+    (provenance) and every dataset as a numpy array by its name (``res["state"]``)."""
+    from tsnr_cli.store import load_result
+
+    return load_result(path)
