@@ -304,6 +304,13 @@ def _attr(value):
 
 def provenance() -> dict:
     """Versions of the packages a run depends on, the git commit when there is one."""
+    return dict(_provenance())
+
+
+@functools.cache
+def _provenance() -> dict:
+    # once per process: the code a process runs is the code it imported, whatever happens to
+    # the installed files or the checkout later (and it cost 50 ms of every run's start)
     import platform
     import subprocess
     from importlib import metadata

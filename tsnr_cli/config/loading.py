@@ -486,5 +486,10 @@ def load_experiment(path: str | Path, overrides: list[str] | None = None) -> Exp
 
 
 def dump_config(cfg: ExperimentConfig) -> str:
-    """The resolved config as YAML (every field, defaults included)."""
-    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False, width=120)
+    """The resolved config as YAML (every field, defaults included).
+
+    libyaml's emitter when PyYAML has it: the same text (the scalars are represented in
+    Python either way; checked on every config in configs/) in a twentieth of the time,
+    30 ms of each run's start otherwise."""
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    return yaml.dump(cfg.model_dump(mode="json"), Dumper=dumper, sort_keys=False, width=120)
