@@ -55,7 +55,7 @@ def run(
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.runner import execute, execute_many, output_path, refuse_existing
+    from tsnr_cli.runner import execute, output_path, refuse_existing
 
     specs = load_study(config, set_)
     multi = len(specs) > 1
@@ -79,16 +79,22 @@ def run(
     if not quiet:
         typer.echo(f"{len(specs)} runs from {config} ({jobs} job{'s' if jobs > 1 else ''}):", err=True)
 
-    def done(p, err):
-        if not quiet:
-            typer.echo(f"  {'FAILED ' + err if err else 'done'}: {p}", err=True)
+    from tsnr_cli.experiments.launcher import Launcher, launch
 
-    results = execute_many(specs, paths, force, jobs, done)
-    for p, err in results:
-        typer.echo(p)
-    failed = [r for r in results if r[1]]
+    for p in paths:
+        refuse_existing(p, force)
+
+    def done(oc):
+        if not quiet:
+            typer.echo(f"  {'FAILED ' + oc.error if oc.error else 'done'}: {oc.path}", err=True)
+
+    with Launcher(min(jobs, len(specs))) as launcher:
+        results = launch(specs, paths, launcher, on_done=done)
+    for oc in results:
+        typer.echo(str(oc.path))
+    failed = [oc for oc in results if oc.error]
     if failed:
-        _fail(f"{len(failed)} of {len(results)} runs failed; first: {failed[0][0]}: {failed[0][1]}", code=1)
+        _fail(f"{len(failed)} of {len(results)} runs failed; first: {failed[0].path}: {failed[0].error}", code=1)
 
 
 class _progress:
@@ -371,26 +377,26 @@ def reproduce(
     log = (lambda msg: typer.echo(msg, err=True))
     studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
     sens = [] if not sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
-    with contextlib.ExitStack() as stack:
-        pool, started, on_study_done = None, None, None
-        if jobs > 1 and not no_report:
+    from tsnr_cli.experiments.launcher import Launcher
+
+    with Launcher(jobs) as launcher:
+        started, on_study_done = None, None
+        if launcher.parallel and not no_report:
             # one pool for runs and documents: a figure's document is drawn as soon as its
             # runs are stored, beside the runs still going
             from tsnr_cli.reproduce_report import figure_document, figure_task
-            from tsnr_cli.runner import process_pool
 
-            pool = stack.enter_context(process_pool(jobs))
             started = []
             figure_studies = {id(st) for st in studies}
 
             def on_study_done(st):
                 if id(st) in figure_studies:
-                    started.append(pool.submit(figure_document, figure_task(st, out, pdf, jobs)))
+                    started.append(launcher.submit(figure_document, figure_task(st, out, pdf, jobs)))
 
-        outcomes = rp.run_studies(studies + sens, jobs, force, log, pool, on_study_done)
-        failed = [o for o in outcomes if o[1]]
+        outcomes = rp.run_studies(studies + sens, launcher, force, log, on_study_done)
+        failed = [o for o in outcomes if o.error]
         if failed:
-            raise TsnrError(f"{len(failed)} runs failed; first: {failed[0][0]}: {failed[0][1]}")
+            raise TsnrError(f"{len(failed)} runs failed; first: {failed[0].path}: {failed[0].error}")
         runs = rp.load_runs(studies)
         verdicts = evaluate(runs)
         baseline = rp.read_baseline(configs)

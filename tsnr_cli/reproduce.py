@@ -62,34 +62,28 @@ def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[S
     return studies
 
 
-def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=None,
-                on_study_done=None) -> list[tuple[str, str | None]]:
+def run_studies(studies: list[Study], launcher, force: bool, log=print,
+                on_study_done=None) -> list:
     """Run every study's runs that are not already stored with the same config.
 
     ``on_study_done(study)`` is called as soon as all of a study's runs are stored (at once
     for a study with nothing to run), so that its document can be drawn while other runs
-    go on; ``pool`` is passed to :func:`tsnr_cli.runner.execute_many`.
+    go on. Returns the :class:`~tsnr_cli.experiments.launcher.Outcome` of every run.
     """
-    from tsnr_cli.runner import copy_run, execute_many, is_current, physics_key
+    from tsnr_cli.experiments.launcher import plan
 
-    stored, todo = {}, []
-    for st in studies:
-        for s, p in zip(st.specs, st.paths):
-            if not force and is_current(p, s):
-                stored.setdefault(physics_key(s), p)
-            else:
-                todo.append((s, p))
-    skipped = sum(len(st.specs) for st in studies) - len(todo)
-    if skipped:
-        log(f"{skipped} runs already stored with the same config: reused")
+    specs = [s for st in studies for s in st.specs]
+    paths = [p for st in studies for p in st.paths]
+    todo = plan(specs, paths, reuse=not force)
+    if todo.reused:
+        log(f"{len(todo.reused)} runs already stored with the same config: reused")
     # a missing run whose twin is stored (an interrupted study) is a copy, not a new run
-    copied = [(s, p) for s, p in todo if physics_key(s) in stored]
-    for s, p in copied:
-        copy_run(stored[physics_key(s)], s, p)
-    if copied:
-        log(f"{len(copied)} runs stored as copies of stored runs with the same physics")
-    todo = [(s, p) for s, p in todo if physics_key(s) not in stored]
-    waiting = {id(st): {str(p) for s, p in todo if p in st.paths} for st in studies}
+    if todo.copied:
+        log(f"{len(todo.copied)} runs stored as copies of stored runs with the same physics")
+    computing = {str(paths[n]) for n in todo.computed} | {str(paths[c]) for t in todo.twins.values() for c in t}
+    # a study is finished once each of its runs is computed or copied (copies come first)
+    pending = computing | {str(paths[n]) for n in todo.copied}
+    waiting = {id(st): {str(p) for p in st.paths if str(p) in pending} for st in studies}
     failed = set()
 
     def study_finished(st):
@@ -99,23 +93,23 @@ def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=No
     for st in studies:
         if not waiting[id(st)]:
             study_finished(st)
-    if not todo:
-        return []
-    distinct = len({physics_key(s) for s, _ in todo})
-    log(f"running {len(todo)} runs ({distinct} distinct, the others are copies) with {jobs} job(s)")
+    if computing:
+        log(f"running {len(computing)} runs ({len(todo.computed)} distinct, the others are copies) with "
+            f"{launcher.jobs} job(s)")
 
-    def done(path, err):
-        log(f"  {'FAILED: ' + err if err else 'done'}  {path}")
+    def done(oc):
+        if str(oc.path) in computing:
+            log(f"  {'FAILED: ' + oc.error if oc.error else 'done'}  {oc.path}")
         for st in studies:
             left = waiting[id(st)]
-            if path in left:
-                left.discard(path)
-                if err:
+            if str(oc.path) in left:
+                left.discard(str(oc.path))
+                if oc.error:
                     failed.add(id(st))
                 if not left:
                     study_finished(st)
 
-    return execute_many([s for s, _ in todo], [p for _, p in todo], True, jobs, done, pool)
+    return todo.run(launcher, done)
 
 
 def load_runs(studies: list[Study]) -> list:

@@ -1,4 +1,6 @@
-"""Execute validated runs into HDF5 files: provenance, interruption safety, parallel jobs."""
+"""Execute one validated run into an HDF5 file: provenance, interruption safety.
+
+Several runs, in parallel or on Dask, go through :mod:`tsnr_cli.experiments.launcher`."""
 
 from __future__ import annotations
 
@@ -25,21 +27,6 @@ def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = Fals
     return Path("results") / f"{name}.h5"
 
 
-def is_current(path: Path, spec) -> bool:
-    """True when ``path`` holds a complete run of exactly this resolved config."""
-    from tsnr_cli.config.loading import dump_config
-    from tsnr_cli.errors import ResultFileError
-    from tsnr_cli.store import read_attrs
-
-    if not path.exists():
-        return False
-    try:
-        attrs = read_attrs(path)
-    except ResultFileError:
-        return False
-    return bool(attrs.get("complete")) and attrs.get("config_resolved") == dump_config(spec.config)
-
-
 def refuse_existing(path: Path, force: bool) -> None:
     """The one check that a result is never overwritten without --force."""
     if Path(path).exists() and not force:
@@ -60,36 +47,6 @@ def spec_attrs(spec: RunSpec) -> dict:
         "config_sources": json.dumps(spec.texts),
         "overrides": json.dumps(spec.overrides, default=str),
     }
-
-
-def physics_key(spec: RunSpec) -> str:
-    """What decides every number a run stores: its resolved config without the name,
-    description and output path, the controller flags resolved from the variant preset (so
-    that ``embedding: true`` on ``dlmpc`` equals the preset). Runs with equal keys compute
-    the same data."""
-    d = spec.config.model_dump(mode="json")
-    for k in ("name", "description"):
-        d.pop(k, None)
-    d["output"].pop("path", None)
-    d["controller"].update(zip(("embedding", "contraction", "aux_state"), spec.config.controller.resolved_flags()))
-    return json.dumps(d, sort_keys=True)
-
-
-def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
-    """Store the run of ``spec`` at ``path`` as a copy of ``source``, a complete run with the
-    same :func:`physics_key`: same data, this spec's names and config, and ``computed_as``
-    naming the file that was computed."""
-    import shutil
-
-    import h5py
-
-    tmp = path.with_name(path.name + ".part")
-    shutil.copyfile(source, tmp)
-    with h5py.File(tmp, "r+") as f:
-        for key, value in spec_attrs(spec).items():
-            f.attrs[key] = value
-        f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
-    tmp.replace(path)
 
 
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
@@ -153,93 +110,3 @@ def _main_thread() -> bool:
     import threading
 
     return threading.current_thread() is threading.main_thread()
-
-
-def run_to_file(args):
-    """Process / Dask-worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
-    spec, path, force = args
-    try:
-        execute(spec, path, force)
-        return str(path), None
-    except TsnrError as exc:
-        return str(path), str(exc)
-    except Exception as exc:  # a bug in one run must not take the others down
-        return str(path), f"{type(exc).__name__}: {exc}"
-
-
-def process_pool(jobs: int):
-    """The process pool of ``jobs`` workers that execute_many uses (spawned: no forked state)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
-
-
-def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None,
-                 pool=None) -> list[tuple[str, str | None]]:
-    """Run several experiments in ``jobs`` processes; failures are collected, not fatal.
-
-    ``pool``: a :func:`process_pool` to run in (the caller may give it other work as runs
-    finish, from ``on_done``); by default one is made for the call when ``jobs`` > 1.
-
-    Runs whose :func:`physics_key` equals an earlier one's are not computed again: once the
-    first has finished, each is stored as its :func:`copy_run` (the paper study names the
-    same run up to eight times, once per figure that shows it).
-    """
-    for p in paths:
-        refuse_existing(p, force)
-    first: dict[str, int] = {}
-    copies: dict[int, list[int]] = {}
-    for n, key in enumerate(physics_key(spec) for spec in specs):
-        if key in first:
-            copies.setdefault(first[key], []).append(n)
-        else:
-            first[key] = n
-    # longest first, so that no long run is left to finish alone at the end
-    unique = sorted(first.values(), key=lambda n: -specs[n].config.simulation.duration_s)
-
-    def finish(res):
-        out = [res]
-        n = next(i for i in unique if str(paths[i]) == res[0])
-        for c in copies.get(n, []):
-            if res[1] is None:
-                try:
-                    copy_run(Path(paths[n]), specs[c], Path(paths[c]))
-                    out.append((str(paths[c]), None))
-                except OSError as exc:
-                    out.append((str(paths[c]), f"could not copy {paths[n]}: {exc}"))
-            else:
-                out.append((str(paths[c]), f"same run as {paths[n]}, which failed: {res[1]}"))
-        return out
-
-    results = _execute_unique([specs[n] for n in unique], [paths[n] for n in unique], force, jobs,
-                              finish, on_done, pool)
-    order = {str(p): i for i, p in enumerate(paths)}
-    return sorted(results, key=lambda r: order[r[0]])
-
-
-def _execute_unique(specs, paths, force, jobs, finish, on_done, pool) -> list[tuple[str, str | None]]:
-    from concurrent.futures import as_completed
-
-    results = []
-
-    def collect(res):
-        for r in finish(res):
-            results.append(r)
-            if on_done:
-                on_done(*r)
-
-    if pool is None and (jobs <= 1 or len(specs) == 1):
-        for spec, p in zip(specs, paths):
-            collect(run_to_file((spec, p, force)))
-        return results
-    own = pool is None
-    pool = process_pool(min(jobs, len(specs))) if own else pool
-    try:
-        futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
-        for fut in as_completed(futures):
-            collect(fut.result())
-    finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
-    return results

@@ -15,7 +15,6 @@ import csv
 import hashlib
 import json
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 from tsnr_cli.errors import TsnrError
@@ -34,70 +33,17 @@ def run_path(spec, out_dir: Path) -> Path:
     return Path(out_dir) / f"{label}-{config_hash(spec)}.h5"
 
 
-@dataclass
-class Outcome:
-    path: Path
-    status: str  # complete | reused | failed: ... | interrupted
-    error: str | None = None
-
-
 def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None, cluster: str | None = None,
-              on_done=None) -> list[Outcome]:
-    """Run every spec not already complete in ``out_dir``; failures are collected, not raised."""
-    from tsnr_cli.runner import execute_many, is_current, run_to_file
+              on_done=None) -> list:
+    """Run every spec not already complete in ``out_dir``; failures are collected, not raised.
+    Returns one :class:`~tsnr_cli.experiments.launcher.Outcome` per spec."""
+    from tsnr_cli.experiments.launcher import Launcher, launch
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [run_path(s, out_dir) for s in specs]
-    outcomes: dict[Path, Outcome] = {}
-    todo = []
-    for spec, path in zip(specs, paths):
-        if is_current(path, spec):
-            outcomes[path] = Outcome(path, "reused")
-            if on_done:
-                on_done(outcomes[path])
-        else:
-            todo.append((spec, path, True))
-
-    def record(path, err):
-        outcomes[Path(path)] = Outcome(Path(path), "complete" if err is None else "failed", err)
-        if on_done:
-            on_done(outcomes[Path(path)])
-
-    if scheduler or cluster:
-        _run_dask(todo, scheduler, cluster, jobs, record, run_to_file)
-    elif todo:
-        execute_many([s for s, _, _ in todo], [p for _, p, _ in todo], True, jobs, record)
-    return [outcomes[p] for p in paths]
-
-
-def _run_dask(todo, scheduler, cluster, jobs, record, run_to_file) -> None:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise TsnrError("the Dask back-end needs dask.distributed: pip install 'tsnr[cluster]'") from None
-    if cluster not in (None, "local"):
-        raise TsnrError(f"--cluster {cluster!r}: only 'local' is built in; start other clusters yourself and pass --scheduler")
-    local = None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise TsnrError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc}); "
-                            "start one with `dask scheduler` (example: --scheduler tcp://10.0.0.5:8786)") from None
-    else:
-        # ":0": a free port for the scheduler's HTTP server; None still binds 8787, so a second
-        # sweep (or test run) on the same machine failed with "Port 8787 is already in use"
-        local = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=":0")
-        client = Client(local)
-    try:
-        futures = [client.submit(run_to_file, item, key=f"tsnr-{item[1].stem}", pure=False) for item in todo]
-        for fut in as_completed(futures):
-            record(*fut.result())
-    finally:
-        client.close()
-        if local is not None:
-            local.close()
+    with Launcher(min(jobs, len(specs)), scheduler, cluster) as launcher:
+        return launch(specs, paths, launcher, reuse=True, on_done=on_done)
 
 
 INDEX_METRICS = ("centre_rms_m", "formation_rms_m", "tracking_rms_m", "min_distance_m", "max_distance_m",

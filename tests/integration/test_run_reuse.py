@@ -4,7 +4,8 @@ import h5py
 import numpy as np
 
 from tsnr_cli.config.loading import load_study
-from tsnr_cli.runner import execute_many, is_current, physics_key
+from tsnr_cli.experiments.cache import is_current, physics_key
+from tsnr_cli.experiments.launcher import Launcher, launch, plan
 from tsnr_cli.store import load_result
 
 STUDY = """\
@@ -28,8 +29,11 @@ def test_same_physics_is_computed_once_and_copied(tmp_path, configs_dir):
     specs = load_study(cfg, [])
     assert len({physics_key(s) for s in specs}) == 2       # the explicit flags equal the dlmpc preset
     paths = [tmp_path / f"{s.name}.h5" for s in specs]
-    results = execute_many(specs, paths, False, 1)
-    assert [r[1] for r in results] == [None, None, None]
+    with Launcher(1) as launcher:
+        results = launch(specs, paths, launcher)
+    assert [(r.status, r.error, r.copy_of) for r in results] == [("complete", None, None),
+                                                                  ("complete", None, paths[0]),
+                                                                  ("complete", None, None)]
     with h5py.File(paths[0]) as a, h5py.File(paths[1]) as b, h5py.File(paths[2]) as c:
         assert "computed_as" not in a.attrs and "computed_as" not in c.attrs
         assert b.attrs["computed_as"] == paths[0].name
@@ -50,10 +54,52 @@ def test_reproduce_copies_a_missing_run_from_its_stored_twin(tmp_path, configs_d
     cfg.write_text(STUDY.format(base=configs_dir / "base.yaml"))
     specs = load_study(cfg, [])[:2]
     paths = [tmp_path / f"{s.name}.h5" for s in specs]
-    execute_many(specs[:1], paths[:1], False, 1)
-    lines = []
-    outcomes = run_studies([Study(cfg, specs, paths)], 1, False, lines.append)
-    assert outcomes == [] and any("copies of stored runs" in line for line in lines), lines
+    with Launcher(1) as launcher:
+        launch(specs[:1], paths[:1], launcher)
+        lines = []
+        outcomes = run_studies([Study(cfg, specs, paths)], launcher, False, lines.append)
+    assert [o.status for o in outcomes] == ["reused", "complete"] and outcomes[1].copy_of == paths[0]
+    assert any("copies of stored runs" in line for line in lines), lines
+    assert not any("running" in line for line in lines), lines
     with h5py.File(paths[1]) as b:
         assert b.attrs["computed_as"] == paths[0].name
     assert is_current(paths[1], specs[1])
+
+
+def test_the_plan_reuses_only_complete_files_of_the_same_config(tmp_path, configs_dir):
+    cfg = tmp_path / "reuse.yaml"
+    cfg.write_text(STUDY.format(base=configs_dir / "base.yaml"))
+    specs = load_study(cfg, [])
+    paths = [tmp_path / f"{s.name}.h5" for s in specs]
+    p = plan(specs, paths, reuse=True)
+    assert p.reused == [] and p.copied == {} and p.computed == [0, 2] and p.twins == {0: [1]}
+    with Launcher(1) as launcher:
+        launch(specs, paths, launcher)
+    with h5py.File(paths[2], "r+") as f:       # an interrupted run is computed again
+        f.attrs["complete"] = False
+    p = plan(specs, paths, reuse=True)
+    assert p.reused == [0, 1] and p.computed == [2]
+    assert plan(specs, paths, reuse=False).computed == [0, 2]
+
+
+def test_pool_workers_run_many_experiments_with_the_in_process_results(tmp_path, configs_dir):
+    """A local pool's (warm) workers each run several experiments, and the results are the
+    in-process results bit for bit."""
+    import os
+
+    from tsnr_cli.experiments.launcher import run_to_file
+
+    cfg = tmp_path / "reuse.yaml"
+    cfg.write_text(STUDY.format(base=configs_dir / "base.yaml"))
+    specs = [s for s in load_study(cfg, []) if s.label != "explicit-flags"]
+    here = [tmp_path / f"here-{s.name}.h5" for s in specs]
+    there = [tmp_path / f"pool-{s.name}.h5" for s in specs]
+    with Launcher(1) as launcher:
+        launch(specs, here, launcher)
+    with Launcher(2) as launcher:
+        pids = {launcher.submit(os.getpid).result() for _ in range(4)}
+        futures = [launcher.submit(run_to_file, (s, p, True)) for s, p in zip(specs, there)]
+        assert [f.result()[1] for f in launcher.as_completed(futures)] == [None, None]
+    assert os.getpid() not in pids and 1 <= len(pids) <= 2
+    for a, b in zip(here, there):
+        assert np.array_equal(load_result(a)["input"], load_result(b)["input"])

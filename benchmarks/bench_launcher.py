@@ -1,0 +1,96 @@
+"""Throughput of many short runs: warm workers against a fresh process per run.
+
+The study is ``configs/sweeps/seeds_f1.yaml`` (40 runs of 30 s on the net plant). Measured
+in one run of this script, so that the host's speed cancels in the ratios:
+  * 40 fresh ``tsnr run`` processes, one per run of the sweep (each run's resolved config
+    written to a file of its own: the same physics);
+  * ``tsnr sweep`` of the same 40 runs with ``--jobs 1`` and with ``--jobs 2`` (fresh
+    output directories: nothing reused), alternated over ``--repeats``;
+  * in a warm process, the time from the start of a run to the end of its first step.
+
+Targets (issue 14): sweep --jobs 1 <= 0.3 x the 40 fresh processes; --jobs 2 >= 1.7x
+faster than --jobs 1; a warm run's start <= 50 ms.
+Run from the repository root: ``python benchmarks/bench_launcher.py [--repeats N]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TSNR = [sys.executable, "-m", "tsnr_cli.cli"]
+SWEEP = REPO / "configs/sweeps/seeds_f1.yaml"
+
+
+def timed(args, cwd) -> float:
+    start = time.perf_counter()
+    subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def warm_start_ms(specs, work: Path) -> list[float]:
+    """Start of a run to the end of its first step, in this process after warm()."""
+    from tsnr_cli.experiments.launcher import warm
+    from tsnr_cli.runner import execute
+
+    warm()
+    out = []
+    for spec in specs:
+        t0, first = time.perf_counter(), []
+
+        def progress(k, total):
+            if not first:
+                first.append(time.perf_counter())
+
+        execute(spec, work / "warm.h5", force=True, progress=progress)
+        out.append((first[0] - t0) * 1e3)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=2)
+    args = ap.parse_args()
+    from tsnr_cli.config.loading import dump_config, load_study
+
+    specs = load_study(SWEEP)
+    work = Path(tempfile.mkdtemp(prefix="tsnr-bench-launcher-"))
+    try:
+        timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", "2", "--out", str(work / "warmup")], work)  # kernels cached
+        configs = []
+        for n, spec in enumerate(specs):
+            path = work / f"run-{n}.yaml"
+            path.write_text(dump_config(spec.config))
+            configs.append(path)
+        start = time.perf_counter()
+        for n, path in enumerate(configs):
+            subprocess.run(TSNR + ["run", str(path), "-q", "-o", str(work / f"fresh-{n}.h5")], cwd=work, check=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        fresh = time.perf_counter() - start
+        print(f"{len(specs)} fresh tsnr run processes        {fresh:8.2f} s ({fresh / len(specs) * 1e3:.0f} ms per run)")
+        j1, j2 = [], []
+        for r in range(args.repeats):
+            for jobs, times in ((1, j1), (2, j2)):
+                times.append(timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", str(jobs),
+                                           "--out", str(work / f"sweep-{jobs}-{r}")], work))
+        m1, m2 = statistics.median(j1), statistics.median(j2)
+        print(f"tsnr sweep --jobs 1 (median of {args.repeats})        {m1:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j1)}")
+        print(f"tsnr sweep --jobs 2 (median of {args.repeats})        {m2:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j2)}")
+        print(f"ratio sweep --jobs 1 / fresh processes    {m1 / fresh:8.3f}   (target <= 0.3)")
+        print(f"speed-up --jobs 2 over --jobs 1           {m1 / m2:8.3f}x  (target >= 1.7)")
+        ms = warm_start_ms(specs[:10], work)
+        print(f"warm run, start to end of first step      median {statistics.median(ms):.1f} ms, max {max(ms):.1f} ms"
+              " (target <= 50 ms)")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

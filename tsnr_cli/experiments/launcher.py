@@ -1,0 +1,284 @@
+"""Where runs execute, and the one way every command runs a set of them.
+
+A :class:`Launcher` is this process (``jobs=1``), a pool of warm local worker processes
+(``jobs>1``), or a Dask cluster (``scheduler=`` an address, or ``cluster="local"``): the
+callers only ``submit`` and iterate ``as_completed``. A worker is warm: it imports tsnr and
+loads the compiled kernels once (:func:`warm`), then runs many experiments, each of which
+starts its first step within tens of milliseconds instead of the second a fresh process
+pays. :func:`plan` decides which runs are computed, reused or copied (the rule of
+:mod:`tsnr_cli.experiments.cache`); :meth:`Plan.run` computes them on a launcher.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from tsnr_cli.errors import TsnrError
+from tsnr_cli.experiments.cache import copy_run, is_current, physics_key
+
+
+def warm() -> None:
+    """Import the simulation code and load its compiled kernels (numba's cache, compiling
+    what is missing) by running two steps of a net-plant and a discrete-plant scenario in
+    memory, so that later runs in this process start at once."""
+    from tsnr_cli.config.schema import ExperimentConfig
+    from tsnr_cli.simulate import build_scenario, run_loop
+
+    for plant in ("net", "discrete"):
+        cfg = ExperimentConfig.model_validate({"simulation": {"plant": plant, "duration_s": 0.2},
+                                               "disturbance": {"kind": "f3"}})
+        run_loop(build_scenario(cfg), lambda record, step=True: None)
+
+
+def _init_worker() -> None:
+    warm()
+
+
+class _Deferred:
+    """A call of ``jobs=1``: run here when its result is first asked for, so that runs
+    report one by one as they finish (a progress bar moves) instead of all at the end."""
+
+    def __init__(self, fn, args):
+        self._call, self._done, self._value, self._error = (fn, args), False, None, None
+
+    def _run(self) -> None:
+        if not self._done:
+            fn, args = self._call
+            try:
+                self._value = fn(*args)
+            except Exception as exc:  # handed to the caller by result(), like a pool's future
+                self._error = exc
+            self._done = True
+
+    def result(self):
+        self._run()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+    def done(self) -> bool:
+        return self._done
+
+    def cancel(self) -> bool:
+        if self._done:
+            return False
+        from concurrent.futures import CancelledError
+
+        self._done, self._error = True, CancelledError()
+        return True
+
+
+class _InProcess:
+    def submit(self, fn, *args) -> _Deferred:
+        return _Deferred(fn, args)
+
+    def shutdown(self, cancel_futures: bool = False) -> None:
+        pass
+
+
+class Launcher:
+    """Run callables here, in warm local processes or on Dask; a context manager.
+
+    Parameters
+    ----------
+    jobs : int
+        Local worker processes (1: this process), or LocalCluster workers with
+        ``cluster="local"``.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://HOST:8786``).
+    cluster : {"local"}, optional
+        Start a Dask LocalCluster of ``jobs`` single-threaded worker processes.
+    """
+
+    def __init__(self, jobs: int = 1, scheduler: str | None = None, cluster: str | None = None):
+        self.jobs, self.scheduler, self.cluster = max(1, int(jobs)), scheduler, cluster
+        self._pool = self._client = self._local = None
+
+    @property
+    def parallel(self) -> bool:
+        """Whether submitted calls run beside this process (so it can do other work meanwhile)."""
+        return self._client is not None or self.jobs > 1
+
+    def __enter__(self) -> Launcher:
+        if self.scheduler or self.cluster:
+            self._client = self._connect()
+        elif self.jobs > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawned, not forked: no copy of this process's threads, locks or HDF5 state
+            self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=mp.get_context("spawn"),
+                                             initializer=_init_worker)
+        else:
+            self._pool = _InProcess()
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+        if self._client is not None:
+            self._client.close()
+        if self._local is not None:
+            self._local.close()
+        return False
+
+    def submit(self, fn: Callable, *args):
+        """Start ``fn(*args)``; a future with ``.result()``."""
+        if self._client is not None:
+            return self._client.submit(fn, *args, pure=False)
+        return self._pool.submit(fn, *args)
+
+    def as_completed(self, futures):
+        """The futures in the order they finish; leaving early (an error, Ctrl-C) cancels
+        those not finished, on Dask too."""
+        futures = list(futures)
+        if self._client is not None:
+            from distributed import as_completed
+        elif isinstance(self._pool, _InProcess):
+            def as_completed(fs):
+                for f in fs:
+                    f._run()
+                    yield f
+        else:
+            from concurrent.futures import as_completed
+        try:
+            yield from as_completed(futures)
+        finally:
+            pending = [f for f in futures if not f.done()]
+            if pending:
+                if self._client is not None:
+                    self._client.cancel(pending)
+                else:
+                    for f in pending:
+                        f.cancel()
+
+    def _connect(self):
+        try:
+            from distributed import Client, LocalCluster, WorkerPlugin
+        except ImportError:
+            raise TsnrError("the Dask back-end needs dask.distributed: pip install 'tsnr[cluster]'") from None
+        if self.cluster not in (None, "local"):
+            raise TsnrError(f"--cluster {self.cluster!r}: only 'local' is built in; start other clusters yourself "
+                            "and pass --scheduler")
+        if self.scheduler:
+            try:
+                client = Client(self.scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise TsnrError(f"--scheduler {self.scheduler}: cannot reach the Dask scheduler ({exc}); start one "
+                                "with `dask scheduler` (example: --scheduler tcp://10.0.0.5:8786)") from None
+        else:
+            # ":0": a free port for the scheduler's HTTP server; None still binds 8787, so a second
+            # sweep (or test run) on the same machine failed with "Port 8787 is already in use"
+            self._local = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+            client = Client(self._local)
+
+        class WarmWorker(WorkerPlugin):
+            """Loads tsnr's kernels once per Dask worker, as the local pool's initializer does."""
+
+            def setup(self, worker):
+                warm()
+
+        client.register_plugin(WarmWorker(), name="tsnr-warm")
+        return client
+
+
+def run_to_file(args):
+    """Worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
+    from tsnr_cli.runner import execute
+
+    spec, path, force = args
+    try:
+        execute(spec, path, force)
+        return str(path), None
+    except TsnrError as exc:
+        return str(path), str(exc)
+    except Exception as exc:  # a bug in one run must not take the others down
+        return str(path), f"{type(exc).__name__}: {exc}"
+
+
+@dataclass
+class Outcome:
+    path: Path
+    status: str  # complete | reused | failed
+    error: str | None = None
+    copy_of: Path | None = None  # stored as a copy of this file (same physics)
+
+
+@dataclass
+class Plan:
+    """Which of a set of runs are reused, copied from a stored twin, or computed."""
+
+    specs: list
+    paths: list[Path]
+    reused: list[int] = field(default_factory=list)
+    copied: dict[int, Path] = field(default_factory=dict)   # run -> stored file it copies
+    computed: list[int] = field(default_factory=list)       # distinct runs, longest first
+    twins: dict[int, list[int]] = field(default_factory=dict)  # computed run -> runs that copy it
+
+    def run(self, launcher: Launcher, on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+        """Copy, compute and copy again as planned; every outcome in the order of the specs.
+        Failures are collected, not raised."""
+        outcomes: dict[int, Outcome] = {}
+
+        def done(n: int, oc: Outcome) -> None:
+            outcomes[n] = oc
+            if on_done:
+                on_done(oc)
+
+        for n in self.reused:
+            done(n, Outcome(self.paths[n], "reused"))
+        for n, source in self.copied.items():
+            done(n, self._copy(source, n))
+        futures = {launcher.submit(run_to_file, (self.specs[n], self.paths[n], True)): n for n in self.computed}
+        for fut in launcher.as_completed(futures):
+            n = futures[fut]
+            _, err = fut.result()
+            done(n, Outcome(self.paths[n], "failed" if err else "complete", err))
+            for c in self.twins.get(n, []):
+                done(c, self._copy(self.paths[n], c) if err is None else
+                     Outcome(self.paths[c], "failed", f"same run as {self.paths[n]}, which failed: {err}"))
+        return [outcomes[n] for n in range(len(self.specs))]
+
+    def _copy(self, source: Path, n: int) -> Outcome:
+        try:
+            copy_run(Path(source), self.specs[n], Path(self.paths[n]))
+            return Outcome(self.paths[n], "complete", copy_of=Path(source))
+        except OSError as exc:
+            return Outcome(self.paths[n], "failed", f"could not copy {source}: {exc}")
+
+
+def plan(specs: list, paths: list, reuse: bool) -> Plan:
+    """Decide, by :func:`~tsnr_cli.experiments.cache.physics_key`, what running ``specs``
+    into ``paths`` takes: with ``reuse``, files already holding the complete run of the
+    same config are kept; a run whose same-physics twin is stored, or computed in this
+    plan, is written as a copy of it (the paper study names its base run up to eight times)."""
+    p = Plan(list(specs), [Path(x) for x in paths])
+    stored: dict[str, Path] = {}
+    todo = []
+    for n, (spec, path) in enumerate(zip(p.specs, p.paths)):
+        if reuse and is_current(path, spec):
+            p.reused.append(n)
+            stored.setdefault(physics_key(spec), path)
+        else:
+            todo.append(n)
+    first: dict[str, int] = {}
+    for n in todo:
+        key = physics_key(p.specs[n])
+        if key in stored:
+            p.copied[n] = stored[key]
+        elif key in first:
+            p.twins.setdefault(first[key], []).append(n)
+        else:
+            first[key] = n
+    # longest first, so that no long run is left to finish alone at the end
+    p.computed = sorted(first.values(), key=lambda n: -p.specs[n].config.simulation.duration_s)
+    return p
+
+
+def launch(specs: list, paths: list, launcher: Launcher, reuse: bool = False,
+           on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+    """:func:`plan` then :meth:`Plan.run`: what ``tsnr run``, ``sweep`` and ``reproduce`` call."""
+    return plan(specs, paths, reuse).run(launcher, on_done)
