@@ -53,6 +53,7 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
     """Run one experiment into the HDF5 file ``out_path`` (refused if it exists, unless
     ``force``) and return its path. ``cfg``: a config from :func:`load_config`, one changed
     with ``cfg.model_copy(update=...)``, or a spec from :func:`load_study`."""
+    from tsnr_cli.config.loading import RawConfig, validate
     from tsnr_cli.config.loading import RunSpec as _Spec
     from tsnr_cli.runner import execute
 
@@ -61,8 +62,9 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
         spec = cfg
     elif ref() is cfg:
         spec = dataclasses.replace(meta, config=cfg)
-    else:  # built or changed in Python (model_copy): the resolved config is the whole record
-        spec = _Spec(cfg.name or "run", "", {}, cfg, "<python>", {})
+    else:  # built or changed in Python: model_copy does not validate, so check it as a file
+        cfg = validate(RawConfig(cfg.model_dump(mode="json")), "<python>", name=cfg.name or "run")
+        spec = _Spec(cfg.name, "", {}, cfg, "<python>", {})
     return execute(spec, Path(out_path), force)
 
 

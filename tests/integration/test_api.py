@@ -36,6 +36,11 @@ def test_a_config_changed_in_python_records_its_resolved_config(configs_dir, tmp
     assert res.config.simulation.seed == 7 and res.attrs["config_file"] == "<python>" and res.overrides == {}
     with pytest.raises(Exception, match="exists; pass --force"):
         run(changed, tmp_path / "changed.h5")
+    # model_copy does not validate: run() checks the changed config as it would a file
+    bad = cfg.model_copy(update={"safety": cfg.safety.model_copy(update={"r_min_m": 20.0})})
+    with pytest.raises(ConfigError, match=r"<python>: safety.r_min_m: R_min = 20 m must be below R_max"):
+        run(bad, tmp_path / "bad.h5")
+    assert not (tmp_path / "bad.h5").exists()
 
 
 def test_api_errors_are_the_cli_messages(configs_dir):
