@@ -6,7 +6,12 @@ class TsnrError(Exception):
 
 
 class ConfigError(TsnrError, ValueError):
-    """A configuration file or override is invalid."""
+    """A configuration file or override is invalid; ``field``: the dotted config field at
+    fault, when the code that found it knows (the loader then names its file and line)."""
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
 
 
 class ResultFileError(TsnrError, ValueError):

@@ -48,6 +48,10 @@ CASES = [
     ("theorem1-infeasible", "safety:\n  tightening: theorem1\n", [], ["safety.tightening", "Theorem 1 fails", "delta1"]),
     ("sum-without-components", "disturbance:\n  kind: sum\n", [], ["disturbance.components", "components: [f2, constant]"]),
     ("tightening-empties-set", "safety:\n  tightening: 3.0\n", [], ["safety.tightening", "empties the safe set"]),
+    ("net-cable-starts-stretched", "simulation:\n  plant: net\nnet:\n  cable_length_m: 2.0\n", [],
+     ["bad.yaml:5", "net.cable_length_m", "would start stretched"]),
+    ("net-substep-above-limit", "simulation:\n  plant: net\nnet:\n  substep_s: 0.001\n", [],
+     ["bad.yaml:5", "net.substep_s", "exceeds the stability limit"]),
     ("negative-delay", "communication:\n  delay_steps: -1\n", [], ["communication.delay_steps", "greater than or equal to 0"]),
 ]
 

@@ -77,23 +77,36 @@ def test_bigger_net_longer_segmented_cables_without_code_changes():
     np.testing.assert_allclose(s.mass[:4], 20.0 + rho_a * 5.0 / 8, rtol=1e-12)
 
 
-@pytest.mark.parametrize("change, words", [
-    (dict(side_m=8.5), "multiple"),
-    (dict(cable_length_m=2.0), "stretched"),
-    (dict(radius_m=-1.0), "radius_m"),
-    (dict(cable_segments=0), "cable_segments"),
-    (dict(damping_ratio=-0.1), "damping_ratio"),
-    (dict(substep_safety=1.5), "substep_safety"),
-    (dict(substep_s=1e-3), "stability limit"),
+@pytest.mark.parametrize("change, field, words", [
+    (dict(cable_length_m=2.0), "net.cable_length_m", "stretched"),
+    (dict(substep_s=1e-3), "net.substep_s", "stability limit"),
 ])
-def test_invalid_configs_are_refused_with_the_field_named(change, words):
-    with pytest.raises(ConfigError, match=words):
+def test_what_only_the_net_decides_is_refused_with_the_field_named(change, field, words):
+    with pytest.raises(ConfigError, match=words) as info:
         NetPlant(net_cfg(**change), 0.0, 0.1, x0_of(), None)
+    assert info.value.field == field
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(side_m=8.5), "must be a whole number"),
+    (dict(radius_m=-1.0), "greater than 0"),
+    (dict(cable_segments=0), "greater than or equal to 1"),
+    (dict(damping_ratio=-0.1), "greater than or equal to 0"),
+    (dict(substep_safety=1.5), "less than or equal to 1"),
+])
+def test_field_ranges_are_the_schemas(change, words):
+    from pydantic import ValidationError
+
+    from tsnr_cli.config.schema import NetConfig
+
+    with pytest.raises(ValidationError, match=words):
+        NetConfig(**{**vars(net_cfg()), **change})
 
 
 def test_three_spacecraft_are_refused():
-    with pytest.raises(ConfigError, match="exactly 4"):
+    with pytest.raises(ConfigError, match="4 spacecraft, got 3") as info:
         NetPlant(net_cfg(), 0.0, 0.1, x0_of(P0[:3]), None)
+    assert info.value.field == "simulation.plant"
 
 
 def test_substep_choice():

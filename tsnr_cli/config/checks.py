@@ -89,8 +89,6 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
             return "formation.initial_positions_m", (
                 f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside "
                 f"[R_min, R_max] = [{s.r_min_m:g}, {s.r_max_m:g}] m")
-    if sim.plant == "net" and m != 4:
-        return "simulation.plant", f"the net plant tows a square net with 4 spacecraft, got {m}; use plant: continuous"
     c = cfg.controller
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
         mat = as_matrix(getattr(c, key), n)
@@ -110,6 +108,18 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if rad >= 1.0:
         return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur (spectral radius "
                                             f"{rad:.4f} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
+    if sim.plant == "net":
+        # the rules only the net's geometry decides (4 spacecraft, a formation plane, cables
+        # that start unstretched, a requested sub-step below the stability limit), checked
+        # by building it, as the run will
+        from tsnr_cli.errors import ConfigError
+        from tsnr_cli.plants.net import NetPlant
+
+        x0 = np.hstack([p0, np.zeros_like(p0)])
+        try:
+            NetPlant(cfg.net, sim.orbit_rate_radps, sim.dt_s, x0, None)
+        except ConfigError as exc:
+            return exc.field or "net", str(exc)
     if s.tightening == "theorem1":
         res = theorem1_results(cfg)[0]
         if not res.feasible:

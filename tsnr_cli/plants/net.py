@@ -334,20 +334,6 @@ class NetLayout:
     normal: np.ndarray             # unit normal of the formation plane
 
 
-def _positive(cfg, name: str) -> float:
-    value = getattr(cfg, name)
-    if value is None or not np.isfinite(value) or value <= 0:
-        raise ConfigError(f"net.{name} = {value!r}: must be a positive number (paper value in SPEC 9)")
-    return float(value)
-
-
-def _positive_int(cfg, name: str) -> int:
-    value = getattr(cfg, name)
-    if isinstance(value, bool) or int(value) != value or value < 1:
-        raise ConfigError(f"net.{name} = {value!r}: must be an integer >= 1, e.g. 1")
-    return int(value)
-
-
 def _formation_plane(sc_pos: np.ndarray):
     """Centroid, in-plane basis (e1, e2) and normal of the best-fit plane of the spacecraft."""
     centre = sc_pos.mean(axis=0)
@@ -355,8 +341,7 @@ def _formation_plane(sc_pos: np.ndarray):
     if sv[0] == 0.0 or sv[1] <= 1e-9 * sv[0]:
         raise ConfigError(
             "net plant: the initial spacecraft positions are collinear or coincident, so the "
-            "plane of the formation (where the net starts) is undefined"
-        )
+            "plane of the formation (where the net starts) is undefined", "formation.initial_positions_m")
     e1, e2 = vt[0], vt[1]
     normal = np.cross(e1, e2)
     return centre, e1, e2, normal / np.linalg.norm(normal)
@@ -384,32 +369,21 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
     Raises
     ------
     ConfigError
-        When a value is out of range, the side is not a multiple of the mesh, the
-        formation has no plane, or a spacecraft is farther from its corner than the cable
-        is long (the cable could not start unstretched).
+        When there are not 4 spacecraft, the formation has no plane, or a spacecraft is
+        farther from its corner than the cable is long (the cable could not start
+        unstretched): the rules only the net's geometry decides. Field ranges (positive
+        sizes, side a multiple of the mesh) are the schema's (:class:`NetConfig`).
     """
     sc_pos = np.asarray(sc_pos, dtype=float)
     m_agents = sc_pos.shape[0]
     if sc_pos.shape != (4, 3):
-        raise ConfigError(f"net plant: the net has 4 corners and needs exactly 4 spacecraft, got {m_agents}")
-    side = _positive(cfg, "side_m")
-    mesh = _positive(cfg, "mesh_m")
-    cable_len = _positive(cfg, "cable_length_m")
-    segments = _positive_int(cfg, "cable_segments")
-    rho = _positive(cfg, "density_kgpm3")
-    youngs = _positive(cfg, "youngs_modulus_pa")
-    radius = _positive(cfg, "radius_m")
-    m_sc = _positive(cfg, "spacecraft_mass_kg")
-    xi = cfg.damping_ratio
-    if xi is None or not np.isfinite(xi) or xi < 0:
-        raise ConfigError(f"net.damping_ratio = {xi!r}: must be >= 0, e.g. 0.1")
-    n_cells = side / mesh
-    if abs(n_cells - round(n_cells)) > 1e-9 * max(1.0, n_cells) or round(n_cells) < 1:
-        raise ConfigError(
-            f"net.side_m = {side} is not a whole multiple of net.mesh_m = {mesh}: the grid needs "
-            f"side / mesh nodes per edge minus one, e.g. side_m 8.0 with mesh_m 1.0 (9 x 9 nodes)"
-        )
-    n_side = int(round(n_cells)) + 1
+        raise ConfigError(f"the net plant tows a square net with 4 spacecraft, got {m_agents}; use plant: continuous",
+                          "simulation.plant")
+    side, mesh, cable_len = float(cfg.side_m), float(cfg.mesh_m), float(cfg.cable_length_m)
+    segments = int(cfg.cable_segments)
+    rho, youngs, radius = float(cfg.density_kgpm3), float(cfg.youngs_modulus_pa), float(cfg.radius_m)
+    m_sc, xi = float(cfg.spacecraft_mass_kg), float(cfg.damping_ratio)
+    n_side = int(round(side / mesh)) + 1
     area = math.pi * radius**2
 
     centre, e1, e2, normal = _formation_plane(sc_pos)
@@ -448,8 +422,7 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
             raise ConfigError(
                 f"net plant: spacecraft {i + 1} starts {gap[i]:.4f} m from its net corner but "
                 f"net.cable_length_m = {cable_len} m; the towing cable would start stretched "
-                f"(SPEC 9 starts the net unstretched): use a longer cable or a smaller net"
-            )
+                f"(SPEC 9 starts the net unstretched): use a longer cable or a smaller net", "net.cable_length_m")
 
     n_grid = n_side * n_side
     n_inner = 4 * (segments - 1)
@@ -521,24 +494,17 @@ def choose_substep(h_limit: float, dt: float, substep_s: float | None, safety: f
     Raises
     ------
     ConfigError
-        For ``safety`` outside (0, 1], a non-positive ``substep_s``, or ``substep_s`` above
-        the stability limit.
+        For ``substep_s`` above the stability limit (the ranges of ``safety``,
+        ``substep_s`` and ``dt`` are the schema's).
     """
-    if safety is None or not (0.0 < safety <= 1.0):
-        raise ConfigError(f"net.substep_safety = {safety!r}: must lie in (0, 1], e.g. 0.9")
-    if not (dt > 0.0 and np.isfinite(dt)):
-        raise ConfigError(f"control step dt = {dt!r} s must be positive")
     if substep_s is None:
         target = safety * h_limit * (0.5 if min_damping_ratio < LIGHT_DAMPING else 1.0)
     else:
-        if not (np.isfinite(substep_s) and substep_s > 0.0):
-            raise ConfigError(f"net.substep_s = {substep_s!r}: must be a positive number of seconds or null")
         if substep_s > h_limit:
             raise ConfigError(
                 f"net.substep_s = {substep_s:.4g} s exceeds the stability limit {h_limit:.4g} s of this "
                 f"net (explicit integrator, fastest element); the run would blow up. Use at most "
-                f"{h_limit:.4g} s, or null to let the plant choose {safety:g} x the limit"
-            )
+                f"{h_limit:.4g} s, or null to let the plant choose {safety:g} x the limit", "net.substep_s")
         target = substep_s
     nsub = max(1, math.ceil(dt / target * (1.0 - 1e-12)))
     return dt / nsub, nsub
@@ -571,8 +537,6 @@ class NetPlant:
 
     def __init__(self, net_cfg, w0: float, dt: float, x0: np.ndarray, disturbance):
         x0 = np.asarray(x0, dtype=float)
-        if x0.ndim != 2 or x0.shape[1] != 6:
-            raise ConfigError(f"net plant: x0 must have shape (M, 6), got {x0.shape}")
         self.layout = build_net(net_cfg, x0[:, :3], w0)
         self.system = self.layout.system
         self.system.vel[: x0.shape[0]] = x0[:, 3:]
@@ -580,7 +544,7 @@ class NetPlant:
         self.h_limit, self.omega_max, self.xi_limit = self.system.stability_limit()
         self.substep_s, self.nsub = choose_substep(self.h_limit, self.dt, net_cfg.substep_s,
                                                    net_cfg.substep_safety, float(net_cfg.damping_ratio))
-        self.record_every = _positive_int(net_cfg, "record_every")
+        self.record_every = int(net_cfg.record_every)
         self.disturbance = disturbance
         self.m = self.layout.n_spacecraft
         self._last: dict[str, np.ndarray] = {}
