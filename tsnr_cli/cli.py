@@ -157,6 +157,7 @@ def validate(
 ):
     """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
     from tsnr_cli.config.loading import dump_config, load_study
+    from tsnr_cli.disturbances import design_bound
 
     for config in configs:
         for spec in load_study(config, set_):
@@ -165,7 +166,7 @@ def validate(
             typer.echo(
                 f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
                 f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
-                f"disturbance {c.disturbance.kind} (fbar {c.disturbance.resolved_fbar(c.n_agents):.4g} m/s^2), "
+                f"disturbance {c.disturbance.kind} (fbar {design_bound(c.disturbance, c.n_agents):.4g} m/s^2), "
                 f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {'on' if emb else 'off'}, "
                 f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
             )

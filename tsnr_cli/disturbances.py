@@ -205,6 +205,30 @@ def component_tables(kind: str, scale: float = 1.0, clip: float = math.inf, inde
     return terms, comps
 
 
+def sup_bound(cfg, n_agents: int) -> float:
+    """A bound on ||f_i||_2 of a ``DisturbanceConfig``: the sum over its active kinds of
+    each one's (SPEC 4: f1 ``a sqrt3``, f2 ``0.008 sqrt3``, f3 ``clip sqrt3``, times their
+    scales; a constant its largest norm)."""
+    s3 = math.sqrt(3.0)
+    total = 0.0
+    for kind in cfg.active_kinds():
+        if kind == "f1":
+            total += cfg.f1.amplitude_mps2 * s3
+        elif kind == "f2":
+            total += cfg.f2.scale * F2_AXIS_BOUND * s3
+        elif kind == "f3":
+            total += cfg.f3.scale * cfg.f3.clip_mps2 * s3
+        elif kind == "constant":
+            c = np.broadcast_to(np.asarray(cfg.constant.value_mps2, dtype=float), (n_agents, 3))
+            total += float(np.linalg.norm(c, axis=1).max())
+    return total
+
+
+def design_bound(cfg, n_agents: int) -> float:
+    """The controller's fbar: ``fbar_mps2``, or with ``auto`` the scenario's own :func:`sup_bound`."""
+    return sup_bound(cfg, n_agents) if cfg.fbar_mps2 == "auto" else float(cfg.fbar_mps2)
+
+
 def build_disturbance(cfg, n_agents: int, seed: int) -> Disturbance:
     """The :class:`Disturbance` of a validated ``DisturbanceConfig``."""
     kinds = cfg.active_kinds()
@@ -223,7 +247,7 @@ def build_disturbance(cfg, n_agents: int, seed: int) -> Disturbance:
             terms.append(t)
             comps.append(c)
     return Disturbance(
-        n_agents, np.vstack(terms), np.vstack(comps), amplitude, constant, seed, cfg.resolved_fbar(n_agents)
+        n_agents, np.vstack(terms), np.vstack(comps), amplitude, constant, seed, design_bound(cfg, n_agents)
     )
 
 

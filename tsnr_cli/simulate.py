@@ -17,7 +17,7 @@ import numpy as np
 from tsnr_cli.config.checks import neighbour_pairs, observer_matrices
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
-from tsnr_cli.disturbances import Disturbance, build_disturbance
+from tsnr_cli.disturbances import Disturbance, build_disturbance, design_bound
 from tsnr_cli.dynamics import NAMED_REFERENCES, Reference, Term, discretise, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
 from tsnr_cli.observer import Observer
@@ -88,7 +88,7 @@ def mpc_settings(cfg: ExperimentConfig):
     return MPCSettings(
         horizon=c.horizon, Q=as_matrix(c.Q, 6), R=as_matrix(c.R, 3), P=as_matrix(c.P, 6), Q_e=as_matrix(c.Q_e, 6),
         u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
-        fbar=cfg.disturbance.resolved_fbar(cfg.n_agents), on_infeasible=c.on_infeasible,
+        fbar=design_bound(cfg.disturbance, cfg.n_agents), on_infeasible=c.on_infeasible,
         relax_penalty=c.relax_penalty, solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
     )
 

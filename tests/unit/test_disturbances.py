@@ -69,7 +69,10 @@ def test_sum_adds_components_and_bounds():
     ("f1", 0.005 * math.sqrt(3)), ("f2", 0.008 * math.sqrt(3)), ("f3", 0.01 * math.sqrt(3)), ("none", 0.0),
 ])
 def test_auto_fbar_is_the_scenario_bound(kind, expect):
-    assert DisturbanceConfig(kind=kind).resolved_fbar(4) == pytest.approx(expect)
+    from tsnr_cli.disturbances import design_bound
+
+    assert design_bound(DisturbanceConfig(kind=kind), 4) == pytest.approx(expect)
+    assert design_bound(DisturbanceConfig(kind=kind, fbar_mps2=0.003), 4) == 0.003
 
 
 def test_f2_bound_holds_over_a_long_horizon():

@@ -21,13 +21,14 @@ def observer_matrices(cfg: ExperimentConfig, a: np.ndarray):
 
 def theorem1_results(cfg: ExperimentConfig) -> list:
     """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
+    from tsnr_cli.disturbances import design_bound
     from tsnr_cli.dynamics import discretise
     from tsnr_cli.theory import theorem1
 
     a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
     c = cfg.controller
     res = theorem1(a, b, c.gain(), *observer_matrices(cfg, a), as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12),
-                   cfg.disturbance.resolved_fbar(cfg.n_agents))
+                   design_bound(cfg.disturbance, cfg.n_agents))
     return [res] * cfg.n_agents
 
 

@@ -7,7 +7,6 @@ are errors everywhere (``extra="forbid"``). Cross-field checks that need the dyn
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal, Union
 
 import numpy as np
@@ -182,26 +181,6 @@ class DisturbanceConfig(Strict):
         if self.kind == "sum":
             return list(dict.fromkeys(self.components))
         return [self.kind]
-
-    def resolved_fbar(self, n_agents: int) -> float:
-        """fbar_mps2, or with ``auto`` the sum of the active components' sup-norm bounds (SPEC 4)."""
-        if self.fbar_mps2 != "auto":
-            return float(self.fbar_mps2)
-        from tsnr_cli.disturbances import F2_AXIS_BOUND
-
-        s3 = math.sqrt(3.0)
-        total = 0.0
-        for kind in self.active_kinds():
-            if kind == "f1":
-                total += self.f1.amplitude_mps2 * s3
-            elif kind == "f2":
-                total += self.f2.scale * F2_AXIS_BOUND * s3
-            elif kind == "f3":
-                total += self.f3.scale * self.f3.clip_mps2 * s3
-            elif kind == "constant":
-                c = np.broadcast_to(np.asarray(self.constant.value_mps2, dtype=float), (n_agents, 3))
-                total += float(np.linalg.norm(c, axis=1).max())
-        return total
 
 
 class ObserverConfig(Strict):
