@@ -243,7 +243,8 @@ def check(
     """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
     import json
 
-    from tsnr_cli.config.checks import neighbour_pairs, theorem1_results
+    from tsnr_cli.communication import neighbour_pairs
+    from tsnr_cli.config.checks import theorem1_results
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.theory import check_to_dict, format_check_table, tighten_pairs
 

@@ -27,6 +27,19 @@ import numpy as np
 from tsnr_cli.errors import ConfigError
 
 
+def neighbour_pairs(adjacency) -> list[tuple[int, int]]:
+    """Unordered agent pairs (0-based, i < j) joined by a link in either direction."""
+    a = np.asarray(adjacency)
+    m = a.shape[0] - 1
+    return [(i, j) for i in range(m) for j in range(i + 1, m) if a[i + 1, j + 1] or a[j + 1, i + 1]]
+
+
+def neighbours_of(adjacency, i: int) -> list[int]:
+    """0-based neighbours N_i of 0-based agent i (those it receives from)."""
+    a = np.asarray(adjacency)
+    return [j - 1 for j in range(1, a.shape[0]) if a[i + 1, j]]
+
+
 class Mailbox:
     """Stores broadcasts and serves assumed neighbour trajectories (SPEC 7).
 

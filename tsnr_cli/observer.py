@@ -4,6 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from tsnr_cli.config.schema import as_matrix
+
+
+def observer_matrices(cfg, a: np.ndarray):
+    """(A_psi, B_psi, C_psi, D_psi) of an ExperimentConfig; ``a`` resolves ``D_psi: '-A'``."""
+    o = cfg.observer
+    return (as_matrix(o.a_psi, 6), as_matrix(o.b_psi, 6), as_matrix(o.c_psi, 6), as_matrix(o.d_psi, 6, a=a))
+
 
 class Observer:
     """x_e = x - x_o; zeta = C_psi psi + D_psi x_e; x_o+ = A x_o + B u - zeta; psi+ = A_psi psi + B_psi x_e.

@@ -14,13 +14,13 @@ from typing import Callable
 
 import numpy as np
 
-from tsnr_cli.config.checks import neighbour_pairs, observer_matrices
+from tsnr_cli.communication import neighbour_pairs, neighbours_of
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
 from tsnr_cli.disturbances import Disturbance, build_disturbance, design_bound
 from tsnr_cli.dynamics import NAMED_REFERENCES, Reference, Term, discretise, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
-from tsnr_cli.observer import Observer
+from tsnr_cli.observer import Observer, observer_matrices
 
 
 def build_reference(cfg: ExperimentConfig) -> Reference:
@@ -54,12 +54,6 @@ def build_plant(cfg: ExperimentConfig, disturbance: Disturbance, x0: np.ndarray)
     from tsnr_cli.plants.net import NetPlant
 
     return NetPlant(cfg.net, sim.orbit_rate_radps, sim.dt_s, x0, disturbance)
-
-
-def neighbours_of(adjacency, i: int) -> list[int]:
-    """0-based neighbours N_i of 0-based agent i (those it receives from)."""
-    a = np.asarray(adjacency)
-    return [j - 1 for j in range(1, a.shape[0]) if a[i + 1, j]]
 
 
 def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:

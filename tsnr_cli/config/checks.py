@@ -4,19 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from tsnr_cli.communication import neighbour_pairs
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
-
-
-def neighbour_pairs(adjacency) -> list[tuple[int, int]]:
-    """Unordered agent pairs (0-based, i < j) joined by a link in either direction."""
-    a = np.asarray(adjacency)
-    m = a.shape[0] - 1
-    return [(i, j) for i in range(m) for j in range(i + 1, m) if a[i + 1, j + 1] or a[j + 1, i + 1]]
-
-
-def observer_matrices(cfg: ExperimentConfig, a: np.ndarray):
-    o = cfg.observer
-    return (as_matrix(o.a_psi, 6), as_matrix(o.b_psi, 6), as_matrix(o.c_psi, 6), as_matrix(o.d_psi, 6, a=a))
+from tsnr_cli.observer import observer_matrices
 
 
 def theorem1_results(cfg: ExperimentConfig) -> list:
