@@ -609,7 +609,8 @@ class DLMPCController:
         tried = []
 
         def run(mode):
-            att = self._check(self._ipopt.solve(mode, prob), prob)
+            u_seq, ok, status, iters, t_solve = self._ipopt.solve(mode, prob)
+            att = self._check(_Attempt(mode, u_seq, ok, f"{_MODE_NAMES[mode]}:{status}", iters, t_solve), prob)
             tried.append(att)
             return att
 

@@ -90,9 +90,8 @@ class IpoptBackend:
         self.m = m
 
     def solve(self, mode: int, prob):
-        """One IPOPT solve of ``mode`` (hard, relaxed or fixed-u0); returns an unchecked attempt."""
-        from tsnr_cli.controllers.dlmpc import _MODE_NAMES, _Attempt
-
+        """One IPOPT solve of ``mode`` (hard, relaxed or fixed-u0): ``(u_seq, converged,
+        status, iterations, solve time)``, not yet checked against the constraints."""
         ctl = self.ctl
         m, u_max, n_nb, n_h = self.m, ctl.u_max, ctl.n_nb, ctl.n_h
         vhat = prob.u_hat / u_max
@@ -126,5 +125,4 @@ class IpoptBackend:
         u_seq = (np.clip(w[:m], -1.0, 1.0) * u_max).reshape(n_h, 3)
         if mode == kern.MODE_FIXED:
             u_seq[0] = prob.u_hat
-        return _Attempt(mode, u_seq, ok, f"{_MODE_NAMES[mode]}:ipopt:{ret}", int(st.get("iter_count", 0)),
-                        float(st.get("t_wall_total", 0.0)))
+        return u_seq, ok, f"ipopt:{ret}", int(st.get("iter_count", 0)), float(st.get("t_wall_total", 0.0))
