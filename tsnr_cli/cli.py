@@ -22,20 +22,27 @@ app = typer.Typer(
 SET_HELP = "Override a config value, dotted.key=value (value parsed as YAML); repeatable."
 
 
+def _warn(specs) -> None:
+    """Each distinct config warning once, one line on stderr."""
+    for note in dict.fromkeys(n for spec in specs for n in spec.warnings):
+        typer.echo(f"tsnr: warning: {note}", err=True)
+
+
 def _fail(message: str, code: int = 2) -> None:
     typer.echo(f"tsnr: error: {message}", err=True)
     raise typer.Exit(code)
 
 
 def handles_errors(fn):
-    """Turn TsnrError into one line on stderr with exit status 2, never a traceback."""
+    """Turn TsnrError into one line on stderr with its exit status (2: bad input, 3: a result
+    file cannot be written; see tsnr_cli.errors), never a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except TsnrError as exc:
-            _fail(str(exc))
+            _fail(str(exc), exc.exit_status)
         except KeyboardInterrupt:
             # every result file is closed as it stood (complete or marked incomplete)
             _fail("interrupted; finished runs are kept, unfinished ones are marked incomplete", code=130)
@@ -58,6 +65,7 @@ def run(
     from tsnr_cli.runner import execute, execute_many, output_path, refuse_existing
 
     specs = load_study(config, set_)
+    _warn(specs)
     multi = len(specs) > 1
     paths = [output_path(s, out, multi) for s in specs]
     if not multi:
@@ -153,7 +161,9 @@ def validate(
     from tsnr_cli.config.loading import dump_config, load_study
 
     for config in configs:
-        for spec in load_study(config, set_):
+        specs = load_study(config, set_)
+        _warn(specs)
+        for spec in specs:
             c = spec.config
             emb, con, aux = c.controller.resolved_flags()
             typer.echo(
@@ -194,6 +204,7 @@ def show(
 ):
     """Print what a stored run was, whether it completed, and its headline metrics."""
     import json
+    import math
 
     from tsnr_cli.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
@@ -211,6 +222,12 @@ def show(
                    f"started {a.get('started')}, wall {a.get('wall_time_s', float('nan')):.2f} s, commit {a.get('git_commit') or '-'}")
         if a.get("computed_as"):
             typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
+        if str(a.get("status", "")).startswith("failed"):
+            finite = all(math.isfinite(v) for v in s.values() if isinstance(v, float))
+            typer.echo(f"  the run failed; the metrics below cover the {res.n_steps} steps stored before it" if finite
+                       else f"  the run failed; its {res.n_steps} stored steps hold values too large for metrics")
+            if not finite:
+                continue
         typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
         typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
         typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
@@ -313,6 +330,7 @@ def sweep(
     from tsnr_cli.sweep import run_sweep, write_index
 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
+    _warn(specs)
     out = out or Path("results") / "sweeps" / sweep_file.stem
     counts = {"complete": 0, "reused": 0, "failed": 0}
     failures = []

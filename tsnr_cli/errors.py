@@ -1,8 +1,16 @@
-"""Exceptions that the CLI turns into one-line messages with exit status 2."""
+"""Exceptions that the CLI turns into one-line messages, never a traceback.
+
+Exit statuses: 2 for bad input (the default, :attr:`TsnrError.exit_status`), 3 when a
+result file cannot be written (:class:`ResultWriteError`: full disk, I/O error, permission
+denied, read-only file system, the file removed mid-run, another writer holding it), 1
+when some runs of several failed, 130 after an interrupt.
+"""
 
 
 class TsnrError(Exception):
     """Base class of every error tsnr reports to a user without a traceback."""
+
+    exit_status = 2
 
 
 class ConfigError(TsnrError, ValueError):
@@ -15,3 +23,9 @@ class ResultFileError(TsnrError, ValueError):
 
 class SimulationError(TsnrError, RuntimeError):
     """A run could not continue (for example the state became non-finite)."""
+
+
+class ResultWriteError(TsnrError):
+    """A result file cannot be written; what was flushed before stays readable."""
+
+    exit_status = 3

@@ -57,7 +57,13 @@ SUMMARY_KEYS = ("time", "state", "reference", "input", "distance", "distance_pai
 
 
 def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict:
-    """Headline metrics of a run (steady state = the last ``window`` of it)."""
+    """Headline metrics of a run (steady state = the last ``window`` of it); a run that
+    failed with absurd values gives inf without numpy's overflow warnings."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _summary(res, window, settle_tol_m)
+
+
+def _summary(res: Result, window: float, settle_tol_m: float) -> dict:
     cfg = res.config
     safety = cfg.get("safety", {})
     r_min, r_max = safety.get("r_min_m", float("nan")), safety.get("r_max_m", float("nan"))

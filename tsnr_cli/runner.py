@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import re
 import signal
 import time
 from pathlib import Path
+
+import numpy as np
 
 from tsnr_cli.config.loading import RunSpec, dump_config
 from tsnr_cli.errors import SimulationError, TsnrError
@@ -93,13 +96,40 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
 
 
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
-    """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
+    """Run one experiment into ``path``; whatever happens, the file keeps every flushed step.
+
+    The file's :class:`~tsnr_cli.store.ResultLock` is held from the existence check to the
+    close, so a second writer aimed at it is refused at once.
+    """
+    from tsnr_cli.store import ResultLock
+
+    path = Path(path)
+    with ResultLock(path):
+        refuse_existing(path, force)
+        _execute_locked(spec, path, progress)
+    return path
+
+
+def result_layout(sc, static: dict) -> dict:
+    """The run-axis datasets of a scenario's file (:func:`tsnr_cli.result_schema.run_layout`)."""
+    from tsnr_cli.result_schema import run_layout
+
+    cfg = sc.cfg
+    dims = {"K": sc.n_steps, "M": cfg.n_agents, "N": sc.horizon, "P": len(sc.pairs),
+            "NODES": np.shape(static.get("net/node_position0", ()))[0] if "net/node_position0" in static else 0,
+            "record_every": cfg.net.record_every}
+    features = {"prediction"} if cfg.output.record_prediction else set()
+    if cfg.simulation.plant == "net":
+        features.add("net")
+    return run_layout(dims, features)
+
+
+def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
     from tsnr_cli import __version__
+    from tsnr_cli.errors import ResultWriteError
     from tsnr_cli.simulate import build_scenario, run_loop, static_records
     from tsnr_cli.store import RunWriter, provenance
 
-    path = Path(path)
-    refuse_existing(path, force)
     sc = build_scenario(spec.config)
     cfg = spec.config
     attrs = {
@@ -108,16 +138,17 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         "variant": cfg.controller.variant,
         **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
         "plant": cfg.simulation.plant,
+        "record_every": cfg.net.record_every,
         "tsnr_version": __version__,
         "fbar_resolved_mps2": sc.disturbance.fbar,
         "started": _now(),
         "status": "running",
         **provenance(),
     }
-    writer = RunWriter(path, attrs)
-    writer.write_static(static_records(sc))
+    static = static_records(sc)
+    writer = RunWriter(path, attrs, result_layout(sc, static), static)
     t0 = time.perf_counter()
-    status, complete = "interrupted", False
+    status, write_failure = "interrupted", None
 
     # a signal only sets a flag: raising from a handler can land inside a weakref or
     # __del__ callback, where Python ignores the exception and the run would go on
@@ -131,8 +162,14 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         for sig in (signal.SIGINT, signal.SIGTERM):
             handlers[sig] = signal.signal(sig, on_signal)
     try:
-        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
-        status, complete = "complete", True
+        # absurd but valid inputs overflow; run_loop stops on the first non-finite value
+        # with a message, so numpy's warnings would only repeat it
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
+        status = "complete"
+    except ResultWriteError as exc:
+        write_failure = f"failed: {exc}"
+        raise
     except SimulationError as exc:
         status = f"failed: {exc}"
         raise
@@ -143,10 +180,15 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         status = f"failed: {type(exc).__name__}: {exc}"
         raise
     finally:
-        writer.close(complete=complete, status=status, finished=_now(), wall_time_s=time.perf_counter() - t0)
-        for sig, previous in handlers.items():
-            signal.signal(sig, previous)
-    return path
+        end = {"finished": _now(), "wall_time_s": time.perf_counter() - t0}
+        try:
+            if write_failure is not None:
+                writer.abandon(status=write_failure, **end)
+            else:
+                writer.close(complete=status == "complete", status=status, **end)
+        finally:
+            for sig, previous in handlers.items():
+                signal.signal(sig, previous)
 
 
 def _main_thread() -> bool:
@@ -167,12 +209,59 @@ def run_to_file(args):
         return str(path), f"{type(exc).__name__}: {exc}"
 
 
+def worker_init(parent_pid: int) -> None:
+    """Make a pool worker die with its parent, however the parent dies (SIGKILL included).
+
+    The one set-up of every worker process tsnr starts. On Linux the kernel sends the
+    parent-death signal (prctl PR_SET_PDEATHSIG); everywhere a watchdog thread notices the
+    parent's pid change. Either way the worker gets SIGTERM first, so a run in progress
+    closes its file marked interrupted, and exits for good ``grace_s`` later.
+    """
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1: PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass  # the watchdog still covers it
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="tsnr-parent-watchdog").start()
+
+
+def _watch_parent(parent_pid: int, interval_s: float = 0.5, grace_s: float = 5.0) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(interval_s)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(grace_s)
+    os._exit(1)
+
+
 def process_pool(jobs: int):
-    """The process pool of ``jobs`` workers that execute_many uses (spawned: no forked state)."""
+    """The process pool of ``jobs`` workers that execute_many uses (spawned: no forked state;
+    each worker set up by :func:`worker_init`). Leaving its ``with`` block by an exception
+    (Ctrl-C included) stops the workers instead of waiting for their runs."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+    class WorkerPool(ProcessPoolExecutor):
+        def __exit__(self, exc_type, exc, tb):
+            if exc_type is not None:
+                self.terminate()
+            return super().__exit__(exc_type, exc, tb)
+
+        def terminate(self) -> None:
+            """SIGTERM every worker (a run in progress closes its file as interrupted)."""
+            for proc in list((self._processes or {}).values()):
+                if proc.is_alive():
+                    proc.terminate()
+            self.shutdown(wait=True, cancel_futures=True)
+
+    return WorkerPool(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=worker_init,
+                      initargs=(os.getpid(),))
 
 
 def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None,
@@ -233,13 +322,10 @@ def _execute_unique(specs, paths, force, jobs, finish, on_done, pool) -> list[tu
         for spec, p in zip(specs, paths):
             collect(run_to_file((spec, p, force)))
         return results
-    own = pool is None
-    pool = process_pool(min(jobs, len(specs))) if own else pool
-    try:
-        futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
-        for fut in as_completed(futures):
-            collect(fut.result())
-    finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
+    if pool is None:
+        with process_pool(min(jobs, len(specs))) as own:
+            return _execute_unique(specs, paths, force, jobs, finish, on_done, own)
+    futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
+    for fut in as_completed(futures):
+        collect(fut.result())
     return results

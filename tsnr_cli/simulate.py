@@ -236,6 +236,7 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],   # 4
                                           sc.u_n[k:k + n_h, i], _neighbour_traj(sc, k, i)) for i in range(m)]
         u = np.array([sol.u for sol in sols])
+        _require_finite(k, dt, input=u)
         psi_k = sc.observer.psi.copy()
         sc.observer.update(u, x_e, zeta)                             # 5
         if sc.mailbox is not None:                                   # 6
@@ -246,16 +247,33 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         lyapunov = 0.5 * np.einsum("ij,jk,ik->i", chi, sc.q_chi, chi) + 0.5 * np.einsum("ij,jk,ik->i", e, sc.q_e, e)
         record = _step_record(sc, u, u_hat, zeta, lyapunov, sols, record_prediction)
         x_next, f_applied = sc.plant.step(k, t, x, u, sc.disturbance.held(k))   # 7
-        if not np.all(np.isfinite(x_next)):
-            raise SimulationError(f"the state became non-finite at t = {t + dt:.3f} s (step {k + 1}); "
-                                  "the steps before it are stored")
+        _require_finite(k, dt, state=x_next, disturbance=f_applied, lyapunov=lyapunov)
         record["disturbance"] = f_applied
         record.update(sc.plant.records())
         x = x_next
         record.update(sample_record(sc, k + 1, x))
+        _require_finite(k, dt, sc.pairs, distance=record["distance"])
         sink(record, True)
         if progress is not None:
             progress(k + 1, sc.n_steps)
+
+
+_FINITE_LABELS = {"input": "input", "state": "state", "disturbance": "applied disturbance",
+                  "lyapunov": "Lyapunov value", "distance": "distance"}
+
+
+def _require_finite(k: int, dt: float, pairs=(), **quantities: np.ndarray) -> None:
+    """Stop the run at step ``k`` (0-based) when a quantity is not finite: per spacecraft
+    (axis 0), or per neighbour pair for ``distance``."""
+    for name, value in quantities.items():
+        bad = ~np.isfinite(value)
+        if not bad.any():
+            continue
+        n = int(np.argwhere(bad)[0][0])
+        who = f"pair {pairs[n][0] + 1}-{pairs[n][1] + 1}" if name == "distance" else f"spacecraft {n + 1}"
+        kept = f"{k} step{'s' if k != 1 else ''}"
+        raise SimulationError(f"step {k + 1} (t = {(k + 1) * dt:.3f} s): the {_FINITE_LABELS[name]} of {who} is not "
+                              f"finite; the run stops with the {kept} before it stored, marked failed")
 
 
 def _neighbour_traj(sc: Scenario, k: int, i: int) -> np.ndarray:

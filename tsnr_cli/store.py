@@ -1,132 +1,250 @@
-"""HDF5 result files: incremental writing that survives interruption, and reading back.
+"""HDF5 result files: crash-consistent writing, one writer per file, and reading back.
 
-Layout (schema version 1): per-sample datasets of length K+1 (``time``, ``state``,
-``reference``, ``distance``, ``observer/*``), per-step datasets of length K (``input``,
-``input_aux``, ``disturbance``, ``lyapunov``, ``solver/*``, ``prediction``, ``net/*``), and
-root attributes with the provenance. A run that stops early leaves ``complete = False``
-and every step written so far; ``steps_done`` says how many.
+The layout is declared in :mod:`tsnr_cli.result_schema`. Why the writer survives SIGKILL:
+HDF5 keeps its structure (object headers, B-trees, heaps, the superblock's end of file) in
+metadata that it rewrites as datasets grow, and a process killed while that metadata is
+half written leaves a file that no longer opens ("bad object header version number": what
+growing chunked datasets did). Since the number of steps K is known, every run-axis dataset
+is created at full length, contiguous and allocated (zeros written) when the file is
+created; after that first layout only raw data changes, at offsets fixed at creation, and a
+kill at any moment leaves the structure intact. ``steps_done`` is a scalar dataset, so
+counting a step is a raw write too; it is written after the steps it counts are flushed and
+fsync'ed, so it never counts a step that is not on disk. SWMR was not chosen: h5py issue
+1807 reports SWMR files that open after a crash only once their consistency flag is cleared.
+Writing zeros at creation also claims the disk space up front, so a full disk is found
+before the loop.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from tsnr_cli.errors import ResultFileError
+from tsnr_cli.errors import ResultFileError, ResultWriteError
+from tsnr_cli.result_schema import BY_PATH, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, run_length
 
-SCHEMA_VERSION = 1
-FORMAT_NAME = "tsnr-result"
+#: bytes a variable-length string costs beyond its reference (HDF5 global heap), an estimate
+_STR_BYTES = 64
 
-UNITS = {
-    "time": "s",
-    "state": "m, m/s (x y z xd yd zd, Hill frame)",
-    "reference": "m, m/s",
-    "input": "m/s^2",
-    "input_aux": "m/s^2",
-    "disturbance": "m/s^2 (mean over the step of what the plant applied)",
-    "distance": "m",
-    "lyapunov": "1 (V = 1/2 chi'Q_chi chi + 1/2 e'Q_e e)",
-    "observer/x_o": "m, m/s",
-    "observer/x_e": "m, m/s",
-    "observer/psi": "1",
-    "observer/zeta": "m, m/s (-zeta estimates B f)",
-    "prediction": "m, m/s (x~(1..N|k))",
-    "solver/solve_time_s": "s",
-    "solver/wall_time_s": "s",
-    "solver/f_l": "1 (contraction value)",
-}
+
+def write_error(path, exc: OSError, what: str = "cannot write the result file") -> ResultWriteError:
+    """One line naming the file and the cause of an OS-level write failure."""
+    cause = exc.strerror or str(exc)
+    return ResultWriteError(f"{path}: {what} ({cause})")
+
+
+class ResultLock:
+    """One writer per result file: an exclusive ``flock`` on ``NAME.lock`` beside it.
+
+    The kernel drops the lock when its holder exits, however it exits (SIGKILL included),
+    so a lock left by a killed process never blocks a later run. The lock file holds the
+    holder's pid and host for the refusal message.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.lock_path = self.path.with_name(self.path.name + ".lock")
+        self._fd = None
+
+    def __enter__(self) -> "ResultLock":
+        import fcntl
+
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            while True:
+                fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
+                    os.close(fd)
+                    raise ResultWriteError(f"{self.path}: another tsnr is writing this file ({holder}); "
+                                           "wait for it to finish or --out another file") from None
+                # the previous holder may have removed the file between our open and flock
+                try:
+                    if os.stat(self.lock_path).st_ino == os.fstat(fd).st_ino:
+                        break
+                except FileNotFoundError:
+                    pass
+                os.close(fd)
+            os.ftruncate(fd, 0)
+            os.write(fd, f"pid {os.getpid()} on host {socket.gethostname()}\n".encode())
+        except OSError as exc:
+            raise write_error(self.path, exc, "cannot create the lock file beside the result") from None
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is None:
+            return
+        try:
+            os.unlink(self.lock_path)  # while still holding it: see the inode check above
+        except OSError:
+            pass
+        os.close(self._fd)
+        self._fd = None
 
 
 class RunWriter:
-    """Append per-step records to an HDF5 file, flushing every ``flush_every`` appends or
-    ``flush_interval_s`` of wall time, whichever comes first (so a killed process loses at
-    most that much work; an interrupt or error closes the file with everything).
+    """Write a run into a file laid out in full at creation (see the module docstring).
 
-    Each key is a dataset path; its first value fixes the per-entry shape and the
-    dataset grows along axis 0. Strings are stored as UTF-8 variable-length strings.
+    ``layout``: ``{path: (full shape, dtype)}`` of the run-axis datasets
+    (:func:`tsnr_cli.result_schema.run_layout`); ``static``: datasets written once.
+    Records are buffered and written every ``flush_interval_s`` of wall time (checked at
+    each append) and at :meth:`close`.
     """
 
-    def __init__(self, path: str | Path, attrs: dict, flush_every: int = 1000, flush_interval_s: float = 2.0):
+    def __init__(self, path: str | Path, attrs: dict, layout: dict, static: dict, flush_interval_s: float = 0.5):
         import h5py
 
         self._h5py = h5py
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = h5py.File(self.path, "w")
-        self.file.attrs["format"] = FORMAT_NAME
-        self.file.attrs["schema_version"] = SCHEMA_VERSION
-        self.file.attrs["complete"] = False
-        self.file.attrs["steps_done"] = 0
-        for key, value in attrs.items():
-            self.file.attrs[key] = value
-        self.flush_every = flush_every
         self.flush_interval_s = flush_interval_s
-        self._last_flush = time.monotonic()
-        self._datasets: dict = {}
         self._buffers: dict[str, list] = {}
-        self._pending = 0
-        self.steps_done = 0
+        self._written: dict[str, int] = {}
         self._steps_buffered = 0
-
-    def write_static(self, data: dict) -> None:
-        for key, value in data.items():
-            if isinstance(value, str):
+        self.steps_done = -1  # until sample 0 is on disk
+        self.file = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._check_space(layout, static, attrs)
+            self.file = h5py.File(self.path, "w")
+            self._ino = os.fstat(self._fd()).st_ino
+            for key, value in {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": False,
+                               "steps_done": 0, **attrs}.items():
                 self.file.attrs[key] = value
-            else:
-                self.file.create_dataset(key, data=np.asarray(value))
+            self._datasets = {key: self._create(key, shape, dtype) for key, (shape, dtype) in layout.items()}
+            self._steps_ds = self._create(STEPS_DONE, (), "int64")
+            self._steps_ds[()] = -1
+            for key, value in static.items():
+                if isinstance(value, str):
+                    self.file.attrs[key] = value
+                else:
+                    self.file.create_dataset(key, data=np.asarray(value))
+            self._sync()
+        except OSError as exc:
+            self._close_quietly()
+            raise write_error(self.path, exc, "cannot create the result file") from None
+        self._last_flush = -float("inf")  # the first record (sample 0) is flushed at once
+
+    def _fd(self) -> int:
+        return self.file.id.get_vfd_handle()
+
+    def _create(self, key, shape, dtype):
+        h5py = self._h5py
+        dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+        dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
+        ds = self.file.create_dataset(key, shape=shape, dtype=h5py.string_dtype() if dtype == "str" else dtype,
+                                      dcpl=dcpl, fill_time="alloc")
+        spec = BY_PATH.get(key)
+        if spec is not None and spec.unit:
+            ds.attrs["units"] = spec.unit
+        return ds
+
+    def _check_space(self, layout, static, attrs) -> None:
+        need = 1 << 20  # HDF5 metadata, attributes, headroom
+        for shape, dtype in layout.values():
+            item = 16 + _STR_BYTES if dtype == "str" else np.dtype(dtype).itemsize
+            need += int(np.prod(shape)) * item
+        need += sum(np.asarray(v).nbytes for v in static.values() if not isinstance(v, str))
+        need += sum(len(str(v)) for v in attrs.values())
+        free = shutil.disk_usage(self.path.parent).free
+        if free < need:
+            raise ResultWriteError(f"{self.path}: not enough space on the file system: the run needs about "
+                                   f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB are free")
 
     def append(self, record: dict, step: bool = True) -> None:
         """Buffer one record; ``step`` counts it as a completed control step."""
         for key, value in record.items():
             self._buffers.setdefault(key, []).append(value)
-        self._pending += 1
         self._steps_buffered += int(step)
-        if self._pending >= self.flush_every or time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
     def flush(self) -> None:
-        h5py = self._h5py
-        for key, values in self._buffers.items():
-            if not values:
-                continue
-            arr = np.asarray(values)
-            dtype = arr.dtype
-            if arr.dtype.kind in "UO":
-                arr, dtype = arr.astype(object), h5py.string_dtype()
-            ds = self._datasets.get(key)
-            if ds is None:
-                ds = self._datasets[key] = self.file.create_dataset(
-                    key, shape=(0,) + arr.shape[1:], maxshape=(None,) + arr.shape[1:], dtype=dtype,
-                    # chunks of at most 64 KiB: short runs stay small on disk
-                    chunks=(max(1, min(256, 2**16 // max(1, arr[0:1].nbytes))),) + arr.shape[1:],
-                )
-                if key in UNITS:
-                    ds.attrs["units"] = UNITS[key]
-            n = ds.shape[0]
-            ds.resize(n + arr.shape[0], axis=0)
-            ds[n:] = arr
-            values.clear()
-        self._pending = 0
-        self.steps_done += self._steps_buffered
-        self._steps_buffered = 0
-        self.file.attrs["steps_done"] = self.steps_done
-        self.file.flush()
+        """Write the buffered records, fsync, then count them in ``steps_done``."""
+        try:
+            self._check_not_removed()
+            for key, values in self._buffers.items():
+                if not values:
+                    continue
+                ds = self._datasets.get(key)
+                if ds is None:
+                    raise KeyError(f"dataset {key!r} is not declared in tsnr_cli.result_schema (or not for this run)")
+                arr = np.asarray(values)
+                if arr.dtype.kind in "UO":
+                    arr = arr.astype(object)
+                n = self._written.get(key, 0)
+                if arr.shape[1:] != ds.shape[1:] or n + arr.shape[0] > ds.shape[0]:
+                    raise ValueError(f"dataset {key!r}: entries of shape {arr.shape[1:]} at {n}..{n + arr.shape[0]} "
+                                     f"do not fit its declared shape {ds.shape}")
+                ds[n:n + arr.shape[0]] = arr
+                self._written[key] = n + arr.shape[0]
+                values.clear()
+            if self._steps_buffered or (self.steps_done < 0 and self._written):
+                self._sync()
+                self.steps_done = max(self.steps_done, 0) + self._steps_buffered
+                self._steps_buffered = 0
+                self._steps_ds[()] = self.steps_done
+            self.file.flush()
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
         self._last_flush = time.monotonic()
 
-    def set_attrs(self, **attrs) -> None:
-        for key, value in attrs.items():
-            self.file.attrs[key] = value
+    def _sync(self) -> None:
+        self.file.flush()
+        os.fsync(self._fd())
+
+    def _check_not_removed(self) -> None:
+        try:
+            same = os.stat(self.path).st_ino == self._ino
+        except FileNotFoundError:
+            same = False
+        if not same:
+            raise ResultWriteError(f"{self.path}: the result file was removed while the run was writing it "
+                                   "(or its directory was); nothing of this run is kept")
 
     def close(self, **attrs) -> None:
-        if not self.file.id.valid:
+        """Flush, then mark the file (``complete``, ``status`` ...) once its data are on disk."""
+        if self.file is None or not self.file.id.valid:
             return
-        self.flush()
-        self.set_attrs(**attrs)
-        self.file.close()
+        try:
+            self.flush()
+            for key, value in {**attrs, "steps_done": max(self.steps_done, 0)}.items():
+                self.file.attrs[key] = value
+            self._sync()
+            self.file.close()
+        except OSError as exc:
+            self._close_quietly()
+            raise write_error(self.path, exc) from None
+        except BaseException:
+            self._close_quietly()
+            raise
+
+    def abandon(self, **attrs) -> None:
+        """Close after a write failure: mark what can be marked, keep what was flushed."""
+        if self.file is None or not self.file.id.valid:
+            return
+        try:
+            for key, value in attrs.items():
+                self.file.attrs[key] = value
+        except (OSError, RuntimeError):
+            pass
+        self._close_quietly()
+
+    def _close_quietly(self) -> None:
+        if self.file is not None:
+            try:
+                self.file.close()
+            except (OSError, RuntimeError):
+                pass
 
 
 # --------------------------------------------------------------------------- reading
@@ -196,7 +314,7 @@ def read_attrs(path: str | Path) -> dict:
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
+        with h5py.File(path, "r", locking=False) as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
     except (OSError, KeyError, ValueError) as exc:
         raise ResultFileError(f"{path}: cannot read the result file ({exc})") from None
@@ -218,7 +336,7 @@ def load_result(path: str | Path, keys=None) -> Result:
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
+        with h5py.File(path, "r", locking=False) as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
             if attrs.get("format") != FORMAT_NAME:
                 raise ResultFileError(f"{path}: not a tsnr result file (no format={FORMAT_NAME!r} attribute)")
@@ -238,24 +356,42 @@ def load_result(path: str | Path, keys=None) -> Result:
             if keys is None:
                 f.visititems(visit)
             else:
-                for key in keys:
+                for key in (*keys, STEPS_DONE):
                     if key in f:
                         visit(key, f[key])
     except ResultFileError:
         raise
     except (OSError, KeyError, ValueError) as exc:
         raise ResultFileError(f"{path}: cannot read the result file ({exc}); it may be damaged or still being written") from None
-    # an interrupted run may hold one more sample than steps (x(k+1) written after the step)
-    steps = min(data["input"].shape[0], int(attrs.get("steps_done", 0))) if "input" in data else 0
+    if version >= 2 and STEPS_DONE not in data:
+        raise ResultFileError(f"{path}: dataset {STEPS_DONE!r} is missing; the file is damaged or not a tsnr result")
+    steps = _steps_kept(data, attrs, version)
+    if steps < 0:
+        raise ResultFileError(f"{path}: the run was stopped before its first sample was stored "
+                              f"(status {attrs.get('status')!r}); there is nothing to read")
     for key in list(data):
         arr = data[key]
-        if key in SAMPLE_KEYS:
+        spec = BY_PATH.get(key)
+        if version >= 2 and spec is not None and spec.kind != "static":
+            data[key] = arr[: run_length(spec.kind, steps, int(attrs.get("record_every", 1)))]
+        elif version < 2 and key in SAMPLE_KEYS:
             data[key] = arr[: steps + 1]
-        elif arr.ndim and arr.shape[0] > steps and _is_step_key(key):
+        elif version < 2 and arr.ndim and arr.shape[0] > steps and _is_step_key(key):
             data[key] = arr[:steps]
+    data.pop(STEPS_DONE, None)
+    attrs["steps_done"] = steps
     return Result(path, attrs, data)
 
 
+def _steps_kept(data: dict, attrs: dict, version: int) -> int:
+    """Finished steps: the ``steps_done`` dataset (schema 2, kept current while running), else
+    the attribute; version 1 files may hold one more sample than steps."""
+    if version >= 2:
+        return int(data[STEPS_DONE])
+    return min(data["input"].shape[0], int(attrs.get("steps_done", 0))) if "input" in data else 0
+
+
+# schema version 1 (growing datasets): what the reader truncates
 SAMPLE_KEYS = ("time", "state", "reference", "distance", "observer/x_o", "observer/x_e", "observer/psi")
 
 

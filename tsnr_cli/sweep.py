@@ -90,10 +90,14 @@ def _run_dask(todo, scheduler, cluster, jobs, record, run_to_file) -> None:
         # sweep (or test run) on the same machine failed with "Port 8787 is already in use"
         local = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=":0")
         client = Client(local)
+    futures = []
     try:
         futures = [client.submit(run_to_file, item, key=f"tsnr-{item[1].stem}", pure=False) for item in todo]
         for fut in as_completed(futures):
             record(*fut.result())
+    except BaseException:
+        client.cancel(futures)  # an interrupted client leaves no work queued on the cluster
+        raise
     finally:
         client.close()
         if local is not None:

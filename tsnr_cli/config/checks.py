@@ -124,3 +124,15 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
                                      f"[R_min + rho_ij, R_max - rho_ij]; valid example: tightening: 0.5")
     return None
+
+
+def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
+    """Valid but doubtful choices as (dotted field, message): the run goes on."""
+    out = []
+    bound = cfg.disturbance.model_copy(update={"fbar_mps2": "auto"}).resolved_fbar(cfg.n_agents)
+    u_max = cfg.controller.u_max_mps2
+    if bound > u_max:
+        out.append(("disturbance.kind", f"the disturbance's own bound ||f||_2 <= {bound:.4g} m/s^2 exceeds the input "
+                    f"bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
+                    "(the run goes on)"))
+    return out

@@ -46,6 +46,7 @@ class RunSpec:
     config: ExperimentConfig
     config_file: str
     texts: dict[str, str]
+    warnings: list[str] = field(default_factory=list)  # sound but doubtful choices: one line each
 
 
 # --------------------------------------------------------------------------- YAML
@@ -67,11 +68,12 @@ def _line_map(node, prefix: tuple, out: dict, file: str) -> None:
 def _read_yaml(path: Path) -> tuple[dict, dict, str]:
     label = str(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{label}: no such config file (example: tsnr run configs/f3.yaml)") from None
     except OSError as exc:
         raise ConfigError(f"{label}: cannot read the config file ({exc.strerror})") from None
+    text = _config_text(raw, label)
     try:
         data = yaml.safe_load(text)
         node = yaml.compose(text)
@@ -81,13 +83,28 @@ def _read_yaml(path: Path) -> tuple[dict, dict, str]:
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(f"{where}: YAML syntax error: {problem}") from None
     if data is None:
-        data, node = {}, None
+        raise ConfigError(f"{label}: empty config (no settings); to run the defaults, write `extends: base.yaml`")
     if not isinstance(data, dict):
         raise ConfigError(f"{label}:1: the top level must be a mapping of sections (example: 'simulation: {{duration_s: 10}}')")
     lines: dict = {}
-    if node is not None:
-        _line_map(node, (), lines, label)
+    _line_map(node, (), lines, label)
     return data, lines, text
+
+
+def _config_text(raw: bytes, label: str) -> str:
+    """The text of a config file; binary, non-UTF-8 and empty files are refused (a UTF-8
+    byte-order mark is text). An empty file is almost always an editor crash or a failed copy."""
+    example = "a config is YAML text, e.g. configs/f3.yaml"
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise ConfigError(f"{label}: not a text file (a NUL byte at byte {nul}); {example}")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{label}: not UTF-8 text (byte {exc.start} is {raw[exc.start]:#04x}); {example}") from None
+    if not text.strip():
+        raise ConfigError(f"{label}: empty config (no settings); to run the defaults, write `extends: base.yaml`")
+    return text
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -455,6 +472,7 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
 def load_study(path: str | Path, overrides: list[str] | None = None) -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last."""
+    from tsnr_cli.config.checks import scenario_warnings
     path = Path(path)
     raw = load_raw(path)
     cli = dict(parse_override(o) for o in overrides or [])
@@ -473,7 +491,8 @@ def load_study(path: str | Path, overrides: list[str] | None = None) -> list[Run
         cfg = validate(r, str(path), name=name)
         if name is not None:
             cfg = cfg.model_copy(update={"name": name})
-        specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts))
+        notes = [f"{_where(r.sources, tuple(loc.split('.')), str(path))}: {loc}: {msg}" for loc, msg in scenario_warnings(cfg)]
+        specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts, notes))
     return specs
 
 

@@ -200,7 +200,8 @@ class DisturbanceConfig(Strict):
                 total += self.f3.scale * self.f3.clip_mps2 * s3
             elif kind == "constant":
                 c = np.broadcast_to(np.asarray(self.constant.value_mps2, dtype=float), (n_agents, 3))
-                total += float(np.linalg.norm(c, axis=1).max())
+                scale = float(np.abs(c).max())  # scaled: an absurd 1e200 gives 1e200, not an overflow
+                total += scale * float(np.linalg.norm(c / scale, axis=1).max()) if scale else 0.0
         return total
 
 
