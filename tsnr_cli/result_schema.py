@@ -34,7 +34,7 @@ class DatasetSpec(NamedTuple):
     path: str
     kind: str  # sample | step | node_sample | static
     shape: tuple  # of one entry (static: of the dataset), symbols or ints
-    dtype: str  # numpy dtype name, or "str" (UTF-8 text)
+    dtype: str  # numpy dtype name; text is fixed-width UTF-8 ("S16"), so the file never grows
     unit: str
     meaning: str
     when: str | None = None
@@ -58,8 +58,9 @@ DATASETS: tuple[DatasetSpec, ...] = (
     DatasetSpec("observer/zeta", "step", ("M", 6), "float64", "m, m/s (-zeta estimates B f)", "disturbance estimate zeta"),
     DatasetSpec("prediction", "step", ("M", "N", 6), "float64", "m, m/s (x~(1..N|k))", "broadcast predictions",
                 "prediction"),
-    DatasetSpec("solver/path", "step", ("M",), "str", "", "optimal, relaxed or auxiliary"),
-    DatasetSpec("solver/status", "step", ("M",), "str", "", "solver status of each attempt"),
+    DatasetSpec("solver/path", "step", ("M",), "S16", "", "optimal, relaxed or auxiliary"),
+    DatasetSpec("solver/status", "step", ("M",), "S256", "",
+                "solver status of each attempt (UTF-8; longer ones cut, ending in ...)"),
     DatasetSpec("solver/fallback", "step", ("M",), "bool", "", "the step did not use the optimal solution"),
     DatasetSpec("solver/iterations", "step", ("M",), "int32", "", "solver iterations"),
     DatasetSpec("solver/solve_time_s", "step", ("M",), "float64", "s", "time inside the solver"),

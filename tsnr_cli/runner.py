@@ -86,13 +86,16 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
 
     import h5py
 
+    from tsnr_cli.store import ResultLock
+
     tmp = path.with_name(path.name + ".part")
-    shutil.copyfile(source, tmp)
-    with h5py.File(tmp, "r+") as f:
-        for key, value in spec_attrs(spec).items():
-            f.attrs[key] = value
-        f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
-    tmp.replace(path)
+    with ResultLock(path):
+        shutil.copyfile(source, tmp)
+        with h5py.File(tmp, "r+") as f:
+            for key, value in spec_attrs(spec).items():
+                f.attrs[key] = value
+            f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
+        tmp.replace(path)
 
 
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
@@ -203,10 +206,17 @@ def run_to_file(args):
     try:
         execute(spec, path, force)
         return str(path), None
+    except KeyboardInterrupt:
+        if _IN_POOL_WORKER:  # SIGTERM from a dying parent: the file is closed, take no next run
+            os._exit(130)
+        raise
     except TsnrError as exc:
         return str(path), str(exc)
     except Exception as exc:  # a bug in one run must not take the others down
         return str(path), f"{type(exc).__name__}: {exc}"
+
+
+_IN_POOL_WORKER = False  # set by worker_init in the processes of process_pool
 
 
 def worker_init(parent_pid: int) -> None:
@@ -220,6 +230,8 @@ def worker_init(parent_pid: int) -> None:
     import sys
     import threading
 
+    global _IN_POOL_WORKER
+    _IN_POOL_WORKER = True
     if sys.platform.startswith("linux"):
         import ctypes
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import socket
 import time
@@ -30,14 +31,23 @@ import numpy as np
 from tsnr_cli.errors import ResultFileError, ResultWriteError
 from tsnr_cli.result_schema import BY_PATH, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, run_length
 
-#: bytes a variable-length string costs beyond its reference (HDF5 global heap), an estimate
-_STR_BYTES = 64
+def write_error(path, exc: Exception, what: str = "cannot write the result file", kept: int | None = None
+                ) -> ResultWriteError:
+    """One line naming the file and the cause of a write failure (and what stays readable)."""
+    cause = getattr(exc, "strerror", None) or str(exc)
+    errno_text = re.search(r"error message = '([^']+)'", cause)  # HDF5's long form: keep the OS's words
+    cause = errno_text.group(1) if errno_text else cause
+    tail = "" if kept is None else f"; the {kept} steps stored before it stay readable, marked incomplete"
+    return ResultWriteError(f"{path}: {what} ({cause}){tail}")
 
 
-def write_error(path, exc: OSError, what: str = "cannot write the result file") -> ResultWriteError:
-    """One line naming the file and the cause of an OS-level write failure."""
-    cause = exc.strerror or str(exc)
-    return ResultWriteError(f"{path}: {what} ({cause})")
+def _fixed_width(arr: np.ndarray, width: int) -> np.ndarray:
+    """UTF-8 bytes of each string, cut to ``width`` bytes (ending in ...) when longer."""
+    def cut(text: str) -> bytes:
+        raw = str(text).encode()
+        return raw if len(raw) <= width else raw[: width - 3].decode(errors="ignore").encode() + b"..."
+
+    return np.array([cut(t) for t in arr.ravel()], dtype=f"S{width}").reshape(arr.shape)
 
 
 class ResultLock:
@@ -129,7 +139,7 @@ class RunWriter:
                 else:
                     self.file.create_dataset(key, data=np.asarray(value))
             self._sync()
-        except OSError as exc:
+        except (OSError, RuntimeError) as exc:
             self._close_quietly()
             raise write_error(self.path, exc, "cannot create the result file") from None
         self._last_flush = -float("inf")  # the first record (sample 0) is flushed at once
@@ -141,8 +151,7 @@ class RunWriter:
         h5py = self._h5py
         dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
         dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
-        ds = self.file.create_dataset(key, shape=shape, dtype=h5py.string_dtype() if dtype == "str" else dtype,
-                                      dcpl=dcpl, fill_time="alloc")
+        ds = self.file.create_dataset(key, shape=shape, dtype=dtype, dcpl=dcpl, fill_time="alloc")
         spec = BY_PATH.get(key)
         if spec is not None and spec.unit:
             ds.attrs["units"] = spec.unit
@@ -151,8 +160,7 @@ class RunWriter:
     def _check_space(self, layout, static, attrs) -> None:
         need = 1 << 20  # HDF5 metadata, attributes, headroom
         for shape, dtype in layout.values():
-            item = 16 + _STR_BYTES if dtype == "str" else np.dtype(dtype).itemsize
-            need += int(np.prod(shape)) * item
+            need += int(np.prod(shape)) * np.dtype(dtype).itemsize
         need += sum(np.asarray(v).nbytes for v in static.values() if not isinstance(v, str))
         need += sum(len(str(v)) for v in attrs.values())
         free = shutil.disk_usage(self.path.parent).free
@@ -179,8 +187,8 @@ class RunWriter:
                 if ds is None:
                     raise KeyError(f"dataset {key!r} is not declared in tsnr_cli.result_schema (or not for this run)")
                 arr = np.asarray(values)
-                if arr.dtype.kind in "UO":
-                    arr = arr.astype(object)
+                if ds.dtype.kind == "S":
+                    arr = _fixed_width(arr, ds.dtype.itemsize)
                 n = self._written.get(key, 0)
                 if arr.shape[1:] != ds.shape[1:] or n + arr.shape[0] > ds.shape[0]:
                     raise ValueError(f"dataset {key!r}: entries of shape {arr.shape[1:]} at {n}..{n + arr.shape[0]} "
@@ -194,8 +202,8 @@ class RunWriter:
                 self._steps_buffered = 0
                 self._steps_ds[()] = self.steps_done
             self.file.flush()
-        except OSError as exc:
-            raise write_error(self.path, exc) from None
+        except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError when a flush fails
+            raise write_error(self.path, exc, kept=max(self.steps_done, 0)) from None
         self._last_flush = time.monotonic()
 
     def _sync(self) -> None:
@@ -221,9 +229,9 @@ class RunWriter:
                 self.file.attrs[key] = value
             self._sync()
             self.file.close()
-        except OSError as exc:
+        except (OSError, RuntimeError) as exc:
             self._close_quietly()
-            raise write_error(self.path, exc) from None
+            raise write_error(self.path, exc, kept=max(self.steps_done, 0)) from None
         except BaseException:
             self._close_quietly()
             raise
@@ -348,7 +356,7 @@ def load_result(path: str | Path, keys=None) -> Result:
             def visit(name, obj):
                 if isinstance(obj, h5py.Dataset):
                     arr = obj[()]
-                    if obj.dtype.kind == "O":
+                    if obj.dtype.kind in "OS":  # text: vlen (schema 1) or fixed-width UTF-8
                         flat = [v.decode() if isinstance(v, bytes) else v for v in np.ravel(arr)]
                         arr = np.array(flat, dtype=object).reshape(np.shape(arr))
                     data[name] = arr

@@ -118,9 +118,9 @@ def test_interrupted_run_leaves_a_readable_incomplete_file(configs_dir, tmp_path
         if out.exists():
             try:
                 with h5py.File(out, "r", locking=False) as f:
-                    if f.attrs.get("steps_done", 0) >= 200:
+                    if f["steps_done"][()] >= 200:
                         break
-            except OSError:
+            except (OSError, KeyError):
                 pass
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)

@@ -113,3 +113,29 @@ def test_chained_extends_and_set_override(tmp_path, configs_dir, cli):
     assert cfg.formation.initial_positions_m[0] == [0, -6, 5.5]
     assert cfg.simulation.dt_s == 0.1  # from base
     assert cfg.name == "top"
+
+
+@pytest.mark.parametrize("content, expected", [
+    (b"", "empty config (no settings); to run the defaults, write `extends: base.yaml`"),
+    (b"# only a comment\n\n", "empty config (no settings)"),
+    (b"simulation:\n  dt_s: 0.1\x00\n", "not a text file (a NUL byte at byte 23)"),
+    (b"\x7fELF\x02\x01\x01\x00\x00\x00" + bytes(range(256)), "not a text file"),
+    (b"simulation:\n  dt_s: 0.1 # \xe9t\xe9\n", "not UTF-8 text (byte 26 is 0xe9)"),
+], ids=["empty", "comments-only", "nul-byte", "binary", "latin-1"])
+def test_config_that_is_not_text_is_one_line(content, expected, tmp_path, configs_dir, cli):
+    bad = tmp_path / "bad.yaml"
+    bad.write_bytes(content)
+    child = tmp_path / "child.yaml"
+    child.write_text("extends: bad.yaml\nsimulation:\n  duration_s: 1\n")
+    for config in (bad, child):  # directly and reached through extends:
+        code, _, err = cli("validate", config)
+        assert code == 2, err
+        assert err.count("\n") == 1 and f"{bad}: {expected}" in err and "Traceback" not in err
+
+
+def test_utf8_byte_order_mark_is_text(tmp_path, configs_dir, cli):
+    shutil.copy(configs_dir / "base.yaml", tmp_path / "base.yaml")
+    cfg = tmp_path / "bom.yaml"
+    cfg.write_bytes("\ufeffextends: base.yaml\nsimulation:\n  duration_s: 3\n".encode())
+    code, out, err = cli("validate", cfg)
+    assert code == 0 and "3 s at dt 0.1 s" in out, err

@@ -1,0 +1,342 @@
+"""Nothing lost, nothing leaked: SIGKILL, full disks, two writers, dead parents, absurd values.
+
+Each test breaks a run the way it breaks on a cluster, then opens what is left and compares
+it with the same run uninterrupted.
+"""
+
+import csv
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from tsnr_cli.config.loading import load_study
+from tsnr_cli.errors import ResultWriteError
+from tsnr_cli.runner import execute
+from tsnr_cli.store import load_result
+
+AUX = ["controller.variant=auxiliary", "output.record_prediction=false", "simulation.plant=discrete"]
+# net-plant runs store node states every 3 steps (node_sample datasets)
+# (overrides, kill points as fractions of the run); -1: at sample 0
+CASES = {"discrete": (["simulation.duration_s=800"], (-1, 0.3, 0.67)),
+         "net": (["simulation.plant=net", "simulation.duration_s=60", "net.record_every=3"], (0.4,))}
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def tsnr(*args) -> list[str]:
+    return [sys.executable, "-m", "tsnr_cli.cli", *map(str, args)]
+
+
+def steps_on_disk(path: Path) -> int:
+    """The writer's steps_done as a second process sees it (-1 before sample 0)."""
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f["steps_done"][()])
+    except (OSError, KeyError):
+        return -2
+
+
+def wait_for_steps(path: Path, n: int, proc, timeout_s: float = 90.0) -> int:
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and proc.poll() is None:
+        done = steps_on_disk(path)
+        if done >= n:
+            return done
+        time.sleep(0.05)
+    raise AssertionError(f"{path} never reached {n} steps (process exit {proc.poll()})")
+
+
+def assert_prefix_of(kept, full):
+    """Every dataset of ``kept`` equals the start of the same dataset of ``full``, bit for bit."""
+    assert set(kept.data) == set(full.data)
+    for key, arr in kept.data.items():
+        ref = full[key]
+        if key.startswith("solver/") and key.endswith("time_s"):
+            continue  # wall-clock measurements
+        if arr.shape != ref.shape:
+            ref = ref[: arr.shape[0]]
+        assert arr.shape == ref.shape, key
+        assert np.array_equal(arr, ref, equal_nan=arr.dtype.kind == "f"), f"{key} differs from the uninterrupted run"
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_sigkill_keeps_every_flushed_step_bit_for_bit(case, configs_dir, tmp_path, cli):
+    sets, points = CASES[case]
+    sets = [*AUX, *sets]
+    full = load_result(execute(load_study(configs_dir / "f2.yaml", sets)[0], tmp_path / "full.h5"))
+    n = full.n_steps
+    kept_counts = []
+    for i, target in enumerate(max(0, int(p * n)) for p in points):
+        out = tmp_path / f"killed{i}.h5"
+        proc = subprocess.Popen(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in sets], "-o", out, "-q"),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        seen = wait_for_steps(out, target, proc)
+        proc.send_signal(signal.SIGSTOP)  # freeze it where it is (the run is fast), then kill it there
+        proc.kill()
+        proc.wait(timeout=30)
+        kept = load_result(out)
+        assert not kept.complete and kept.attrs["status"] == "running"
+        assert seen <= kept.n_steps < n  # nothing that was on disk is lost
+        assert_prefix_of(kept, full)
+        code, text, err = cli("show", out)
+        assert code == 0 and "[running]" in text and f"{kept.n_steps} steps" in text, err
+        kept_counts.append(kept.n_steps)
+    assert kept_counts == sorted(kept_counts)
+
+
+def test_killed_before_the_first_sample_says_so(configs_dir, tmp_path, cli, monkeypatch):
+    out = tmp_path / "early.h5"
+    proc = subprocess.Popen(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in AUX], "-o", out, "-q"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for_steps(out, -1, proc)
+    # freeze the writer between the file's creation and its first sample
+    with h5py.File(out, "r", locking=False) as f:
+        assert f["state"].shape[0] == 1001 and f["steps_done"][()] in (-1, 0)
+    proc.kill()
+    proc.wait(timeout=30)
+    if steps_on_disk(out) == -1:
+        code, _, err = cli("show", out)
+        assert code == 2 and "stopped before its first sample was stored" in err
+    else:
+        assert load_result(out).n_steps >= 0
+
+
+def tmpfs(path: Path, size: str) -> bool:
+    path.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        return False
+    return subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                          capture_output=True).returncode == 0
+
+
+def test_full_disk_is_found_before_the_loop(configs_dir, tmp_path):
+    mnt = tmp_path / "small"
+    if not tmpfs(mnt, "8m"):
+        pytest.skip("mounting a tmpfs needs root; the simulated write failure below covers the rest")
+    proc = None
+    try:
+        out = mnt / "run.h5"
+        res = subprocess.run(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in AUX],
+                                  "--set=simulation.duration_s=20000", "-o", out, "-q"),
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 3, res.stderr
+        assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+        assert f"{out}: not enough space on the file system: the run needs about" in res.stderr
+        assert not out.exists()  # refused before anything was written
+        # a disk filled by someone else after the start: the space was claimed at creation
+        slow = ["output.record_prediction=false", "simulation.plant=discrete", "simulation.duration_s=200"]  # DLMPC
+        proc = subprocess.Popen(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in slow], "-o", out, "-q"),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        wait_for_steps(out, 1, proc)
+        with open(mnt / "filler", "wb", buffering=0) as fh:
+            try:
+                while True:
+                    fh.write(b"\0" * 65536)
+            except OSError:
+                pass
+        assert shutil.disk_usage(mnt).free < 65536
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+        assert load_result(out).complete and load_result(out).n_steps == 2000
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_write_failure_mid_run_is_one_line_and_keeps_the_flushed_steps(configs_dir, tmp_path, monkeypatch):
+    """A simulated I/O error at the h5py layer (as a full copy-on-write disk or a dying
+    device gives), raised by the 40th HDF5 flush (the writer flushes after every record)."""
+    spec = load_study(configs_dir / "f2.yaml", [*AUX, "simulation.duration_s=20"])[0]
+    full = load_result(execute(spec, tmp_path / "full.h5"))
+    import tsnr_cli.store as store
+
+    calls = {"n": 0}
+    real_flush = h5py.File.flush
+
+    def failing_flush(self):
+        calls["n"] += 1
+        if calls["n"] == 40:
+            raise RuntimeError("Unable to synchronously flush file (file write failed: errno = 5, "
+                               "error message = 'Input/output error', buf = 0x0)")
+        return real_flush(self)
+
+    monkeypatch.setattr(h5py.File, "flush", failing_flush)
+    out = tmp_path / "broken.h5"
+    real_init = store.RunWriter.__init__
+
+    def init(self, *args, **kwargs):  # flush after every record
+        real_init(self, *args, **kwargs)
+        self.flush_interval_s = 0.0
+
+    monkeypatch.setattr(store.RunWriter, "__init__", init)
+    with pytest.raises(ResultWriteError) as err:
+        execute(spec, out)
+    msg = str(err.value)
+    assert msg.startswith(f"{out}: cannot write the result file (Input/output error); the ")
+    assert "steps stored before it stay readable, marked incomplete" in msg
+    monkeypatch.undo()
+    kept = load_result(out)
+    assert not kept.complete and kept.attrs["status"].startswith("failed: ")
+    assert 0 < kept.n_steps < full.n_steps and f"the {kept.n_steps} steps" in msg
+    assert_prefix_of(kept, full)
+
+
+def test_output_directory_removed_mid_run(configs_dir, tmp_path):
+    out_dir = tmp_path / "gone"
+    out = out_dir / "run.h5"
+    proc = subprocess.Popen(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in AUX],
+                                 "--set=simulation.duration_s=5000", "-o", out, "-q"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for_steps(out, 100, proc)
+    shutil.rmtree(out_dir)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 3 and err.count("\n") == 1 and "Traceback" not in err
+    assert f"{out}: the result file was removed while the run was writing it" in err
+
+
+def test_second_writer_is_refused_and_a_killed_writers_lock_blocks_nobody(configs_dir, tmp_path):
+    out = tmp_path / "same.h5"
+    args = ("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in AUX], "--set=simulation.duration_s=3000", "-o", out, "-q")
+    first = subprocess.Popen(tsnr(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for_steps(out, 10, first)
+    second = subprocess.run(tsnr(*args, "--force"), capture_output=True, text=True, timeout=60)
+    assert second.returncode == 3 and second.stderr.count("\n") == 1
+    assert f"another tsnr is writing this file (pid {first.pid} on host {os.uname().nodename})" in second.stderr
+    seen = steps_on_disk(out)
+    first.kill()
+    first.wait(timeout=30)
+    kept = load_result(out)  # the first writer's file, undamaged by the refused second
+    assert kept.n_steps >= seen > 0 and kept.attrs["status"] == "running"
+    assert (tmp_path / "same.h5.lock").exists()  # left by the killed writer; its flock died with it
+    third = subprocess.run(tsnr(*args, "--force", "--set=simulation.duration_s=20"), capture_output=True, text=True,
+                           timeout=60)
+    assert third.returncode == 0, third.stderr
+    assert load_result(out).complete and not (tmp_path / "same.h5.lock").exists()
+
+
+def children_of(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's reaping is left
+
+
+SWEEP = """\
+extends: {base}
+simulation:
+  duration_s: 800.0
+controller:
+  variant: auxiliary
+output:
+  record_prediction: false
+grid:
+  disturbance.kind: [f1, f2, f3]
+"""
+
+
+def index_rows(path: Path) -> list[dict]:
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:  # solver times are wall-clock measurements
+        row.pop("solve_ms_median")
+        row.pop("solve_ms_p95")
+        row["status"] = row["status"].replace("reused", "complete")  # what this sweep did with a complete file
+    return rows
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_sweep(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sweep")
+    cfg = d / "sweep.yaml"
+    cfg.write_text(SWEEP.format(base=CONFIGS / "base.yaml"))
+    res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", d / "full", "-q"), capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    return cfg, index_rows(d / "full" / "index.csv")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_sweep, tmp_path):
+    cfg, expected = uninterrupted_sweep
+    out = tmp_path / "out"
+    proc = subprocess.Popen(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+    workers = children_of(proc.pid)
+    assert len(workers) >= 2
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    deadline = time.time() + 10
+    while time.time() < deadline and any(alive(p) for p in workers):
+        time.sleep(0.1)
+    assert not [p for p in workers if alive(p)], "workers outlived their parent"
+    statuses = {load_result(p).attrs["status"] for p in out.glob("*.h5") if steps_on_disk(p) >= 0}
+    assert "interrupted" in statuses  # the workers closed their runs on the way out
+    res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert index_rows(out / "index.csv") == expected
+
+
+def test_sweep_recomputes_truncated_and_corrupted_files(uninterrupted_sweep, tmp_path):
+    cfg, expected = uninterrupted_sweep
+    out = tmp_path / "out"
+    shutil.copytree(Path(cfg).parent / "full", out)
+    files = sorted(out.glob("*.h5"))
+    truncated, corrupted = files[0], files[1]
+    with open(truncated, "r+b") as fh:
+        fh.truncate(truncated.stat().st_size // 2)
+    with open(corrupted, "r+b") as fh:
+        fh.seek(0)
+        fh.write(os.urandom(4096))
+    res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "3 runs: 2 run, 1 reused, 0 failed" in res.stdout  # the intact file is kept
+    assert index_rows(out / "index.csv") == expected
+    assert load_result(truncated).complete and load_result(corrupted).complete
+
+
+def test_absurd_disturbance_stops_with_one_line_and_keeps_the_steps_before(configs_dir, tmp_path, cli):
+    out = tmp_path / "absurd.h5"
+    sets = ["simulation.plant=discrete", "disturbance.kind=constant", "disturbance.constant.value_mps2=[1e200,0,0]"]
+    # in-process: pytest turns any numpy warning into an error
+    code, _, err = cli("run", configs_dir / "f3.yaml", *[f"--set={s}" for s in sets], "-o", out, "-q")
+    assert code == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 2 and "Traceback" not in err
+    assert lines[0].startswith("tsnr: warning: --set disturbance.kind='constant': disturbance.kind: the disturbance's "
+                               "own bound ||f||_2 <= 1e+200 m/s^2 exceeds the input bound")
+    assert lines[1] == ("tsnr: error: step 2 (t = 0.200 s): the Lyapunov value of spacecraft 1 is not finite; "
+                        "the run stops with the 1 step before it stored, marked failed")
+    res = load_result(out)
+    assert not res.complete and res.attrs["status"].startswith("failed: step 2")
+    assert res.n_steps == 1 and np.all(np.isfinite(res["state"])) and np.all(np.isfinite(res["lyapunov"]))
+    assert res["state"][1, 0, 3] > 1e190  # the step kept is the absurd one, as computed
+    code, text, err = cli("show", out)
+    assert code == 0 and "the run failed; its 1 stored steps hold values too large for metrics" in text
+    assert "inf" not in text
