@@ -220,7 +220,8 @@ def sup_bound(cfg, n_agents: int) -> float:
             total += cfg.f3.scale * cfg.f3.clip_mps2 * s3
         elif kind == "constant":
             c = np.broadcast_to(np.asarray(cfg.constant.value_mps2, dtype=float), (n_agents, 3))
-            total += float(np.linalg.norm(c, axis=1).max())
+            scale = float(np.abs(c).max())  # scaled: an absurd 1e200 gives 1e200, not an overflow
+            total += scale * float(np.linalg.norm(c / scale, axis=1).max()) if scale else 0.0
     return total
 
 

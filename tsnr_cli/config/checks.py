@@ -6,6 +6,7 @@ import numpy as np
 
 from tsnr_cli.communication import neighbour_pairs
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
+from tsnr_cli.disturbances import sup_bound
 from tsnr_cli.observer import observer_matrices
 
 
@@ -125,3 +126,15 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
                                      f"[R_min + rho_ij, R_max - rho_ij]; valid example: tightening: 0.5")
     return None
+
+
+def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
+    """Valid but doubtful choices as (dotted field, message): the run goes on."""
+    out = []
+    bound = sup_bound(cfg.disturbance, cfg.n_agents)
+    u_max = cfg.controller.u_max_mps2
+    if bound > u_max:
+        out.append(("disturbance.kind", f"the disturbance's own bound ||f||_2 <= {bound:.4g} m/s^2 exceeds the input "
+                    f"bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
+                    "(the run goes on)"))
+    return out

@@ -51,11 +51,13 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
     import h5py
 
     from tsnr_cli.runner import spec_attrs
+    from tsnr_cli.store import ResultLock
 
     tmp = path.with_name(path.name + ".part")
-    shutil.copyfile(source, tmp)
-    with h5py.File(tmp, "r+") as f:
-        for key, value in spec_attrs(spec).items():
-            f.attrs[key] = value
-        f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
-    tmp.replace(path)
+    with ResultLock(path):  # the one-writer rule holds for copies too
+        shutil.copyfile(source, tmp)
+        with h5py.File(tmp, "r+") as f:
+            for key, value in spec_attrs(spec).items():
+                f.attrs[key] = value
+            f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
+        tmp.replace(path)

@@ -32,7 +32,11 @@ def warm() -> None:
         run_loop(build_scenario(cfg), lambda record, step=True: None)
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int) -> None:
+    """A local pool worker: dies with its parent (:func:`tsnr_cli.runner.worker_init`), then warms up."""
+    from tsnr_cli.runner import worker_init
+
+    worker_init(parent_pid)
     warm()
 
 
@@ -74,7 +78,7 @@ class _InProcess:
     def submit(self, fn, *args) -> _Deferred:
         return _Deferred(fn, args)
 
-    def shutdown(self, cancel_futures: bool = False) -> None:
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
         pass
 
 
@@ -106,18 +110,25 @@ class Launcher:
             self._client = self._connect()
         elif self.jobs > 1:
             import multiprocessing as mp
+            import os
             from concurrent.futures import ProcessPoolExecutor
 
             # spawned, not forked: no copy of this process's threads, locks or HDF5 state
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=mp.get_context("spawn"),
-                                             initializer=_init_worker)
+                                             initializer=_init_worker, initargs=(os.getpid(),))
         else:
             self._pool = _InProcess()
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> bool:
         if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
+            if exc_type is not None and not isinstance(self._pool, _InProcess):
+                # leaving by an error or Ctrl-C: stop the workers (SIGTERM: a run in progress
+                # closes its file marked interrupted) instead of waiting for their runs
+                for proc in list((self._pool._processes or {}).values()):
+                    if proc.is_alive():
+                        proc.terminate()
+            self._pool.shutdown(wait=True, cancel_futures=True)
         if self._client is not None:
             self._client.close()
         if self._local is not None:
