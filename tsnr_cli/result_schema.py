@@ -119,6 +119,38 @@ ATTRIBUTES = {
 }
 
 
+#: the axis a dataset's first dimension runs along, by kind (HDF5 dimension labels, xarray dims)
+RUN_AXES = {"sample": "time", "step": "step", "node_sample": "node_record"}
+#: what each shape symbol or size means as an axis
+AXIS_NAMES = {"M": "agent", "N": "horizon", "P": "pair", "NODES": "node", "E": "element", "C": "cable_node",
+              "M+1": "graph_node", 6: "component", 3: "axis", 2: "end"}
+#: datasets whose axes the symbols alone do not name
+AXIS_OVERRIDES = {"net/grid_shape": ("side",)}
+
+
+def dimension_names(spec: DatasetSpec) -> tuple[str, ...]:
+    """Names of a dataset's axes: its run axis, then one per entry of ``shape``; an axis
+    that repeats gets a suffix (``solver/active_min``: step, agent, agent_2 = neighbour j)."""
+    names = list(AXIS_OVERRIDES.get(spec.path, [AXIS_NAMES[s] for s in spec.shape]))
+    if spec.kind != "static":
+        names.insert(0, RUN_AXES[spec.kind])
+    seen: dict[str, int] = {}
+    out = []
+    for name in names:
+        seen[name] = seen.get(name, 0) + 1
+        out.append(name if seen[name] == 1 else f"{name}_{seen[name]}")
+    return tuple(out)
+
+
+def markdown_table() -> str:
+    """Every dataset as a Markdown table (the README's results table is this text)."""
+    rows = ["| dataset | axes | unit | meaning |", "|---|---|---|---|"]
+    for d in DATASETS:
+        rows.append(f"| `{d.path}` | {', '.join(dimension_names(d)) or 'scalar'} | {d.unit} | {d.meaning}"
+                    + (f" (only with {d.when})" if d.when else "") + " |")
+    return "\n".join(rows)
+
+
 def run_length(kind: str, n_steps: int, record_every: int = 1) -> int:
     """Length of a run-axis dataset of ``kind`` after ``n_steps`` finished steps."""
     if kind == "sample":

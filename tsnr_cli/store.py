@@ -31,7 +31,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError, ResultWriteError
-from tsnr_cli.result_schema import BY_PATH, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, run_length
+from tsnr_cli.result_schema import (
+    BY_PATH, DATASETS, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names, run_length,
+)
 
 if TYPE_CHECKING:
     from tsnr_cli.config.schema import ExperimentConfig
@@ -45,6 +47,34 @@ def write_error(path, exc: Exception, what: str = "cannot write the result file"
     cause = errno_text.group(1) if errno_text else cause
     tail = "" if kept is None else f"; the {kept} steps stored before it stay readable, marked incomplete"
     return ResultWriteError(f"{path}: {what} ({cause}){tail}")
+
+
+def _describe(ds, key: str) -> None:
+    """Units, meaning and axis labels of a dataset from the schema, so that generic HDF5 and
+    netCDF tools show them (h5py's dimension-label API)."""
+    spec = BY_PATH.get(key)
+    if spec is None:
+        return
+    if spec.unit:
+        ds.attrs["units"] = spec.unit
+    ds.attrs["long_name"] = spec.meaning
+    names = dimension_names(spec)
+    if len(names) == ds.ndim:
+        for axis, name in enumerate(names):
+            ds.dims[axis].label = name
+
+
+def _attach_scales(f) -> None:
+    """``time`` (and ``net/node_time``) as HDF5 dimension scales of every dataset that runs
+    along them: the time axis of each sample is then the samples' times in netCDF readers."""
+    for scale_path, axis in (("time", "time"), ("net/node_time", "node_record")):
+        if scale_path not in f:
+            continue
+        scale = f[scale_path]
+        scale.make_scale(axis)
+        for spec in DATASETS:
+            if spec.path != scale_path and spec.path in f and dimension_names(spec)[:1] == (axis,):
+                f[spec.path].dims[0].attach_scale(scale)
 
 
 def _fixed_width(arr: np.ndarray, width: int) -> np.ndarray:
@@ -143,7 +173,8 @@ class RunWriter:
                 if isinstance(value, str):
                     self.file.attrs[key] = value
                 else:
-                    self.file.create_dataset(key, data=np.asarray(value))
+                    _describe(self.file.create_dataset(key, data=np.asarray(value)), key)
+            _attach_scales(self.file)
             self._sync()
         except (OSError, RuntimeError) as exc:
             self._close_quietly()
@@ -158,9 +189,7 @@ class RunWriter:
         dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
         dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
         ds = self.file.create_dataset(key, shape=shape, dtype=dtype, dcpl=dcpl, fill_time="alloc")
-        spec = BY_PATH.get(key)
-        if spec is not None and spec.unit:
-            ds.attrs["units"] = spec.unit
+        _describe(ds, key)
         return ds
 
     def _check_space(self, layout, static, attrs) -> None:
@@ -338,6 +367,32 @@ class Result:
     def pairs(self) -> list[tuple[int, int]]:
         p = self.data.get("distance_pairs")
         return [] if p is None else [tuple(int(v) for v in row) for row in np.asarray(p).reshape(-1, 2)]
+
+    def to_xarray(self):
+        """The run as an ``xarray.Dataset`` with named dimensions (time, step, agent,
+        component, ...: :func:`tsnr_cli.result_schema.dimension_names`), units and meanings
+        as variable attributes, the provenance as dataset attributes. Needs the optional
+        ``xarray`` extra (``pip install 'tsnr[xarray]'``)."""
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ResultFileError("to_xarray() needs xarray: pip install 'tsnr[xarray]'") from None
+        t = np.asarray(self.data["time"], dtype=float)
+        coords = {"time": ("time", t, {"units": "s"}), "step": ("step", t[: self.n_steps], {"units": "s",
+                  "long_name": "start time of the control step"}), "agent": ("agent", np.arange(1, self.n_agents + 1))}
+        if "net/node_time" in self.data:
+            coords["node_record"] = ("node_record", np.asarray(self.data["net/node_time"]), {"units": "s"})
+        variables = {}
+        for key, arr in self.data.items():
+            spec = BY_PATH.get(key)
+            if key in ("time", "net/node_time") or spec is None:
+                continue
+            arr = np.asarray(arr)
+            if arr.dtype == object:
+                arr = arr.astype(str)
+            variables[key] = (dimension_names(spec), arr, {"units": spec.unit, "long_name": spec.meaning})
+        attrs = {k: v for k, v in self.attrs.items() if isinstance(v, (str, int, float, bool, np.number))}
+        return xr.Dataset(variables, coords=coords, attrs=attrs)
 
     def get(self, key: str, default=None):
         return self.data.get(key, default)
