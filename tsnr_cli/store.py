@@ -102,6 +102,23 @@ class ResultLock:
         self._fd = None
 
 
+def has_live_writer(path: str | Path) -> bool:
+    """True while a process holds the :class:`ResultLock` of ``path``."""
+    import fcntl
+
+    try:
+        fd = os.open(Path(path).with_name(Path(path).name + ".lock"), os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+
+
 class RunWriter:
     """Write a run into a file laid out in full at creation (see the module docstring).
 
@@ -388,7 +405,13 @@ def load_result(path: str | Path, keys=None) -> Result:
             data[key] = arr[:steps]
     data.pop(STEPS_DONE, None)
     attrs["steps_done"] = steps
+    if attrs.get("status") == "running" and not has_live_writer(path):
+        attrs["status"] = KILLED  # the writer died without closing the file (SIGKILL, power loss)
     return Result(path, attrs, data)
+
+
+#: the status a reader reports for a file whose writer died while running
+KILLED = "killed while running"
 
 
 def _steps_kept(data: dict, attrs: dict, version: int) -> int:

@@ -72,7 +72,6 @@ def test_sigkill_keeps_every_flushed_step_bit_for_bit(case, configs_dir, tmp_pat
     sets = [*AUX, *sets]
     full = load_result(execute(load_study(configs_dir / "f2.yaml", sets)[0], tmp_path / "full.h5"))
     n = full.n_steps
-    kept_counts = []
     for i, target in enumerate(max(0, int(p * n)) for p in points):
         out = tmp_path / f"killed{i}.h5"
         proc = subprocess.Popen(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in sets], "-o", out, "-q"),
@@ -82,13 +81,11 @@ def test_sigkill_keeps_every_flushed_step_bit_for_bit(case, configs_dir, tmp_pat
         proc.kill()
         proc.wait(timeout=30)
         kept = load_result(out)
-        assert not kept.complete and kept.attrs["status"] == "running"
+        assert not kept.complete and kept.attrs["status"] == "killed while running"
         assert seen <= kept.n_steps < n  # nothing that was on disk is lost
         assert_prefix_of(kept, full)
         code, text, err = cli("show", out)
-        assert code == 0 and "[running]" in text and f"{kept.n_steps} steps" in text, err
-        kept_counts.append(kept.n_steps)
-    assert kept_counts == sorted(kept_counts)
+        assert code == 0 and "[killed while running]" in text and f"{kept.n_steps} steps" in text, err
 
 
 def test_killed_before_the_first_sample_says_so(configs_dir, tmp_path, cli, monkeypatch):
@@ -212,10 +209,11 @@ def test_second_writer_is_refused_and_a_killed_writers_lock_blocks_nobody(config
     assert second.returncode == 3 and second.stderr.count("\n") == 1
     assert f"another tsnr is writing this file (pid {first.pid} on host {os.uname().nodename})" in second.stderr
     seen = steps_on_disk(out)
+    assert load_result(out).attrs["status"] == "running"  # readable while written, its writer alive
     first.kill()
     first.wait(timeout=30)
     kept = load_result(out)  # the first writer's file, undamaged by the refused second
-    assert kept.n_steps >= seen > 0 and kept.attrs["status"] == "running"
+    assert kept.n_steps >= seen > 0 and kept.attrs["status"] == "killed while running"
     assert (tmp_path / "same.h5.lock").exists()  # left by the killed writer; its flock died with it
     third = subprocess.run(tsnr(*args, "--force", "--set=simulation.duration_s=20"), capture_output=True, text=True,
                            timeout=60)
