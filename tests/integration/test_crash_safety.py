@@ -25,7 +25,7 @@ from tsnr_cli.store import load_result
 AUX = ["controller.variant=auxiliary", "output.record_prediction=false", "simulation.plant=discrete"]
 # net-plant runs store node states every 3 steps (node_sample datasets)
 # (overrides, kill points as fractions of the run); -1: at sample 0
-CASES = {"discrete": (["simulation.duration_s=800"], (-1, 0.3, 0.67)),
+CASES = {"discrete": (["simulation.duration_s=1200"], (-1, 0.2, 0.5)),
          "net": (["simulation.plant=net", "simulation.duration_s=60", "net.record_every=3"], (0.4,))}
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
