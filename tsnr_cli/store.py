@@ -390,6 +390,8 @@ def load_result(path: str | Path, keys=None) -> Result:
         raise ResultFileError(f"{path}: cannot read the result file ({exc}); it may be damaged or still being written") from None
     if version >= 2 and STEPS_DONE not in data:
         raise ResultFileError(f"{path}: dataset {STEPS_DONE!r} is missing; the file is damaged or not a tsnr result")
+    if attrs.get("status") == "running" and not has_live_writer(path):
+        attrs["status"] = KILLED  # the writer died without closing the file (SIGKILL, power loss)
     steps = _steps_kept(data, attrs, version)
     if steps < 0:
         raise ResultFileError(f"{path}: the run was stopped before its first sample was stored "
@@ -405,8 +407,6 @@ def load_result(path: str | Path, keys=None) -> Result:
             data[key] = arr[:steps]
     data.pop(STEPS_DONE, None)
     attrs["steps_done"] = steps
-    if attrs.get("status") == "running" and not has_live_writer(path):
-        attrs["status"] = KILLED  # the writer died without closing the file (SIGKILL, power loss)
     return Result(path, attrs, data)
 
 

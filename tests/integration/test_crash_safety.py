@@ -88,21 +88,20 @@ def test_sigkill_keeps_every_flushed_step_bit_for_bit(case, configs_dir, tmp_pat
         assert code == 0 and "[killed while running]" in text and f"{kept.n_steps} steps" in text, err
 
 
-def test_killed_before_the_first_sample_says_so(configs_dir, tmp_path, cli, monkeypatch):
+def test_killed_before_the_first_sample_says_so(configs_dir, tmp_path, cli):
     out = tmp_path / "early.h5"
-    proc = subprocess.Popen(tsnr("run", configs_dir / "f2.yaml", *[f"--set={s}" for s in AUX], "-o", out, "-q"),
+    # DLMPC loads its kernels after the file is laid out and before sample 0: a window to kill in
+    proc = subprocess.Popen(tsnr("run", configs_dir / "base.yaml", "-o", out, "-q"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wait_for_steps(out, -1, proc)
-    # freeze the writer between the file's creation and its first sample
-    with h5py.File(out, "r", locking=False) as f:
-        assert f["state"].shape[0] == 1001 and f["steps_done"][()] in (-1, 0)
+    proc.send_signal(signal.SIGSTOP)
     proc.kill()
     proc.wait(timeout=30)
-    if steps_on_disk(out) == -1:
-        code, _, err = cli("show", out)
-        assert code == 2 and "stopped before its first sample was stored" in err
-    else:
-        assert load_result(out).n_steps >= 0
+    with h5py.File(out, "r") as f:  # laid out in full, nothing counted yet
+        assert f["state"].shape == (1001, 4, 6) and f["steps_done"][()] == -1
+    code, _, err = cli("show", out)
+    assert code == 2 and err.count("\n") == 1
+    assert f"{out}: the run was stopped before its first sample was stored (status 'killed while running')" in err
 
 
 def tmpfs(path: Path, size: str) -> bool:
