@@ -107,7 +107,7 @@ def has_live_writer(path: str | Path) -> bool:
     import fcntl
 
     try:
-        fd = os.open(Path(path).with_name(Path(path).name + ".lock"), os.O_RDONLY)
+        fd = os.open(ResultLock(path).lock_path, os.O_RDONLY)
     except OSError:
         return False
     try:
