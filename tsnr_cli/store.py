@@ -138,6 +138,23 @@ class ResultLock:
         self._fd = None
 
 
+def has_live_writer(path: str | Path) -> bool:
+    """True while a process holds the :class:`ResultLock` of ``path``."""
+    import fcntl
+
+    try:
+        fd = os.open(ResultLock(path).lock_path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+
+
 class RunWriter:
     """Write a run into a file laid out in full at creation (see the module docstring).
 
@@ -460,6 +477,8 @@ def load_result(path: str | Path, keys=None) -> Result:
         raise ResultFileError(f"{path}: cannot read the result file ({exc}); it may be damaged or still being written") from None
     if version >= 2 and STEPS_DONE not in data:
         raise ResultFileError(f"{path}: dataset {STEPS_DONE!r} is missing; the file is damaged or not a tsnr result")
+    if attrs.get("status") == "running" and not has_live_writer(path):
+        attrs["status"] = KILLED  # the writer died without closing the file (SIGKILL, power loss)
     steps = _steps_kept(data, attrs, version)
     if steps < 0:
         raise ResultFileError(f"{path}: the run was stopped before its first sample was stored "
@@ -476,6 +495,10 @@ def load_result(path: str | Path, keys=None) -> Result:
     data.pop(STEPS_DONE, None)
     attrs["steps_done"] = steps
     return Result(path, attrs, data)
+
+
+#: the status a reader reports for a file whose writer died while running
+KILLED = "killed while running"
 
 
 def _steps_kept(data: dict, attrs: dict, version: int) -> int:
