@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from tsnr_cli.kernel_cache import drop_if_stale
+from tsnr_cli.kernel_helpers import copy_into
 
 PATHS = ("optimal", "relaxed", "auxiliary")
 
@@ -74,8 +75,8 @@ def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embeddin
     if embedding:
         for r in range(6):
             xn[r] -= zeta[r]
-    u_seq[0, :] = u_hat
-    x_pred[0, :] = xn
+    copy_into(u_seq[0], u_hat)
+    copy_into(x_pred[0], xn)
     for n in range(1, n_h):
         for c in range(3):
             acc = u_n_seq[n, c]
@@ -83,7 +84,7 @@ def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embeddin
                 acc += k_gain[c, r] * (tau_seq[n, r] - xn[r])
             u_seq[n, c] = min(max(acc, -u_max), u_max)
         model_step(a, b, x_pred[n - 1], u_seq[n], xn)
-        x_pred[n, :] = xn
+        copy_into(x_pred[n], xn)
 
 
 def auxiliary_rollout(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding):

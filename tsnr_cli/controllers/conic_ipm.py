@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit
 
 from tsnr_cli.kernel_cache import drop_if_stale
+from tsnr_cli.kernel_helpers import copy_into
 
 CONVERGED, MAX_ITER, NUMERICAL, INFEASIBLE, ALMOST = 0, 1, 2, 3, 4
 #: not returned by :func:`solve`: the caller's own certificate before solving, that some
@@ -483,7 +484,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         merit = max(pres, dres / qnorm, mu)
         if merit < merit_best:
             merit_best = merit
-            x_best[:] = x
+            copy_into(x_best, x)
             info_best[0] = pres
             info_best[1] = dres / qnorm
             info_best[2] = mu
@@ -512,7 +513,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
             break
 
         # ---- scaling and the reduced matrix K = P + G' W^-2 G
-        kk[:, :] = P
+        copy_into(kk, P)
         for a in range(nlb):
             lam_l[a] = math.sqrt(sl[a] * zl[a])
             kk[ilb[a], ilb[a]] += zl[a] / sl[a]
@@ -617,7 +618,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                         j = ccols[c, jj]
                         rhs[j] -= Gc[off + i, j] * coef
             _chol_solve(kk, rhs, n)
-            dx[:] = rhs
+            copy_into(dx, rhs)
             # recover dz, then ds = W (rho - W dz)
             for a in range(nlb):
                 w = math.sqrt(sl[a] / zl[a])
@@ -712,14 +713,14 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
         corr_g[:] = 0.0
         corr_c[:] = 0.0
     if status == CONVERGED or status == INFEASIBLE:
-        x_out[:] = x
+        copy_into(x_out, x)
         info[0] = pres
         info[1] = dres / qnorm
         info[2] = mu
     else:
         # a stall or the iteration limit: hand back the most accurate iterate seen, which
         # on degenerate problems (optimum at a cone apex) precedes the stall by a few steps
-        x_out[:] = x_best
+        copy_into(x_out, x_best)
         info[0] = info_best[0]
         info[1] = info_best[1]
         info[2] = info_best[2]

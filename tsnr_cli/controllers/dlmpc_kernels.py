@@ -37,6 +37,7 @@ from numba import njit
 from tsnr_cli.controllers import conic_ipm
 from tsnr_cli.controllers.base import model_step, rollout_into
 from tsnr_cli.kernel_cache import drop_if_stale
+from tsnr_cli.kernel_helpers import copy_into
 
 MODE_HARD, MODE_RELAX, MODE_FIXED = 0, 1, 2
 
@@ -150,7 +151,7 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
         if na > 0:
             nsub = np.empty((na, 3))
             for r in range(na):
-                nsub[r] = nmat[idx[r]]
+                copy_into(nsub[r], nmat[idx[r]])
             gmat = nsub @ nsub.T
             lam = np.linalg.solve(gmat, nsub @ h)
             w = h - nsub.T @ lam
@@ -373,7 +374,7 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
     for n in range(n_h):
         if n > 0:
             model_step(a, b, x_pred[n - 1], u_seq[n], xn)
-        x_pred[n] = xn
+        copy_into(x_pred[n], xn)
         for j in range(3):
             box = max(box, abs(u_seq[n, j]) - u_max)
         ru = r_w @ u_seq[n]
@@ -603,17 +604,17 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
             if forced:
                 return PATH_RELAXED, total, forced
             have_relaxed = True
-            keep_u[:, :] = out_u
-            keep_x[:, :] = out_x
-            keep_m[:] = out_metrics
-            keep_min[:] = out_min
-            keep_max[:] = out_max
+            copy_into(keep_u, out_u)
+            copy_into(keep_x, out_x)
+            copy_into(keep_m, out_metrics)
+            copy_into(keep_min, out_min)
+            copy_into(keep_max, out_max)
     if have_relaxed:
-        out_u[:, :] = keep_u
-        out_x[:, :] = keep_x
-        out_metrics[:] = keep_m
-        out_min[:] = keep_min
-        out_max[:] = keep_max
+        copy_into(out_u, keep_u)
+        copy_into(out_x, keep_x)
+        copy_into(out_metrics, keep_m)
+        copy_into(out_min, keep_min)
+        copy_into(out_max, keep_max)
         return PATH_RELAXED, total, forced
     rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb, out_u, out_x)
     evaluate(out_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo, r_hi,

@@ -42,6 +42,7 @@ from numba import njit
 
 from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
 from tsnr_cli.kernel_cache import drop_if_stale
+from tsnr_cli.kernel_helpers import copy_into
 
 
 def critical_hw(xi: float) -> float:
@@ -167,11 +168,11 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
     f_act = np.empty((n_act, 3))
     plan = start_phasors(t0, h, terms, comps, n_act)
     if restart:
-        vel_pred[:, :] = vel
+        copy_into(vel_pred, vel)
     accelerations(pos, vel_pred, inv_mass, free, ea, eb, l0, k, c, w0, act_idx, act_scale, ext,
                   has_cont, comps, plan, vel_act, cont_act, frc, acc, f_act)
     if restart:
-        acc_prev[:, :] = acc
+        copy_into(acc_prev, acc)
     for j in range(n_act):
         for d in range(3):
             f_act_avg[j, d] = 0.5 * f_act[j, d]
@@ -200,7 +201,7 @@ def advance(t0, h, nsub, pos, vel, inv_mass, free, ea, eb, l0, k, c, w0, act_idx
                 f_act_avg[j, d] += wgt * f_act[j, d]
                 cont_avg[j, d] += wgt * cont_act[j, d]
     if nsub > 0:
-        vel_pred[:, :] = vp
+        copy_into(vel_pred, vp)
     inv_n = 1.0 / nsub
     for j in range(n_act):
         for d in range(3):
@@ -447,9 +448,9 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
                 apz[b] = eaz[i]
         if s == nsub:
             # the velocity the last forces were evaluated with: the next call's start
-            vel_pred[:, 0] = qx
-            vel_pred[:, 1] = qy
-            vel_pred[:, 2] = qz
+            copy_into(vel_pred[:, 0], qx)
+            copy_into(vel_pred[:, 1], qy)
+            copy_into(vel_pred[:, 2], qz)
         _kick(fin, st, h, ng, gax, gapx, gvx, gpx, gqx)
         _kick(fin, st, h, ng, gay, gapy, gvy, gpy, gqy)
         _kick(fin, st, h, ng, gaz, gapz, gvz, gpz, gqz)
@@ -495,9 +496,9 @@ def advance_grid(t0, h, nsub, pos, vel, inv_mass, g0, n_side, l0h, kh, ch, l0v, 
             f_act_avg[j, d] *= inv_n
             cont_avg[j, d] *= inv_n
     for out, cx, cy, cz in ((pos, px, py, pz), (vel, vx, vy, vz), (acc_prev, apx, apy, apz)):
-        out[:, 0] = cx
-        out[:, 1] = cy
-        out[:, 2] = cz
+        copy_into(out[:, 0], cx)
+        copy_into(out[:, 1], cy)
+        copy_into(out[:, 2], cz)
 
 
 # numba keys its cache on this file alone; kernels here may use the other kernel modules
