@@ -212,7 +212,28 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
 
     ``should_stop`` is asked before every step; when it answers True the loop raises
     KeyboardInterrupt between steps, so a stop never lands inside a half-done step.
+    On a fresh install a second process compiles some of the kernels meanwhile
+    (:mod:`tsnr_cli.kernel_compile`).
     """
+    from tsnr_cli.kernel_compile import BackgroundCompile
+
+    with BackgroundCompile(_helper_kernels(sc)):
+        _run_loop(sc, sink, progress, should_stop)
+
+
+def _helper_kernels(sc: Scenario) -> list[str]:
+    """The kernels of :data:`~tsnr_cli.kernel_compile.HELPER_KERNELS` this run calls."""
+    names = []
+    if getattr(getattr(sc.controllers[0], "settings", None), "solver", None) == "ipm":
+        names.append("conic_ipm.solve")
+    if sc.cfg.simulation.plant == "net":
+        if sc.plant.system.grid is not None and not sc.plant.generic_kernel:
+            names.append("net_kernel.advance_grid")
+        names.append("net_kernel.element_state")
+    return names
+
+
+def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
     m, n_h, dt = sc.cfg.n_agents, sc.horizon, sc.cfg.simulation.dt_s
     u_max = sc.cfg.controller.u_max_mps2
     x = sc.x0.copy()

@@ -1,0 +1,80 @@
+"""The first compile on a fresh install: declared signatures, the helper process, the status."""
+
+import os
+import subprocess
+import sys
+
+from tsnr_cli import kernel_compile
+from tsnr_cli.config.loading import load_experiment
+from tsnr_cli.simulate import _helper_kernels, build_scenario
+
+SHORT = ["simulation.duration_s=0.3"]
+
+
+def _python(code, **env):
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ, **env),
+                          check=True).stdout
+
+
+def _runs(configs_dir, *override_sets):
+    """Code that runs f3 shortly with each set of overrides, in a fresh process."""
+    lines = ["from tsnr_cli.config.loading import load_experiment",
+             "from tsnr_cli.simulate import build_scenario, run_loop"]
+    for extra in override_sets:
+        lines.append(f"run_loop(build_scenario(load_experiment({str(configs_dir / 'f3.yaml')!r}, "
+                     f"{SHORT + list(extra)!r})), lambda rec, step: None)")
+    return "\n".join(lines) + "\n"
+
+
+def test_each_kernel_has_exactly_its_declared_signature_after_runs(configs_dir):
+    # a kernel whose arguments changed type would be compiled twice on a fresh install: once
+    # by the helper (or `tsnr warmup`) for the stale declaration, once by the run
+    out = _python(_runs(configs_dir, [], ["simulation.plant=discrete"]) + (
+        "from tsnr_cli import kernel_compile as kc\n"
+        "for name, sig in kc.signatures().items():\n"
+        "    d = kc.dispatcher(name)\n"
+        "    cpu = d.targetctx.codegen().magic_tuple()\n"
+        "    cached = {key[0] for key in d._cache._cache_file._load_index() if key[1] == cpu}\n"
+        "    print(name, cached == {sig} and set(d.signatures) <= {sig})\n"))
+    # (a kernel the runs load from the cache has no signature in memory, hence the index)
+    assert out.split() == [w for name in kernel_compile.signatures() for w in (name, "True")]
+
+
+def test_a_discrete_run_compiles_none_of_the_net_kernels(configs_dir):
+    out = _python(_runs(configs_dir, ["simulation.plant=discrete"]) + (
+        "import sys; print('tsnr_cli.plants.net_kernel' in sys.modules)\n"))
+    assert out.strip() == "False"
+    sc = build_scenario(load_experiment(configs_dir / "f3.yaml", SHORT + ["simulation.plant=discrete"]))
+    assert _helper_kernels(sc) == ["conic_ipm.solve"]
+
+
+def test_the_helper_fills_the_cache_and_the_run_loads_from_it(tmp_path):
+    out = _python(
+        "from tsnr_cli import kernel_compile as kc\n"
+        "name = 'net_kernel.element_state'\n"
+        "print(kc.is_cached(name))\n"
+        "with kc.BackgroundCompile([name]):\n"
+        "    kc.compile_kernel(name)\n"           # waits for the helper, then loads
+        "d = kc.dispatcher(name)\n"
+        "print(kc.is_cached(name), sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values()))\n",
+        NUMBA_CACHE_DIR=str(tmp_path))
+    assert out.split() == ["False", "True", "1", "0"]
+
+
+def test_version_reports_an_empty_cache(tmp_path):
+    out = _python("from tsnr_cli.about import version_text; print(version_text())", NUMBA_CACHE_DIR=str(tmp_path))
+    lines = out.strip().splitlines()
+    assert lines[0].startswith("tsnr 0.")
+    assert lines[1].startswith("git commit: ")
+    total = len(kernel_compile.signatures())
+    assert lines[2].startswith(f"compiled kernels: 0 of {total} cached") and "tsnr warmup" in lines[2]
+
+
+def test_version_names_the_checkouts_commit(cli):
+    from tsnr_cli.about import PACKAGE
+
+    head = subprocess.run(["git", "-C", str(PACKAGE.parent), "rev-parse", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+    code, out, _ = cli("--version")
+    assert code == 0
+    assert f"git commit: {head} (checkout {PACKAGE.parent}" in out
