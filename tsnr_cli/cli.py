@@ -28,6 +28,21 @@ def _warn(specs) -> None:
         typer.echo(f"tsnr: warning: {note}", err=True)
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from tsnr_cli.about import version_text
+
+        typer.echo(version_text())
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
+                                          help="Print tsnr's version, its git commit and whether the compiled "
+                                               "kernels are cached, then exit")):
+    """Reproduce and extend observer-embedded distributed Lyapunov MPC for tethered space net robots."""
+
+
 def _fail(message: str, code: int = 2) -> None:
     typer.echo(f"tsnr: error: {message}", err=True)
     raise typer.Exit(code)
@@ -122,8 +137,11 @@ class _progress:
         )
         self.bar.__enter__()
         # the first step loads (on a fresh install: compiles) the numba kernels
-        self.task = self.bar.add_task(f"{self.spec.name}: loading kernels (a fresh install compiles them once, ~1-2 min)",
-                                      total=None, sim_t=0.0, rate=0.0)
+        from tsnr_cli.kernel_compile import cache_status, first_compile_hint
+
+        cached, total, _ = cache_status()
+        doing = "loading kernels" if cached == total else first_compile_hint()
+        self.task = self.bar.add_task(f"{self.spec.name}: {doing}", total=None, sim_t=0.0, rate=0.0)
         import time
 
         self.time = time
@@ -154,6 +172,20 @@ def _print_headline(path: Path) -> None:
     if "fallback_count" in s:
         line += f", fallbacks {s['fallback_count']}"
     typer.echo(line, err=True)
+
+
+@app.command()
+def warmup():
+    """Compile the numerical kernels now (optional; otherwise the first run does it, once)."""
+    import time
+
+    from tsnr_cli.kernel_compile import cache_status, warm_up
+
+    start = time.perf_counter()
+    typer.echo("compiling tsnr's kernels with numba (once per install; two processes)...", err=True)
+    warm_up(lambda name: typer.echo(f"  {name}: ready after {time.perf_counter() - start:.1f} s", err=True))
+    cached, total, where = cache_status()
+    typer.echo(f"{cached} of {total} kernels cached in {where}")
 
 
 @app.command()

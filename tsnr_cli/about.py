@@ -1,0 +1,48 @@
+"""What ``tsnr --version`` prints: the version, the source commit, the kernel cache."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+from tsnr_cli import __version__
+
+PACKAGE = Path(__file__).resolve().parent
+#: written into the built package by ``setup.py`` (a wheel has no git history)
+BUILD_COMMIT_FILE = "BUILD_COMMIT"
+
+
+def source_commit() -> str | None:
+    """The git commit tsnr runs from: of the checkout for a source (editable) install, else
+    the one recorded when the package was built; None when neither is known."""
+    root = PACKAGE.parent
+    try:
+        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True,
+                             text=True, timeout=5)
+        if top.returncode == 0 and Path(top.stdout.strip()).resolve() == root:
+            head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                  timeout=5).stdout.strip()
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            return f"{head} (checkout {root}{', with local changes' if dirty else ''})"
+    except (OSError, subprocess.SubprocessError):
+        pass  # no git: fall back to the recorded commit
+    recorded = PACKAGE / BUILD_COMMIT_FILE
+    if recorded.is_file():
+        return f"{recorded.read_text().strip()} (recorded at build time)"
+    return None
+
+
+def version_text() -> str:
+    """The lines of ``tsnr --version``."""
+    from tsnr_cli.kernel_compile import FIRST_COMPILE_S, cache_status
+
+    commit = source_commit()
+    cached, total, where = cache_status()
+    if cached == total:
+        kernels = f"compiled kernels: cached for this install ({total} of {total}, {where})"
+    else:
+        kernels = (f"compiled kernels: {cached} of {total} cached ({where}); the first run compiles the rest "
+                   f"(usually {FIRST_COMPILE_S[0]}-{FIRST_COMPILE_S[1]} s, once), or run `tsnr warmup` now")
+    return "\n".join([f"tsnr {__version__}", f"git commit: {commit or 'unknown (not built from a git checkout)'}",
+                      kernels])
