@@ -32,8 +32,9 @@ observer:
 controller:
   variant: dlmpc
   horizon: 6
-  gain_position: 9.4
-  gain_velocity: 10.4
+  # auxiliary gain K = [9.4 I3, 10.4 I3]: the schema's default (gain_position / gain_velocity,
+  # or aux_bandwidth_radps = 3.066 with the default damping); not written here, so that a
+  # config extending this file may give the law as a bandwidth instead
   Q: 5.0
   R: 1.0
   P: 5.0

@@ -236,9 +236,11 @@ def check(
     """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
     import json
 
-    from tsnr_cli.config.checks import neighbour_pairs, theorem1_results
+    from dataclasses import asdict
+
+    from tsnr_cli.config.checks import neighbour_pairs, saturation_level_set, theorem1_results
     from tsnr_cli.config.loading import load_experiment
-    from tsnr_cli.theory import check_to_dict, format_check_table, tighten_pairs
+    from tsnr_cli.theory import check_to_dict, format_check_table, format_saturation, tighten_pairs
 
     cfg = load_experiment(config, set_)
     results = theorem1_results(cfg)
@@ -246,11 +248,19 @@ def check(
     pairs = tighten_pairs({f"S{i + 1}": r.rho for i, r in enumerate(results)},
                           [(f"S{i + 1}", f"S{j + 1}") for i, j in neighbour_pairs(cfg.topology.adjacency)],
                           cfg.safety.r_min_m, cfg.safety.r_max_m)
+    sat = saturation_level_set(cfg, results[0].rho)
     if json_out:
-        typer.echo(json.dumps(check_to_dict(results, labels, pairs), indent=2, allow_nan=False))
+        out = check_to_dict(results, labels, pairs)
+        out["saturation"] = {**{k: None if isinstance(v, float) and v != v else v for k, v in asdict(sat).items()},
+                             "initial_inside": list(sat.initial_inside), "rho_inside": sat.rho_inside}
+        typer.echo(json.dumps(out, indent=2, allow_nan=False))
     else:
-        typer.echo(f"{config}: {cfg.name}, fbar = {results[0].fbar:.4g} m/s^2")
+        c = cfg.controller
+        typer.echo(f"{config}: {cfg.name}, variant {c.variant}, fbar = {results[0].fbar:.4g} m/s^2, "
+                   f"Lyapunov weights {c.design('lyapunov_weights')}")
         typer.echo(format_check_table(results, labels, pairs))
+        typer.echo("")
+        typer.echo(format_saturation(sat, labels))
 
 
 @app.command()

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from tsnr_cli.config.loading import RunSpec, dump_config
+from tsnr_cli.config.schema import DESIGN_FIELDS
 from tsnr_cli.errors import SimulationError, TsnrError
 
 
@@ -71,7 +72,11 @@ def physics_key(spec: RunSpec) -> str:
     for k in ("name", "description"):
         d.pop(k, None)
     d["output"].pop("path", None)
-    d["controller"].update(zip(("embedding", "contraction", "aux_state"), spec.config.controller.resolved_flags()))
+    c = spec.config.controller
+    d["controller"].update(zip(("embedding", "contraction", "aux_state"), c.resolved_flags()))
+    if c.embedding_mode() == "horizon":
+        d["controller"]["embedding"] = "horizon"
+    d["controller"].update({k: c.design(k) for k in DESIGN_FIELDS})
     return json.dumps(d, sort_keys=True)
 
 

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from tsnr_cli.config.checks import neighbour_pairs, observer_matrices
+from tsnr_cli.config.checks import lyapunov_weights, neighbour_pairs, observer_matrices
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
 from tsnr_cli.disturbances import Disturbance, build_disturbance
@@ -79,17 +79,19 @@ def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
     return np.full((m, m), float(t))
 
 
-def mpc_settings(cfg: ExperimentConfig):
-    """The per-agent problem's settings from a validated config (SPEC 7, 8)."""
+def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
+    """The per-agent problem's settings from a validated config (SPEC 7, 8; README dlmpc-certified)."""
     from tsnr_cli.controllers.dlmpc import MPCSettings
 
     c, s = cfg.controller, cfg.safety
     embedding, contraction, _ = c.resolved_flags()
     return MPCSettings(
-        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=as_matrix(c.R, 3), P=as_matrix(c.P, 6), Q_e=as_matrix(c.Q_e, 6),
+        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=as_matrix(c.R, 3), P=as_matrix(c.P, 6), Q_e=q_e,
         u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
         fbar=cfg.disturbance.resolved_fbar(cfg.n_agents), on_infeasible=c.on_infeasible,
-        relax_penalty=c.relax_penalty, solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
+        relax_penalty=c.relax_penalty, embedding_horizon=c.embedding_mode() == "horizon",
+        terminal_cost=c.design("terminal_cost") == "dare", input_deviation=c.design("input_cost") == "deviation",
+        solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
     )
 
 
@@ -98,7 +100,7 @@ def mpc_settings(cfg: ExperimentConfig):
 DEFAULT_SOLVER = "ipm"
 
 
-def build_controllers(cfg: ExperimentConfig, a, b, rho):
+def build_controllers(cfg: ExperimentConfig, a, b, rho, q_e):
     c = cfg.controller
     embedding, contraction, _ = c.resolved_flags()
     k_gain = c.gain()
@@ -106,7 +108,10 @@ def build_controllers(cfg: ExperimentConfig, a, b, rho):
         return [AuxiliaryController(a, b, k_gain, c.u_max_mps2, embedding) for _ in range(cfg.n_agents)]
     from tsnr_cli.controllers.dlmpc import DLMPCController
 
-    settings = mpc_settings(cfg)
+    from tsnr_cli.theory import observer_estimate_map
+
+    settings = mpc_settings(cfg, q_e)
+    zeta_map = observer_estimate_map(a, b, *observer_matrices(cfg, a))
     adj = np.asarray(cfg.topology.adjacency, dtype=float)
     d = np.asarray(cfg.formation.offsets_m, dtype=float)
     out = []
@@ -115,7 +120,7 @@ def build_controllers(cfg: ExperimentConfig, a, b, rho):
         d_ij = np.zeros((len(nb), 6))
         d_ij[:, :3] = d[i] - d[nb] if nb else np.zeros((0, 3))
         out.append(DLMPCController(a, b, k_gain, settings, float(adj[i + 1, 0]),
-                                   adj[i + 1, [j + 1 for j in nb]], rho[i, nb], d_ij))
+                                   adj[i + 1, [j + 1 for j in nb]], rho[i, nb], d_ij, zeta_map))
     return out
 
 
@@ -158,7 +163,8 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
     plant = build_plant(cfg, disturbance, x0)
     observer = Observer(a, b, *observer_matrices(cfg, a), x0)
     rho = tightening(cfg, a, b)
-    controllers = build_controllers(cfg, a, b, rho)
+    q_e, q_chi = lyapunov_weights(cfg, a, b)
+    controllers = build_controllers(cfg, a, b, rho, q_e)
     embedding, _, aux_state = cfg.controller.resolved_flags()
     mailbox = None
     if cfg.controller.variant != "auxiliary":
@@ -169,8 +175,8 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
         mailbox = Mailbox(a, x0, horizon, cfg.communication.delay_steps, cfg.communication.drop_probability,
                           drop_seed, links)
     return Scenario(
-        cfg, a, b, cfg.controller.gain(), as_matrix(cfg.controller.Q_e, 6), as_matrix(cfg.controller.Q_chi, 12),
-        n_steps, horizon, tau, u_n, x0, disturbance, plant, observer, controllers, mailbox,
+        cfg, a, b, cfg.controller.gain(), q_e, q_chi, n_steps, horizon, tau, u_n, x0, disturbance, plant, observer,
+        controllers, mailbox,
         [neighbours_of(cfg.topology.adjacency, i) for i in range(cfg.n_agents)],
         neighbour_pairs(cfg.topology.adjacency), aux_state == "observer", embedding,
     )

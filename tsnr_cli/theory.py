@@ -129,15 +129,20 @@ __all__ = [
     "Theorem1Result",
     "TightenedInterval",
     "auxiliary_error_matrices",
+    "SaturationLevelSet",
     "check_to_dict",
+    "designed_lyapunov_weights",
     "format_check_table",
+    "format_saturation",
     "observer_error_matrices",
+    "observer_estimate_map",
     "pairwise_rho",
     "spectral_radius",
     "theorem1",
     "tighten_pairs",
     "tightened_interval",
     "ultimate_bound",
+    "unsaturated_level_set",
 ]
 
 _SYMMETRY_RTOL = 1e-9
@@ -226,6 +231,26 @@ def observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi) -> tuple[np.ndarra
     a_chi = np.block([[a + d_psi, c_psi], [b_psi, a_psi]])
     b_chi = np.vstack([b, np.zeros_like(b)])
     return a_chi, b_chi
+
+
+def observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
+    """``M`` (n, n) with ``-M zeta = B f`` exactly once the observer settles on a constant f.
+
+    SPEC 5 reads ``-zeta`` as the estimate of ``B f``; in steady state it is ``E f`` with the
+    DC gain ``E = -(C_psi (I - A_psi)^-1 B_psi + D_psi) (I - A - D_psi - C_psi (I - A_psi)^-1
+    B_psi)^-1 B``, which is near ``B`` but not equal (with the paper's values the position
+    rows carry ``T (A - I) B f / 1.15``, 1 % of the estimate). ``M = B pinv(E)`` maps zeta to
+    the correction whose steady state is exact, as offset-free MPC needs.
+    """
+    a = _square("A", a)
+    n = a.shape[0]
+    b = _matrix("B", b)
+    a_psi, b_psi, c_psi, d_psi = (_square(nm, v, n) for nm, v in
+                                  (("A_psi", a_psi), ("B_psi", b_psi), ("C_psi", c_psi), ("D_psi", d_psi)))
+    eye = np.eye(n)
+    z = c_psi @ np.linalg.solve(eye - a_psi, b_psi) + d_psi
+    e = -z @ np.linalg.solve(eye - a - d_psi - c_psi @ np.linalg.solve(eye - a_psi, b_psi), b)
+    return b @ np.linalg.pinv(e)
 
 
 def auxiliary_error_matrices(a, b, k_gain) -> tuple[np.ndarray, np.ndarray]:
@@ -446,6 +471,125 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
     rho = ultimate_bound(d3, d4, l2, b_val, alpha2, fbar)
     return Theorem1Result(**common, feasible=True, alpha1=alpha1, alpha2=alpha2, a=a_val,
                           b=b_val, rho=rho, reason=None)
+
+
+# ------------------------------------------------------------------ designed weights
+
+#: ratios Q_chi / Q_e tried by :func:`designed_lyapunov_weights` (log-spaced)
+_RATIOS = 10.0 ** np.arange(-6.0, 12.01, 0.25)
+
+
+def designed_lyapunov_weights(a, b, k_gain, a_psi, b_psi, c_psi, d_psi) -> tuple[np.ndarray, np.ndarray, float]:
+    """Q_e and Q_chi from discrete Lyapunov equations, scaled so that Theorem 1 holds best.
+
+    ``X_e - A_e'X_e A_e = I6`` and ``X_chi - A_chi'X_chi A_chi = I12``
+    (``scipy.linalg.solve_discrete_lyapunov``) make delta1 = 1 and the observer part of
+    delta2 = 1, so only the cross terms can still break the conditions. Theorem 1 is
+    invariant to scaling V, so one ratio ``r`` remains: ``Q_e = X_e``, ``Q_chi = r X_chi``.
+    rho_i is linear in fbar (so the choice does not depend on it) and falls as r grows,
+    to a limit (the observer's own bound: a heavy chi term swamps the cross terms). We take
+    the smallest r of a log grid whose rho_i is within 1 % of the grid's best, so that the
+    tracking error keeps as much weight in V as the certificate allows.
+
+    Returns
+    -------
+    q_e : ndarray (6, 6), q_chi : ndarray (12, 12), ratio : float
+        ``ratio`` is nan when no r makes Theorem 1 hold (then ``q_chi = X_chi``).
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    a_chi, _ = observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi)
+    a_e, _ = auxiliary_error_matrices(a, b, k_gain)
+    if spectral_radius(a_e) >= 1.0 or spectral_radius(a_chi) >= 1.0:
+        raise ValueError("designed Lyapunov weights need Schur A_e and A_chi")
+    x_e = solve_discrete_lyapunov(a_e.T, np.eye(6))
+    x_chi = solve_discrete_lyapunov(a_chi.T, np.eye(12))
+    x_e, x_chi = 0.5 * (x_e + x_e.T), 0.5 * (x_chi + x_chi.T)
+    rho = np.array([theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, x_e, r * x_chi, 1.0).rho
+                    for r in _RATIOS])
+    if np.all(np.isnan(rho)):
+        return x_e, x_chi, float("nan")
+    ratio = float(_RATIOS[int(np.argmax(rho <= 1.01 * np.nanmin(rho)))])
+    return x_e, ratio * x_chi, ratio
+
+
+@dataclass(frozen=True)
+class SaturationLevelSet:
+    """The largest level set ``{V <= level}`` on which the auxiliary input stays in the box.
+
+    ``V = 1/2 e'Q_e e + 1/2 chi'Q_chi chi`` and ``uhat - u_n = K (tau - x_o) = K (e + x_e)``
+    is linear in ``z = [e; chi]``, so the largest value of ``|uhat_a - u_n,a|`` on
+    ``{V <= c}`` is ``sqrt(2 c g_a'Q_z^-1 g_a)`` with ``g_a = [K_a, K_a, 0]``; the level is
+    the largest c with it below the headroom ``u_max - max_k |u_n,a(k)|`` of every axis.
+    Inside the set the saturated law is the linear one Theorem 1 analyses.
+
+    Attributes
+    ----------
+    level : float
+        The largest such c (0 when some axis has no headroom).
+    headroom : tuple of float
+        ``u_max - max |u_n,a|`` per axis [m/s^2].
+    initial : tuple of float
+        ``V`` at each agent's start (``chi(0) = 0``).
+    rho_level : float
+        The largest ``V`` on the ball ``||chi|| <= rho_i`` (``e = 0``): ``1/2 lambda_max(Q_chi) rho^2``.
+    """
+
+    level: float
+    headroom: tuple
+    initial: tuple
+    rho_level: float
+
+    @property
+    def initial_inside(self) -> tuple:
+        return tuple(bool(v <= self.level) for v in self.initial)
+
+    @property
+    def rho_inside(self) -> bool:
+        return bool(self.rho_level <= self.level)
+
+
+def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: float) -> SaturationLevelSet:
+    """:class:`SaturationLevelSet` of the auxiliary law ``K`` for ``V`` with ``Q_e``, ``Q_chi``.
+
+    Parameters
+    ----------
+    k_gain : (3, 6); q_e : (6, 6); q_chi : (12, 12)
+    u_max : float
+        Input bound per axis [m/s^2].
+    u_n_max : (3,)
+        Largest ``|u_n,a|`` over the run and the agents [m/s^2].
+    e0 : (M, 6)
+        Initial tracking errors ``tau_i(0) - x_i(0)``.
+    rho : float
+        Theorem 1's rho_i (nan when it fails: then ``rho_level`` is nan).
+    """
+    k = _matrix("K", k_gain, (3, 6))
+    q_e = _symmetric("Q_e", q_e, 6)
+    q_chi = _symmetric("Q_chi", q_chi, 12)
+    qz_inv = np.linalg.inv(np.block([[q_e, np.zeros((6, 12))], [np.zeros((12, 6)), q_chi]]))
+    g = np.hstack([k, k, np.zeros((3, 6))])
+    spread = np.einsum("ai,ij,aj->a", g, qz_inv, g)
+    headroom = float(u_max) - np.abs(np.asarray(u_n_max, dtype=float))
+    level = float(np.min(np.maximum(headroom, 0.0) ** 2 / (2.0 * spread)))
+    e0 = np.asarray(e0, dtype=float).reshape(-1, 6)
+    initial = tuple(float(0.5 * e @ q_e @ e) for e in e0)
+    rho_level = 0.5 * float(np.linalg.eigvalsh(q_chi)[-1]) * float(rho) ** 2
+    return SaturationLevelSet(level, tuple(float(h) for h in headroom), initial, rho_level)
+
+
+def format_saturation(sat: SaturationLevelSet, agent_labels: Sequence) -> str:
+    """The saturation part of the ``tsnr check`` report (SaturationLevelSet in words)."""
+    lines = [f"Auxiliary law unsaturated on V <= {sat.level:.5g} (headroom u_max - max|u_n| per axis "
+             + ", ".join(f"{h:.4g}" for h in sat.headroom) + " m/s^2)."]
+    for lab, v, inside in zip(agent_labels, sat.initial, sat.initial_inside):
+        lines.append(f"  {lab}: V(0) = {v:.5g}  {'inside' if inside else 'OUTSIDE: the law starts saturated'}")
+    if math.isnan(sat.rho_level):
+        lines.append("  rho_i ball: undefined (Theorem 1 fails)")
+    else:
+        lines.append(f"  rho_i ball (||chi|| <= rho_i, e = 0): V <= {sat.rho_level:.5g}  "
+                     f"{'inside' if sat.rho_inside else 'OUTSIDE'}")
+    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- tightening

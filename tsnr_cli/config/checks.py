@@ -19,16 +19,43 @@ def observer_matrices(cfg: ExperimentConfig, a: np.ndarray):
     return (as_matrix(o.a_psi, 6), as_matrix(o.b_psi, 6), as_matrix(o.c_psi, 6), as_matrix(o.d_psi, 6, a=a))
 
 
+def lyapunov_weights(cfg: ExperimentConfig, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Q_e, Q_chi): as given, or designed for Theorem 1 (``controller.lyapunov_weights``)."""
+    c = cfg.controller
+    if c.design("lyapunov_weights") == "given":
+        return as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12)
+    from tsnr_cli.theory import designed_lyapunov_weights
+
+    q_e, q_chi, _ = designed_lyapunov_weights(a, b, c.gain(), *observer_matrices(cfg, a))
+    return q_e, q_chi
+
+
 def theorem1_results(cfg: ExperimentConfig) -> list:
     """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
     from tsnr_cli.dynamics import discretise
     from tsnr_cli.theory import theorem1
 
     a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
-    c = cfg.controller
-    res = theorem1(a, b, c.gain(), *observer_matrices(cfg, a), as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12),
+    res = theorem1(a, b, cfg.controller.gain(), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
                    cfg.disturbance.resolved_fbar(cfg.n_agents))
     return [res] * cfg.n_agents
+
+
+def saturation_level_set(cfg: ExperimentConfig, rho: float):
+    """The auxiliary law's unsaturated level set of V along this run's reference (``tsnr check``)."""
+    from tsnr_cli.dynamics import discretise, reference_inputs, reference_states
+    from tsnr_cli.simulate import build_reference, initial_state
+    from tsnr_cli.theory import unsaturated_level_set
+
+    sim = cfg.simulation
+    a, b = discretise(sim.orbit_rate_radps, sim.dt_s)
+    n_steps = int(round(sim.duration_s / sim.dt_s))
+    times = np.arange(n_steps + cfg.controller.horizon + 1) * sim.dt_s
+    tau = reference_states(build_reference(cfg), np.asarray(cfg.formation.offsets_m, dtype=float), times)
+    u_n = reference_inputs(a, b, tau)
+    e0 = tau[0] - initial_state(cfg)
+    return unsaturated_level_set(cfg.controller.gain(), *lyapunov_weights(cfg, a, b), cfg.controller.u_max_mps2,
+                                 np.abs(u_n[:n_steps]).max(axis=(0, 1)), e0, rho)
 
 
 def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
@@ -92,6 +119,13 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if sim.plant == "net" and m != 4:
         return "simulation.plant", f"the net plant tows a square net with 4 spacecraft, got {m}; use plant: continuous"
     c = cfg.controller
+    given = c.explicit_gain_fields()
+    for key in ("aux_bandwidth_radps", "aux_damping"):
+        if key in c.model_fields_set and given:
+            return f"controller.{key}", (f"gives the auxiliary law a second time ({', '.join(given)} also given); "
+                                         f"give one of them, e.g. aux_bandwidth_radps: 3.066 alone (the paper's K)")
+    if "aux_damping" in c.model_fields_set and c.aux_bandwidth_radps is None:
+        return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
         mat = as_matrix(getattr(c, key), n)
         if not np.allclose(mat, mat.T, atol=1e-12 * max(1.0, np.abs(mat).max())):

@@ -218,18 +218,42 @@ def _yaml_off(value):
 
 VARIANT_PRESETS = {
     # variant: (observer embedding, contraction, state used by uhat)
-    "dlmpc": (True, "worst_case", "observer"),
-    "dlmpc-nominal": (False, "nominal", "measured"),
-    "dmpc": (False, "off", "observer"),
-    "auxiliary": (True, "off", "observer"),
+    "dlmpc": ("first", "worst_case", "observer"),
+    "dlmpc-nominal": ("off", "nominal", "measured"),
+    "dmpc": ("off", "off", "observer"),
+    "auxiliary": ("first", "off", "observer"),
+    "dlmpc-certified": ("horizon", "worst_case", "observer"),
 }
+
+#: the design fields of each variant when the config leaves them null (README, dlmpc-certified)
+DESIGN_PRESETS = {
+    "paper": {"terminal_cost": "none", "input_cost": "absolute", "lyapunov_weights": "given"},
+    "dlmpc-certified": {"terminal_cost": "dare", "input_cost": "deviation", "lyapunov_weights": "theorem1"},
+}
+DESIGN_FIELDS = ("terminal_cost", "input_cost", "lyapunov_weights")
+#: the auxiliary law of dlmpc-certified: bandwidth [rad/s] and damping (README)
+CERTIFIED_BANDWIDTH_RADPS = 0.1
+CERTIFIED_DAMPING = 1.0
+#: aux_damping when only the bandwidth is given: the paper's K = (9.4, 10.4) at w = sqrt(9.4)
+PAPER_DAMPING = 10.4 / (2.0 * math.sqrt(9.4))
+
+
+def _embedding_mode(value):
+    """``true``/``false`` keep meaning the paper's ``first`` / ``off`` (YAML reads bare off as False)."""
+    if value is True:
+        return "first"
+    if value is False:
+        return "off"
+    return value
 
 
 class ControllerConfig(Strict):
-    variant: Literal["dlmpc", "dlmpc-nominal", "dmpc", "auxiliary"] = Field(
-        "dlmpc", description="Preset of embedding / contraction / aux_state (SPEC 8)"
+    variant: Literal["dlmpc", "dlmpc-nominal", "dmpc", "auxiliary", "dlmpc-certified"] = Field(
+        "dlmpc", description="Preset of embedding / contraction / aux_state and of the design fields (SPEC 8, README)"
     )
-    embedding: bool | None = Field(None, description="Observer embedding in the prediction; null = the variant's preset")
+    embedding: Union[bool, Literal["first", "horizon", "off"], None] = Field(
+        None, description="Observer embedding in the prediction: first (-zeta in the first predicted step, the paper's; "
+        "true), horizon (-zeta held over every predicted step), off (false); null = the variant's preset")
     contraction: Annotated[Literal["worst_case", "nominal", "off"] | None, BeforeValidator(_yaml_off)] = Field(
         None, description="Lyapunov contraction constraint; null = the variant's preset"
     )
@@ -243,11 +267,26 @@ class ControllerConfig(Strict):
         None, description="Full 3x6 gain K; overrides the two scalars",
         examples=[[[9.4, 0, 0, 10.4, 0, 0], [0, 9.4, 0, 0, 10.4, 0], [0, 0, 9.4, 0, 0, 10.4]]],
     )
+    aux_bandwidth_radps: float | None = Field(
+        None, gt=0, description="Auxiliary law as bandwidth w: K_p = w^2, K_v = 2 zeta w (exclusive with "
+        "gain_position / gain_velocity / gain_matrix; sqrt(9.4) = 3.066 is the paper's) [rad/s]", examples=[3.066])
+    aux_damping: float | None = Field(
+        None, gt=0, description="Damping zeta of the auxiliary law given by aux_bandwidth_radps; null = the "
+        "paper's 10.4 / (2 sqrt(9.4)) = 1.696", examples=[1.0])
     Q: Matrix(6, "Tracking weight Q") = 5.0
     R: Matrix(3, "Input weight R") = 1.0
     P: Matrix(6, "Neighbour weight P (not given in the paper; default 5 I6)") = 5.0
-    Q_e: Matrix(6, "Lyapunov weight on the tracking error") = 1.0
-    Q_chi: Matrix(12, "Lyapunov weight on the observer error") = 1.0
+    Q_e: Matrix(6, "Lyapunov weight on the tracking error (used when lyapunov_weights = given)") = 1.0
+    Q_chi: Matrix(12, "Lyapunov weight on the observer error (used when lyapunov_weights = given)") = 1.0
+    lyapunov_weights: Literal["given", "theorem1"] | None = Field(
+        None, description="given: Q_e and Q_chi as written; theorem1: from the discrete Lyapunov equations of A_e "
+        "and A_chi, scaled for Theorem 1 (README); null = the variant's preset")
+    terminal_cost: Literal["none", "dare"] | None = Field(
+        None, description="none (the paper); dare: the unconstrained LQR's infinite-horizon cost on the last "
+        "predicted state (discrete algebraic Riccati equation); null = the variant's preset")
+    input_cost: Literal["absolute", "deviation"] | None = Field(
+        None, description="absolute: ||u||_R (the paper); deviation: ||u - u_s||_R, u_s the reference input u_n "
+        "(plus the input cancelling the disturbance estimate with embedding horizon); null = the variant's preset")
     u_max_mps2: float = Field(0.02, gt=0, description="Input bound ||u||_inf [m/s^2]")
     solver: Literal["auto", "ipm", "clarabel", "ipopt"] = Field(
         "auto", description="Back-end of the per-agent problem: ipm (compiled conic interior point), clarabel, "
@@ -265,18 +304,39 @@ class ControllerConfig(Strict):
         return value
 
     def resolved_flags(self) -> tuple[bool, str, str]:
-        """(embedding, contraction, aux_state) after applying the variant preset."""
-        emb, con, aux = VARIANT_PRESETS[self.variant]
+        """(embedding on, contraction, aux_state) after applying the variant preset."""
+        _, con, aux = VARIANT_PRESETS[self.variant]
         return (
-            emb if self.embedding is None else self.embedding,
+            self.embedding_mode() != "off",
             con if self.contraction is None else self.contraction,
             aux if self.aux_state is None else self.aux_state,
         )
 
+    def embedding_mode(self) -> str:
+        """``first``, ``horizon`` or ``off`` after applying the variant preset."""
+        return VARIANT_PRESETS[self.variant][0] if self.embedding is None else _embedding_mode(self.embedding)
+
+    def design(self, name: str) -> str:
+        """``terminal_cost``, ``input_cost`` or ``lyapunov_weights`` after applying the variant preset."""
+        value = getattr(self, name)
+        if value is not None:
+            return value
+        return DESIGN_PRESETS.get(self.variant, DESIGN_PRESETS["paper"])[name]
+
     def gain(self) -> np.ndarray:
         if self.gain_matrix is not None:
             return np.asarray(self.gain_matrix, dtype=float)
+        w, zeta = self.aux_bandwidth_radps, self.aux_damping
+        if w is None and self.variant == "dlmpc-certified" and not self.explicit_gain_fields():
+            w, zeta = CERTIFIED_BANDWIDTH_RADPS, CERTIFIED_DAMPING if zeta is None else zeta
+        if w is not None:
+            zeta = PAPER_DAMPING if zeta is None else zeta
+            return np.hstack([w * w * np.eye(3), 2.0 * zeta * w * np.eye(3)])
         return np.hstack([self.gain_position * np.eye(3), self.gain_velocity * np.eye(3)])
+
+    def explicit_gain_fields(self) -> list[str]:
+        """The gain fields the config gives itself (not their defaults)."""
+        return [k for k in ("gain_position", "gain_velocity", "gain_matrix") if k in self.model_fields_set]
 
 
 class SafetyConfig(Strict):

@@ -65,9 +65,11 @@ def model_step(a, b, x, u, out):
 
 
 @njit(cache=True, error_model="numpy")
-def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding, u_seq, x_pred):
+def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding, drift, u_seq, x_pred):
     """:func:`auxiliary_rollout` writing into ``u_seq`` (N, 3) and ``x_pred`` (N, 6); compiled,
-    so that the DLMPC kernel builds its fallback plan without returning to Python."""
+    so that the DLMPC kernel builds its fallback plan without returning to Python. ``drift``
+    (6,) is added to every predicted step after the first (``-zeta`` with the embedding held
+    over the horizon, else zeros)."""
     n_h = u_n_seq.shape[0]
     xn = np.empty(6)
     model_step(a, b, x, u_hat, xn)
@@ -83,17 +85,20 @@ def rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embeddin
                 acc += k_gain[c, r] * (tau_seq[n, r] - xn[r])
             u_seq[n, c] = min(max(acc, -u_max), u_max)
         model_step(a, b, x_pred[n - 1], u_seq[n], xn)
+        for r in range(6):
+            xn[r] += drift[r]
         x_pred[n, :] = xn
 
 
-def auxiliary_rollout(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding):
+def auxiliary_rollout(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, embedding, horizon=False):
     """The auxiliary candidate plan: uhat(k) first, then the auxiliary law along the prediction.
 
     Parameters
     ----------
     x : (6,) measured state x(k); the prediction starts there (SPEC 7).
     u_hat : (3,) uhat(k), already computed from x_o (or x).
-    zeta : (6,) observer correction; subtracted at the first step when ``embedding``.
+    zeta : (6,) observer correction; subtracted at the first step when ``embedding``, and at
+        every step when ``horizon`` too (the embedding held over the horizon).
     tau_seq : (N+1, 6) tau(k..k+N); u_n_seq : (N, 3) u_n(k..k+N-1).
 
     Returns
@@ -106,7 +111,7 @@ def auxiliary_rollout(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb
     f = np.ascontiguousarray
     rollout_into(f(a, dtype=float), f(b, dtype=float), f(k_gain, dtype=float), float(u_max), f(x, dtype=float),
                  f(u_hat, dtype=float), f(zeta, dtype=float), f(tau_seq, dtype=float), f(u_n_seq, dtype=float),
-                 bool(embedding), u_seq, x_pred)
+                 bool(embedding), -f(zeta, dtype=float) if horizon else np.zeros(6), u_seq, x_pred)
     return u_seq, x_pred
 
 

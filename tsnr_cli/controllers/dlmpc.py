@@ -87,6 +87,15 @@ class MPCSettings:
         Neighbour distance band [m].
     embedding : bool
         Observer embedding ``x~(1|k) = A x + B u - zeta``.
+    embedding_horizon : bool
+        With ``embedding``: ``-zeta`` held over every predicted step (offset-free MPC).
+    terminal_cost : bool
+        Add ``||x~(N|k) - y_N||^2_{Pf - W}``, ``Pf`` the DARE solution of ``(A, B, W, R)`` and
+        ``W`` the stage weight of x~ (Mayne et al. 2000): the cost becomes the unconstrained
+        LQR's infinite-horizon cost.
+    input_deviation : bool
+        Input cost ``||u - u_s||_R`` with ``u_s = u_n`` (plus ``pinv(B) zeta`` with
+        ``embedding_horizon``) instead of ``||u||_R``.
     contraction : str
         ``worst_case``, ``nominal`` (no fbar term) or ``off``.
     fbar : float
@@ -117,6 +126,9 @@ class MPCSettings:
     fbar: float
     on_infeasible: str = "relax-contraction"
     relax_penalty: float = 1e5
+    embedding_horizon: bool = False
+    terminal_cost: bool = False
+    input_deviation: bool = False
     solver: str = "ipm"
     tol: float = 1e-10
     max_iter: int = 60
@@ -142,6 +154,11 @@ class MPCSettings:
             raise ConfigError(f"on_infeasible must be one of {ON_INFEASIBLE}, got {self.on_infeasible!r}")
         if self.solver not in SOLVERS:
             raise ConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r} (default 'ipm')")
+        if self.embedding_horizon and not self.embedding:
+            raise ConfigError("embedding over the horizon needs the embedding on (controller.embedding: horizon)")
+        if self.solver == "ipopt" and (self.embedding_horizon or self.terminal_cost or self.input_deviation):
+            raise ConfigError("solver ipopt is the reference of the paper's problem only; with embedding horizon, "
+                              "terminal_cost dare or input_cost deviation use solver: ipm (or clarabel)")
         if not self.fbar >= 0.0:
             raise ConfigError(f"fbar must be >= 0 m/s^2, got {self.fbar!r}")
         if not self.relax_penalty > 0.0:
@@ -172,6 +189,8 @@ class StepProblem:
     nrm: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
     ghat: np.ndarray = field(default_factory=lambda: np.zeros(3))
     q_hat: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    u_ref: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    drift: np.ndarray = field(default_factory=lambda: np.zeros(6))
     forced: bool = False
 
 
@@ -235,11 +254,16 @@ class DLMPCController:
         (n_nb,) safety tightening rho_ij [m].
     d_ij : ndarray
         (n_nb, 6) ``d_i - d_j`` with zero velocity part [m].
+    zeta_map : ndarray, optional
+        (6, 6) applied to zeta before it enters the problem when the embedding is held over
+        the horizon (:func:`~tsnr_cli.theory.observer_estimate_map`: exact in steady state);
+        identity when not given.
     """
 
     def __init__(self, a, b, k_gain, settings: MPCSettings, a_i0: float,
-                 neighbour_weights: np.ndarray, rho: np.ndarray, d_ij: np.ndarray):
+                 neighbour_weights: np.ndarray, rho: np.ndarray, d_ij: np.ndarray, zeta_map=None):
         s = settings
+        self.zeta_map = None if zeta_map is None or not s.embedding_horizon else np.asarray(zeta_map, dtype=float)
         self.settings = s
         self.a = np.ascontiguousarray(a, dtype=float)
         self.b = np.ascontiguousarray(b, dtype=float)
@@ -297,6 +321,29 @@ class DLMPCController:
             fc += gam[n].T @ w6 @ apow[n]
             gps[:, 6 * n:6 * n + 6] = gam[n].T @ self.p_w
             gqs[:, 6 * n:6 * n + 6] = gam[n].T @ self.q_w
+        # terminal weight Pf - W on the last state's deviation from the stage cost's own target
+        # y_N = W^-1 (P sum_j a_ij (x_j + d_ij) + a_i0 Q tau_N)
+        self.term = np.zeros((3, 6, 6))
+        if self.settings.terminal_cost:
+            from scipy.linalg import solve_discrete_are
+
+            self.p_f = solve_discrete_are(a, b, w6, self.r_w)
+            w_inv = np.linalg.inv(w6)
+            self.term[:] = (self.p_f - w6, w_inv @ self.p_w, w_inv @ self.q_w)
+            g_n = gam[n_h - 1]
+            hess += g_n.T @ self.term[0] @ g_n
+            fc += g_n.T @ self.term[0] @ apow[n_h - 1]
+            gps[:, -6:] += g_n.T @ self.term[0] @ self.term[1]
+            gqs[:, -6:] += g_n.T @ self.term[0] @ self.term[2]
+        # the drift's effect on the linear cost: x~(n+1) gains sum_{j<n} A^j drift
+        fz = np.zeros((m, 6))
+        if self.settings.embedding_horizon:
+            acc = np.zeros((6, 6))
+            for n in range(1, n_h):
+                acc = acc + apow[n - 1]
+                weight = w6 + (self.term[0] if n == n_h - 1 else 0.0)
+                fz += gam[n].T @ weight @ acc
+        self.fz = fz
         self.apow, self.gam, self.hess = apow, np.ascontiguousarray(gam), hess
         self.fc, self.gps, self.gqs = fc, gps, gqs
         self.hs = float(np.mean(np.diag(hess)))
@@ -306,6 +353,7 @@ class DLMPCController:
         self.ds = self.u_max * max(np.linalg.norm(gp[n], 2) for n in range(n_h))
         self.reach = np.ascontiguousarray(self.u_max * np.linalg.norm(gp, axis=1).sum(axis=1))
         self.c_s = 1.0 / np.linalg.norm(b, 2) ** 2
+        self.bpinv = np.ascontiguousarray(np.linalg.pinv(b))
         mmat = b.T @ self.qe @ b
         self.mt = np.ascontiguousarray(self.c_s * mmat)
         if self.contraction_on:
@@ -340,7 +388,9 @@ class DLMPCController:
             "a_nb": self.a_nb, "d_nb": self.d_nb, "r_lo": self.r_lo, "r_hi": self.r_hi,
             "reach": self.reach, "p_w": self.p_w, "q_w": self.q_w, "r_w": self.r_w, "k_gain": self.k_gain,
             "scalars": [self.a_i0, self.u_max, self.hs, self.c_s, self.fhat, self.ds, self.penalty_hat,
-                        self.fbar_eff, s.tol, float(s.embedding)],
+                        self.fbar_eff, s.tol, float(s.embedding), float(s.embedding_horizon),
+                        float(s.input_deviation)],
+            "fz": self.fz, "term": self.term, "bpinv": self.bpinv,
         }
         ints = (n_h, self.n_nb, int(self.contraction_on), int(s.on_infeasible == "relax-contraction"),
                 int(s.max_iter))
@@ -371,6 +421,8 @@ class DLMPCController:
             :func:`~tsnr_cli.controllers.base.auxiliary_rollout`).
         """
         t0 = time.perf_counter()
+        if self.zeta_map is not None:
+            zeta = self.zeta_map @ zeta
         if self.settings.solver == "ipm":
             sol = self._compute_ipm(t0, x, u_hat, zeta, tau_seq, u_n_seq, neighbour_traj)
             if sol is not None:
@@ -403,7 +455,7 @@ class DLMPCController:
         if self._prev_u is None:
             return np.ascontiguousarray(auxiliary_rollout(
                 self.a, self.b, self.k_gain, self.u_max, x, u_hat, zeta, tau_seq, u_n_seq,
-                self.settings.embedding)[0])
+                self.settings.embedding, self.settings.embedding_horizon)[0])
         # the previous plan shifted by one step, its last input held
         u_ws = np.empty_like(self._prev_u)
         u_ws[:-1] = self._prev_u[1:]
@@ -462,7 +514,7 @@ class DLMPCController:
     def _auxiliary(self, prob: StepProblem):
         s = self.settings
         return auxiliary_rollout(self.a, self.b, self.k_gain, s.u_max, prob.x, prob.u_hat, prob.zeta,
-                                 prob.tau_seq, prob.u_n_seq, s.embedding)
+                                 prob.tau_seq, prob.u_n_seq, s.embedding, s.embedding_horizon)
 
     def _prepare(self, x, u_hat, zeta, tau_seq, u_n_seq, nb) -> StepProblem:
         x = np.ascontiguousarray(x, dtype=float)
@@ -483,11 +535,15 @@ class DLMPCController:
         prob.ghat = np.empty(3)
         prob.xf = np.empty((n_h, 6))
         prob.nrm = np.empty((self.n_nb, n_h, 3))
+        prob.u_ref = np.empty((n_h, 3))
+        s = self.settings
+        kern.step_references(s.embedding_horizon, s.input_deviation, zeta, u_n_seq, self.bpinv, prob.u_ref,
+                             prob.drift)
         prob.forced = bool(kern.prepare(
             self.a, self.b, self.apow, self.gam, self.fc, self.gps, self.gqs, self.a_i0, self.a_nb,
             self.d_nb, self.u_max, self.hs, self.qe, self.c_s, self.mt_inv, self.fhat,
-            self.settings.embedding, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, prob.u_ws,
-            prob.c, prob.q_hat, prob.ghat, prob.xf, prob.nrm))
+            s.embedding, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, prob.u_ws, self.fz, self.r_w,
+            prob.u_ref, prob.drift, prob.c, prob.q_hat, prob.ghat, prob.xf, prob.nrm))
         return prob
 
     def _check(self, att: _Attempt, prob: StepProblem) -> _Attempt:
@@ -499,8 +555,8 @@ class DLMPCController:
         kern.evaluate(np.ascontiguousarray(att.u_seq), self.a, self.b, prob.c, self.apow, self.gam,
                       self.p_w, self.q_w, self.r_w, self.a_i0, self.a_nb, self.d_nb, prob.tau_seq, prob.nb,
                       self.u_max, self.r_lo, self.r_hi, self.qe, self.c_s, self.fbar_eff,
-                      self.contraction_on, prob.x, prob.u_hat, prob.u_n_seq[0], att.x_pred,
-                      att.active_min, att.active_max, att.metrics)
+                      self.contraction_on, prob.x, prob.u_hat, prob.u_n_seq[0], prob.u_ref, prob.drift,
+                      self.term, att.x_pred, att.active_min, att.active_max, att.metrics)
         return att
 
     def _feasible(self, att: _Attempt) -> bool:

@@ -47,13 +47,16 @@ SQRT_HALF = math.sqrt(0.5)
 
 @njit(cache=True, error_model="numpy")
 def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
-            fhat, emb, x, u_hat, zeta, tau_seq, u_n0, nb, u_ws,
+            fhat, emb, x, u_hat, zeta, tau_seq, u_n0, nb, u_ws, fz, r_w, u_ref, drift,
             c_out, q_out, ghat_out, xf_out, nrm_out):
     """Parameter-dependent vectors of one step; returns True when u~(0) = uhat is forced.
 
     Forced means that the set of first inputs allowed by the contraction and the box has
     an empty interior: then uhat is its only point (it always belongs to it) and the
     problem is solved with u~(0) fixed, which an interior-point method cannot do on its own.
+    ``drift`` (6,) is added to every predicted step after the first (``-zeta`` with the
+    embedding held over the horizon, else 0); ``fz`` carries its effect on the linear cost.
+    ``u_ref`` (N, 3) is the input the cost ``||u - u_ref||_R`` pulls towards (0: the paper).
     The test works in ``w = Mt dv``: the contraction's tangent cone at uhat is the circular
     cone ``h'w >= fhat ||w||`` about ``h = -Mt^-1 ghat``, the box's tangent cone the
     polyhedral cone ``P`` of the saturated axes, and their interiors meet exactly when the
@@ -73,12 +76,24 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
             for j in range(6):
                 acc += apow[n, i, j] * c_out[j]
             xf_out[n, i] = acc
+    dsum = np.zeros(6)
+    for n in range(1, n_h):
+        nxt = drift.copy()
+        for i in range(6):
+            for j in range(6):
+                nxt[i] += a[i, j] * dsum[j]
+        dsum[:] = nxt
+        for i in range(6):
+            xf_out[n, i] += dsum[i]
     # q = Fc c - Gps ybar - a_i0 Gqs tau(1..N)
     m = 3 * n_h
     for r in range(m):
         acc = 0.0
         for j in range(6):
             acc += fc[r, j] * c_out[j]
+            acc += fz[r, j] * drift[j]
+        for j in range(3):
+            acc -= r_w[r % 3, j] * u_ref[r // 3, j]
         for n in range(n_h):
             for i in range(6):
                 yb = 0.0
@@ -348,14 +363,17 @@ def assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt, fhat, p
 
 @njit(cache=True, error_model="numpy")
 def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max,
-             r_lo, r_hi, qe, c_s, fbar_eff, contraction_on, x, u_hat, u_n0, x_pred, flags_min,
-             flags_max, out):
+             r_lo, r_hi, qe, c_s, fbar_eff, contraction_on, x, u_hat, u_n0, u_ref, drift, term,
+             x_pred, flags_min, flags_max, out):
     """Prediction, cost and every constraint of a plan, checked on the true constraints.
 
     ``out`` receives ``[J, f_l, box excess, min-distance deficit, max-distance excess,
     scaled contraction excess]``; ``x_pred`` the prediction; the flags mark neighbours whose
     distance is within 1e-6 m of a bound at some step. ``f_l`` is the SPEC 7 value of the
     first input (nan when the contraction is off); the scaled excess is ``max(0, c_s f_l)``.
+    ``u_ref`` and ``drift`` as in :func:`prepare`; ``term`` (3, 6, 6) holds the terminal
+    weight ``Pf - W`` and the maps ``W^-1 P``, ``W^-1 Q`` of the last step's target (zeros
+    without a terminal cost).
     """
     n_h = u_seq.shape[0]
     n_nb = nb.shape[0]
@@ -373,11 +391,14 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
     for n in range(n_h):
         if n > 0:
             model_step(a, b, x_pred[n - 1], u_seq[n], xn)
+            for i in range(6):
+                xn[i] += drift[i]
         x_pred[n] = xn
         for j in range(3):
             box = max(box, abs(u_seq[n, j]) - u_max)
-        ru = r_w @ u_seq[n]
-        jcost += u_seq[n] @ ru
+        du = u_seq[n] - u_ref[n]
+        ru = r_w @ du
+        jcost += du @ ru
         if a_i0 != 0.0:
             dv = xn - tau_seq[n + 1]
             jcost += a_i0 * (dv @ (q_w @ dv))
@@ -392,6 +413,18 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
                 flags_min[jn] = True
             if r_hi[jn] - dist <= 1e-6:
                 flags_max[jn] = True
+    # terminal cost ||x~(N) - y_N||^2_{Pf - W}, y_N the stage cost's own target at N
+    yb = np.zeros(6)
+    for jn in range(n_nb):
+        for i in range(6):
+            yb[i] += a_nb[jn] * (nb[jn, n_h - 1, i] + d_nb[jn, i])
+    dv = xn.copy()
+    for i in range(6):
+        for j in range(6):
+            dv[i] -= term[1, i, j] * yb[j] + a_i0 * term[2, i, j] * tau_seq[n_h, j]
+    for i in range(6):
+        for j in range(6):
+            jcost += dv[i] * term[0, i, j] * dv[j]
     out[0] = jcost
     if contraction_on:
         e = tau_seq[0] - x
@@ -426,9 +459,10 @@ PACK_FIELDS = (
     ("d_nb", lambda n, j: (j, 6)), ("r_lo", lambda n, j: (j,)), ("r_hi", lambda n, j: (j,)),
     ("reach", lambda n, j: (n,)), ("p_w", lambda n, j: (6, 6)), ("q_w", lambda n, j: (6, 6)),
     ("r_w", lambda n, j: (3, 3)),
-    ("scalars", lambda n, j: (10,)), ("k_gain", lambda n, j: (3, 6)),
+    ("scalars", lambda n, j: (12,)), ("k_gain", lambda n, j: (3, 6)),
+    ("fz", lambda n, j: (3 * n, 6)), ("term", lambda n, j: (3, 6, 6)), ("bpinv", lambda n, j: (3, 6)),
 )
-# scalars: a_i0, u_max, hs, c_s, fhat, ds, penalty_hat, fbar_eff, tol, emb
+# scalars: a_i0, u_max, hs, c_s, fhat, ds, penalty_hat, fbar_eff, tol, emb, emb_horizon, input_deviation
 # ints: N, n_nb, contraction_on, relax, max_iter, then the start offset of each block
 
 PATH_OPTIMAL, PATH_RELAXED, PATH_AUXILIARY = 0, 1, 2
@@ -461,7 +495,7 @@ def _blk(cpack, ipack, idx):
 @njit(cache=True, error_model="numpy")
 def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt, a_nb, d_nb, r_lo,
              r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq, u_n_seq, nb, u_ws, c, q_hat, ghat, xf,
-             nrm, work_u, work_x, metrics, fl_min, fl_max):
+             nrm, u_ref, drift, term, work_u, work_x, metrics, fl_min, fl_max):
     """Assemble, solve and check one mode; returns (converged, iterations, status code)."""
     a_i0, u_max, hs, c_s, fhat, ds, pen, fbar_eff, tol = (sc[0], sc[1], sc[2], sc[3], sc[4], sc[5],
                                                          sc[6], sc[7], sc[8])
@@ -499,8 +533,31 @@ def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
         v = min(1.0, max(-1.0, v))
         work_u[col // 3, col % 3] = v * u_max
     evaluate(work_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo,
-             r_hi, qe, c_s, fbar_eff, c_on, x, u_hat, u_n_seq[0], work_x, fl_min, fl_max, metrics)
+             r_hi, qe, c_s, fbar_eff, c_on, x, u_hat, u_n_seq[0], u_ref, drift, term, work_x, fl_min,
+             fl_max, metrics)
     return ok, iters, code
+
+
+@njit(cache=True, error_model="numpy")
+def step_references(horizon, deviation, zeta, u_n_seq, bpinv, u_ref, drift):
+    """The drift of the prediction and the input the cost pulls towards, at one step.
+
+    ``horizon``: the disturbance estimate ``-zeta`` is held over every predicted step
+    (offset-free MPC, Pannocchia and Rawlings 2003), so ``drift = -zeta``; ``deviation``:
+    ``u_ref = u_n``, plus ``pinv(B) zeta`` (the input cancelling the estimate) with
+    ``horizon``. Zeros otherwise, which leaves the paper's problem exactly as it was.
+    """
+    for i in range(6):
+        drift[i] = -zeta[i] if horizon else 0.0
+    for n in range(u_ref.shape[0]):
+        for j in range(3):
+            v = 0.0
+            if deviation:
+                v = u_n_seq[n, j]
+                if horizon:
+                    for i in range(6):
+                        v += bpinv[j, i] * zeta[i]
+            u_ref[n, j] = v
 
 
 @njit(cache=True, error_model="numpy")
@@ -548,13 +605,20 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
     a_i0, u_max, hs, c_s, fhat = sc[0], sc[1], sc[2], sc[3], sc[4]
     emb = sc[9] != 0.0
     k_gain = _blk(cpack, ipack, 21).reshape(3, 6)
+    fz = _blk(cpack, ipack, 22).reshape(3 * n_h, 6)
+    term = _blk(cpack, ipack, 23).reshape(3, 6, 6)
+    u_ref = np.empty((n_h, 3))
+    drift = np.empty(6)
+    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 24).reshape(3, 6), u_ref,
+                    drift)
     c = np.empty(6)
     q_hat = np.empty(3 * n_h)
     ghat = np.empty(3)
     xf = np.empty((n_h, 6))
     nrm = np.empty((n_nb, n_h, 3))
     forced = prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
-                     fhat, emb, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, u_ws, c, q_hat, ghat, xf, nrm)
+                     fhat, emb, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, u_ws, fz, r_w, u_ref, drift, c,
+                     q_hat, ghat, xf, nrm)
     for i in range(log.shape[0]):
         log[i] = -1
     total = 0
@@ -586,8 +650,8 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
             break
         ok, iters, code = _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
                                    a_nb, d_nb, r_lo, r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq,
-                                   u_n_seq, nb, u_ws, c, q_hat, ghat, xf, nrm, out_u, out_x,
-                                   out_metrics, out_min, out_max)
+                                   u_n_seq, nb, u_ws, c, q_hat, ghat, xf, nrm, u_ref, drift, term, out_u,
+                                   out_x, out_metrics, out_min, out_max)
         total += iters
         if n_log < log.shape[0]:
             log[n_log] = mode * 10 + code
@@ -615,9 +679,10 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
         out_min[:] = keep_min
         out_max[:] = keep_max
         return PATH_RELAXED, total, forced
-    rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb, out_u, out_x)
+    rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb, drift, out_u, out_x)
     evaluate(out_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo, r_hi,
-             qe, c_s, sc[7], c_on, x, u_hat, u_n_seq[0], out_x, out_min, out_max, out_metrics)
+             qe, c_s, sc[7], c_on, x, u_hat, u_n_seq[0], u_ref, drift, term, out_x, out_min, out_max,
+             out_metrics)
     return PATH_AUXILIARY, total, forced
 
 
@@ -642,11 +707,16 @@ def evaluate_packed(cpack, ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq, o
     r_w = _blk(cpack, ipack, 19).reshape(3, 3)
     sc = _blk(cpack, ipack, 20)
     emb = sc[9] != 0.0
+    u_ref = np.empty((n_h, 3))
+    drift = np.empty(6)
+    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 24).reshape(3, 6), u_ref,
+                    drift)
     c = a @ x
     if emb:
         c = c - zeta
     evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, sc[0], a_nb, d_nb, tau_seq, nb, sc[1], r_lo,
-             r_hi, qe, sc[3], sc[7], c_on, x, u_hat, u_n_seq[0], out_x, out_min, out_max, out_metrics)
+             r_hi, qe, sc[3], sc[7], c_on, x, u_hat, u_n_seq[0], u_ref, drift,
+             _blk(cpack, ipack, 23).reshape(3, 6, 6), out_x, out_min, out_max, out_metrics)
 
 
 # numba keys its cache on this file alone; kernels here may use the other kernel modules
