@@ -14,13 +14,14 @@ from typing import Callable
 
 import numpy as np
 
-from tsnr_cli.config.checks import lyapunov_weights, neighbour_pairs, observer_matrices
+from tsnr_cli.config.checks import compensated, lyapunov_weights, neighbour_pairs, observer_matrices
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
 from tsnr_cli.disturbances import Disturbance, build_disturbance
 from tsnr_cli.dynamics import NAMED_REFERENCES, Reference, Term, discretise, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
 from tsnr_cli.observer import Observer
+from tsnr_cli.theory import compensation_gain
 
 
 def build_reference(cfg: ExperimentConfig) -> Reference:
@@ -86,7 +87,7 @@ def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
     c, s = cfg.controller, cfg.safety
     embedding, contraction, _ = c.resolved_flags()
     return MPCSettings(
-        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=as_matrix(c.R, 3), P=as_matrix(c.P, 6), Q_e=q_e,
+        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=c.input_weight_matrix(), P=as_matrix(c.P, 6), Q_e=q_e,
         u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
         fbar=cfg.disturbance.resolved_fbar(cfg.n_agents), on_infeasible=c.on_infeasible,
         relax_penalty=c.relax_penalty, embedding_horizon=c.embedding_mode() == "horizon",
@@ -148,6 +149,7 @@ class Scenario:
     pairs: list[tuple[int, int]]
     aux_uses_observer: bool
     embedding: bool
+    aux_compensation: np.ndarray | None = None  # F (3, 6): uhat also gets + F zeta (README dlmpc-certified)
 
 
 def build_scenario(cfg: ExperimentConfig) -> Scenario:
@@ -179,6 +181,7 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
         controllers, mailbox,
         [neighbours_of(cfg.topology.adjacency, i) for i in range(cfg.n_agents)],
         neighbour_pairs(cfg.topology.adjacency), aux_state == "observer", embedding,
+        compensation_gain(a, b, *observer_matrices(cfg, a)) if compensated(cfg) else None,
     )
 
 
@@ -238,7 +241,8 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         x_e, zeta = sc.observer.correction(x)                       # 2
         x_used = sc.observer.x_o if sc.aux_uses_observer else x
         tau_k, u_n_k = sc.tau[k], sc.u_n[k]
-        u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_n_k, u_max)   # 3, every agent
+        u_ff = u_n_k if sc.aux_compensation is None else u_n_k + zeta @ sc.aux_compensation.T
+        u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_ff, u_max)   # 3, every agent
         sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],   # 4
                                           sc.u_n[k:k + n_h, i], _neighbour_traj(sc, k, i)) for i in range(m)]
         u = np.array([sol.u for sol in sols])

@@ -131,6 +131,7 @@ __all__ = [
     "auxiliary_error_matrices",
     "SaturationLevelSet",
     "check_to_dict",
+    "compensation_gain",
     "designed_lyapunov_weights",
     "format_check_table",
     "format_saturation",
@@ -391,7 +392,20 @@ def _infeasibility_reason(d1: float, d2: float, l1: float, r_e: float, r_chi: fl
     return "Theorem 1 fails: " + "; ".join(parts)
 
 
-def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) -> Theorem1Result:
+def compensation_gain(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
+    """``F`` (m, n) of the auxiliary law's disturbance compensation ``uhat += F zeta``.
+
+    ``F = pinv(B) M`` with ``M`` of :func:`observer_estimate_map`: the input that cancels the
+    observer's (steady-state exact) estimate ``-M zeta`` of ``B f``. With it the tracking
+    error obeys ``e(k+1) = A_e e + G chi - B f`` with the coupling
+    ``G = [B_e, 0] - M [D_psi, C_psi]`` (``B F = M`` as M maps into the range of B), which
+    is what :func:`theorem1` takes as ``coupling``.
+    """
+    return np.linalg.pinv(_matrix("B", b)) @ observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi)
+
+
+def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float,
+             compensated: bool = False) -> Theorem1Result:
     """Theorem 1 quantities, its feasibility and the ultimate bound for one agent (SPEC 11).
 
     Parameters
@@ -408,6 +422,10 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
         Symmetric weight of the observer-error part of V.
     fbar : float
         Disturbance bound ``||f||_2 <= fbar`` [m/s^2], >= 0.
+    compensated : bool
+        The auxiliary law also cancels the observer's disturbance estimate
+        (:func:`compensation_gain`): ``[B_e, 0]`` becomes the coupling ``G`` in delta2,
+        delta3 and lambda1 (``lambda1 = ||A_e'Q_e G||``, which is ``||A_e'Q_e B_e||`` without).
 
     Returns
     -------
@@ -425,6 +443,8 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
     q_e = _symmetric("Q_e", q_e, n)
     q_chi = _symmetric("Q_chi", q_chi, 2 * n)
     b_e0 = np.hstack([b_e, np.zeros((n, n))])
+    if compensated:
+        b_e0 = b_e0 - observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi) @ np.hstack([d_psi, c_psi])
 
     def lam_min(m):
         return float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
@@ -436,7 +456,7 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
     d2 = lam_min(q_chi - a_chi.T @ q_chi @ a_chi - b_e0.T @ q_e @ b_e0)
     d3 = float(np.linalg.norm(b_chi.T @ q_chi @ a_chi - b.T @ q_e @ b_e0, 2))
     d4 = lam_max(b.T @ q_e @ b + b_chi.T @ q_chi @ b_chi)
-    l1 = float(np.linalg.norm(a_e.T @ q_e @ b_e, 2))
+    l1 = float(np.linalg.norm(a_e.T @ q_e @ (b_e0 if compensated else b_e), 2))
     l2 = float(np.linalg.norm(a_e.T @ q_e @ b, 2))
     r_chi = spectral_radius(a_chi)
     r_e = spectral_radius(a_e)
@@ -479,7 +499,8 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
 _RATIOS = 10.0 ** np.arange(-6.0, 12.01, 0.25)
 
 
-def designed_lyapunov_weights(a, b, k_gain, a_psi, b_psi, c_psi, d_psi) -> tuple[np.ndarray, np.ndarray, float]:
+def designed_lyapunov_weights(a, b, k_gain, a_psi, b_psi, c_psi, d_psi,
+                              compensated: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
     """Q_e and Q_chi from discrete Lyapunov equations, scaled so that Theorem 1 holds best.
 
     ``X_e - A_e'X_e A_e = I6`` and ``X_chi - A_chi'X_chi A_chi = I12``
@@ -505,7 +526,7 @@ def designed_lyapunov_weights(a, b, k_gain, a_psi, b_psi, c_psi, d_psi) -> tuple
     x_e = solve_discrete_lyapunov(a_e.T, np.eye(6))
     x_chi = solve_discrete_lyapunov(a_chi.T, np.eye(12))
     x_e, x_chi = 0.5 * (x_e + x_e.T), 0.5 * (x_chi + x_chi.T)
-    rho = np.array([theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, x_e, r * x_chi, 1.0).rho
+    rho = np.array([theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, x_e, r * x_chi, 1.0, compensated).rho
                     for r in _RATIOS])
     if np.all(np.isnan(rho)):
         return x_e, x_chi, float("nan")
@@ -518,8 +539,9 @@ class SaturationLevelSet:
     """The largest level set ``{V <= level}`` on which the auxiliary input stays in the box.
 
     ``V = 1/2 e'Q_e e + 1/2 chi'Q_chi chi`` and ``uhat - u_n = K (tau - x_o) = K (e + x_e)``
-    is linear in ``z = [e; chi]``, so the largest value of ``|uhat_a - u_n,a|`` on
-    ``{V <= c}`` is ``sqrt(2 c g_a'Q_z^-1 g_a)`` with ``g_a = [K_a, K_a, 0]``; the level is
+    (plus ``F zeta``, linear in chi, when compensated) is linear in ``z = [e; chi]``, so the
+    largest value of ``|uhat_a - u_n,a|`` on ``{V <= c}`` is ``sqrt(2 c g_a'Q_z^-1 g_a)``
+    with ``g_a = [K_a, K_a, 0]`` (``[K_a, chi_gain_a]``); the level is
     the largest c with it below the headroom ``u_max - max_k |u_n,a(k)|`` of every axis.
     Inside the set the saturated law is the linear one Theorem 1 analyses.
 
@@ -549,7 +571,8 @@ class SaturationLevelSet:
         return bool(self.rho_level <= self.level)
 
 
-def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: float) -> SaturationLevelSet:
+def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: float,
+                          chi_gain=None) -> SaturationLevelSet:
     """:class:`SaturationLevelSet` of the auxiliary law ``K`` for ``V`` with ``Q_e``, ``Q_chi``.
 
     Parameters
@@ -563,12 +586,15 @@ def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: fl
         Initial tracking errors ``tau_i(0) - x_i(0)``.
     rho : float
         Theorem 1's rho_i (nan when it fails: then ``rho_level`` is nan).
+    chi_gain : (3, 12), optional
+        ``uhat - u_n = K e + chi_gain chi``; default ``[K, 0]`` (add ``F [D_psi, C_psi]`` for
+        the compensated law, :func:`compensation_gain`).
     """
     k = _matrix("K", k_gain, (3, 6))
     q_e = _symmetric("Q_e", q_e, 6)
     q_chi = _symmetric("Q_chi", q_chi, 12)
     qz_inv = np.linalg.inv(np.block([[q_e, np.zeros((6, 12))], [np.zeros((12, 6)), q_chi]]))
-    g = np.hstack([k, k, np.zeros((3, 6))])
+    g = np.hstack([k, np.hstack([k, np.zeros((3, 6))]) if chi_gain is None else _matrix("chi_gain", chi_gain, (3, 12))])
     spread = np.einsum("ai,ij,aj->a", g, qz_inv, g)
     headroom = float(u_max) - np.abs(np.asarray(u_n_max, dtype=float))
     level = float(np.min(np.maximum(headroom, 0.0) ** 2 / (2.0 * spread)))

@@ -9,7 +9,7 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 from tsnr_cli.config.checks import saturation_level_set, theorem1_results
-from tsnr_cli.config.schema import ControllerConfig, ExperimentConfig
+from tsnr_cli.config.schema import DESIGN_FIELDS, ControllerConfig, ExperimentConfig
 from tsnr_cli.controllers.dlmpc import DLMPCController, MPCSettings
 from tsnr_cli.dynamics import discretise
 from tsnr_cli.observer import Observer
@@ -34,13 +34,18 @@ def test_certified_preset_fields_and_their_overrides():
     c = ControllerConfig(variant="dlmpc-certified")
     assert c.resolved_flags() == (True, "worst_case", "observer")
     assert c.embedding_mode() == "horizon"
-    assert [c.design(k) for k in ("terminal_cost", "input_cost", "lyapunov_weights")] == ["dare", "deviation", "theorem1"]
+    assert [c.design(k) for k in DESIGN_FIELDS] == ["dare", "deviation", "theorem1", "estimate", "bandwidth"]
     np.testing.assert_allclose(c.gain(), K_CERT, rtol=1e-14)
+    # R = (lambda_max Q + lambda_max P) / w^4 = 10 / 0.1^4
+    np.testing.assert_allclose(c.input_weight_matrix(), 1e5 * np.eye(3), rtol=1e-12)
+    np.testing.assert_allclose(ControllerConfig(variant="dlmpc-certified", input_weight="given").input_weight_matrix(),
+                               np.eye(3))
     # each ingredient switches off alone; the paper's variants keep the paper's problem
     c = ControllerConfig(variant="dlmpc-certified", embedding="first", terminal_cost="none", gain_position=2.0)
     assert c.embedding_mode() == "first" and c.design("terminal_cost") == "none" and c.gain()[0, 0] == 2.0
     p = ControllerConfig()
-    assert p.embedding_mode() == "first" and p.design("terminal_cost") == "none" and p.design("input_cost") == "absolute"
+    assert p.embedding_mode() == "first" and [p.design(k) for k in DESIGN_FIELDS] == [
+        "none", "absolute", "given", "none", "given"]
     assert ControllerConfig(embedding=True).embedding_mode() == "first"
     assert ControllerConfig(embedding=False).embedding_mode() == "off"
 
@@ -68,6 +73,26 @@ def test_designed_lyapunov_weights_solve_their_equations_and_satisfy_theorem1():
     k_paper = np.hstack([9.4 * np.eye(3), 10.4 * np.eye(3)])
     assert not theorem1(A, B, k_paper, *OBS, np.eye(6), np.eye(12), fbar).feasible
     assert theorem1(A, B, k_paper, *OBS, *designed_lyapunov_weights(A, B, k_paper, *OBS)[:2], fbar).feasible
+
+
+def test_compensated_law_error_coupling_matches_a_simulated_step():
+    """e(k+1) = A_e e + G chi - B f for uhat = K (e + x_e) + u_n + F zeta (theorem1's coupling)."""
+    from tsnr_cli.theory import compensation_gain, observer_estimate_map
+
+    rng = np.random.default_rng(5)
+    e, chi, f = rng.normal(size=6), rng.normal(size=12), rng.normal(size=3)
+    x_e, psi = chi[:6], chi[6:]
+    zeta = OBS[2] @ psi + OBS[3] @ x_e
+    du = K_CERT @ (e + x_e) + compensation_gain(A, B, *OBS) @ zeta  # uhat - u_n
+    e_next = A @ e - B @ du - B @ f  # tau(k+1) = A tau + B u_n
+    a_e, b_e = auxiliary_error_matrices(A, B, K_CERT)
+    g = np.hstack([b_e, np.zeros((6, 6))]) - observer_estimate_map(A, B, *OBS) @ np.hstack([OBS[3], OBS[2]])
+    np.testing.assert_allclose(e_next, a_e @ e + g @ chi - B @ f, atol=1e-12)
+    q_e, q_chi, _ = designed_lyapunov_weights(A, B, K_CERT, *OBS, True)
+    res = theorem1(A, B, K_CERT, *OBS, q_e, q_chi, 0.01 * math.sqrt(3), compensated=True)
+    b_e0 = np.hstack([b_e, np.zeros((6, 6))])
+    assert res.feasible and res.lambda1 == pytest.approx(np.linalg.norm(a_e.T @ q_e @ g, 2), rel=1e-12)
+    assert res.lambda1 != pytest.approx(np.linalg.norm(a_e.T @ q_e @ b_e0, 2), rel=1e-3)
 
 
 def test_check_of_the_certified_variant_holds_with_nonempty_bands():

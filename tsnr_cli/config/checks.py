@@ -26,8 +26,13 @@ def lyapunov_weights(cfg: ExperimentConfig, a: np.ndarray, b: np.ndarray) -> tup
         return as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12)
     from tsnr_cli.theory import designed_lyapunov_weights
 
-    q_e, q_chi, _ = designed_lyapunov_weights(a, b, c.gain(), *observer_matrices(cfg, a))
+    q_e, q_chi, _ = designed_lyapunov_weights(a, b, c.gain(), *observer_matrices(cfg, a), compensated(cfg))
     return q_e, q_chi
+
+
+def compensated(cfg: ExperimentConfig) -> bool:
+    """Whether the auxiliary law cancels the observer's disturbance estimate."""
+    return cfg.controller.design("aux_compensation") == "estimate"
 
 
 def theorem1_results(cfg: ExperimentConfig) -> list:
@@ -37,7 +42,7 @@ def theorem1_results(cfg: ExperimentConfig) -> list:
 
     a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
     res = theorem1(a, b, cfg.controller.gain(), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
-                   cfg.disturbance.resolved_fbar(cfg.n_agents))
+                   cfg.disturbance.resolved_fbar(cfg.n_agents), compensated(cfg))
     return [res] * cfg.n_agents
 
 
@@ -45,7 +50,7 @@ def saturation_level_set(cfg: ExperimentConfig, rho: float):
     """The auxiliary law's unsaturated level set of V along this run's reference (``tsnr check``)."""
     from tsnr_cli.dynamics import discretise, reference_inputs, reference_states
     from tsnr_cli.simulate import build_reference, initial_state
-    from tsnr_cli.theory import unsaturated_level_set
+    from tsnr_cli.theory import compensation_gain, unsaturated_level_set
 
     sim = cfg.simulation
     a, b = discretise(sim.orbit_rate_radps, sim.dt_s)
@@ -54,8 +59,13 @@ def saturation_level_set(cfg: ExperimentConfig, rho: float):
     tau = reference_states(build_reference(cfg), np.asarray(cfg.formation.offsets_m, dtype=float), times)
     u_n = reference_inputs(a, b, tau)
     e0 = tau[0] - initial_state(cfg)
-    return unsaturated_level_set(cfg.controller.gain(), *lyapunov_weights(cfg, a, b), cfg.controller.u_max_mps2,
-                                 np.abs(u_n[:n_steps]).max(axis=(0, 1)), e0, rho)
+    k = cfg.controller.gain()
+    chi_gain = np.hstack([k, np.zeros((3, 6))])
+    if compensated(cfg):
+        obs = observer_matrices(cfg, a)
+        chi_gain = chi_gain + compensation_gain(a, b, *obs) @ np.hstack([obs[3], obs[2]])
+    return unsaturated_level_set(k, *lyapunov_weights(cfg, a, b), cfg.controller.u_max_mps2,
+                                 np.abs(u_n[:n_steps]).max(axis=(0, 1)), e0, rho, chi_gain)
 
 
 def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:

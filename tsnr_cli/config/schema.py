@@ -227,10 +227,12 @@ VARIANT_PRESETS = {
 
 #: the design fields of each variant when the config leaves them null (README, dlmpc-certified)
 DESIGN_PRESETS = {
-    "paper": {"terminal_cost": "none", "input_cost": "absolute", "lyapunov_weights": "given"},
-    "dlmpc-certified": {"terminal_cost": "dare", "input_cost": "deviation", "lyapunov_weights": "theorem1"},
+    "paper": {"terminal_cost": "none", "input_cost": "absolute", "lyapunov_weights": "given",
+              "aux_compensation": "none", "input_weight": "given"},
+    "dlmpc-certified": {"terminal_cost": "dare", "input_cost": "deviation", "lyapunov_weights": "theorem1",
+                        "aux_compensation": "estimate", "input_weight": "bandwidth"},
 }
-DESIGN_FIELDS = ("terminal_cost", "input_cost", "lyapunov_weights")
+DESIGN_FIELDS = ("terminal_cost", "input_cost", "lyapunov_weights", "aux_compensation", "input_weight")
 #: the auxiliary law of dlmpc-certified: bandwidth [rad/s] and damping (README)
 CERTIFIED_BANDWIDTH_RADPS = 0.1
 CERTIFIED_DAMPING = 1.0
@@ -274,7 +276,11 @@ class ControllerConfig(Strict):
         None, gt=0, description="Damping zeta of the auxiliary law given by aux_bandwidth_radps; null = the "
         "paper's 10.4 / (2 sqrt(9.4)) = 1.696", examples=[1.0])
     Q: Matrix(6, "Tracking weight Q") = 5.0
-    R: Matrix(3, "Input weight R") = 1.0
+    R: Matrix(3, "Input weight R (used when input_weight = given)") = 1.0
+    input_weight: Literal["given", "bandwidth"] | None = Field(
+        None, description="given: R as written; bandwidth: R = (lambda_max(Q) + lambda_max(P)) / w^4 I3 with w the "
+        "auxiliary law's bandwidth, so that the MPC's unconstrained law is about as fast as it (README); "
+        "null = the variant's preset")
     P: Matrix(6, "Neighbour weight P (not given in the paper; default 5 I6)") = 5.0
     Q_e: Matrix(6, "Lyapunov weight on the tracking error (used when lyapunov_weights = given)") = 1.0
     Q_chi: Matrix(12, "Lyapunov weight on the observer error (used when lyapunov_weights = given)") = 1.0
@@ -284,6 +290,9 @@ class ControllerConfig(Strict):
     terminal_cost: Literal["none", "dare"] | None = Field(
         None, description="none (the paper); dare: the unconstrained LQR's infinite-horizon cost on the last "
         "predicted state (discrete algebraic Riccati equation); null = the variant's preset")
+    aux_compensation: Literal["none", "estimate"] | None = Field(
+        None, description="none: uhat = sat(K (tau - x_o) + u_n) (the paper); estimate: the auxiliary law also "
+        "cancels the observer's disturbance estimate, + pinv(B) M zeta (README); null = the variant's preset")
     input_cost: Literal["absolute", "deviation"] | None = Field(
         None, description="absolute: ||u||_R (the paper); deviation: ||u - u_s||_R, u_s the reference input u_n "
         "(plus the input cancelling the disturbance estimate with embedding horizon); null = the variant's preset")
@@ -317,7 +326,7 @@ class ControllerConfig(Strict):
         return VARIANT_PRESETS[self.variant][0] if self.embedding is None else _embedding_mode(self.embedding)
 
     def design(self, name: str) -> str:
-        """``terminal_cost``, ``input_cost`` or ``lyapunov_weights`` after applying the variant preset."""
+        """A field of :data:`DESIGN_FIELDS` after applying the variant preset."""
         value = getattr(self, name)
         if value is not None:
             return value
@@ -333,6 +342,14 @@ class ControllerConfig(Strict):
             zeta = PAPER_DAMPING if zeta is None else zeta
             return np.hstack([w * w * np.eye(3), 2.0 * zeta * w * np.eye(3)])
         return np.hstack([self.gain_position * np.eye(3), self.gain_velocity * np.eye(3)])
+
+    def input_weight_matrix(self) -> np.ndarray:
+        """R as given, or from the auxiliary bandwidth (``input_weight: bandwidth``)."""
+        if self.design("input_weight") == "given":
+            return as_matrix(self.R, 3)
+        w2 = float(np.mean(np.diag(self.gain()[:, :3])))  # K_p = w^2
+        lam = float(np.linalg.eigvalsh(as_matrix(self.Q, 6))[-1] + np.linalg.eigvalsh(as_matrix(self.P, 6))[-1])
+        return lam / w2**2 * np.eye(3)
 
     def explicit_gain_fields(self) -> list[str]:
         """The gain fields the config gives itself (not their defaults)."""

@@ -90,9 +90,12 @@ class MPCSettings:
     embedding_horizon : bool
         With ``embedding``: ``-zeta`` held over every predicted step (offset-free MPC).
     terminal_cost : bool
-        Add ``||x~(N|k) - y_N||^2_{Pf - W}``, ``Pf`` the DARE solution of ``(A, B, W, R)`` and
-        ``W`` the stage weight of x~ (Mayne et al. 2000): the cost becomes the unconstrained
-        LQR's infinite-horizon cost.
+        Add ``||x~(N|k) - tau(N)||^2_{Pf - W}``, ``Pf`` the DARE solution of ``(A, B, W, R)``
+        and ``W`` the stage weight of x~ (Mayne et al. 2000): for an agent that sees the
+        leader alone the cost becomes the unconstrained LQR's infinite-horizon cost; every
+        agent's tail is the cost of returning to its own reference, which the auxiliary law
+        and the contraction track as well (without it an agent down the chain tracks the
+        reference only through its neighbours' one-step-old plans).
     input_deviation : bool
         Input cost ``||u - u_s||_R`` with ``u_s = u_n`` (plus ``pinv(B) zeta`` with
         ``embedding_horizon``) instead of ``||u||_R``.
@@ -321,27 +324,25 @@ class DLMPCController:
             fc += gam[n].T @ w6 @ apow[n]
             gps[:, 6 * n:6 * n + 6] = gam[n].T @ self.p_w
             gqs[:, 6 * n:6 * n + 6] = gam[n].T @ self.q_w
-        # terminal weight Pf - W on the last state's deviation from the stage cost's own target
-        # y_N = W^-1 (P sum_j a_ij (x_j + d_ij) + a_i0 Q tau_N)
-        self.term = np.zeros((3, 6, 6))
+        # terminal weight Pf - W on the last state's deviation from the agent's own reference
+        self.term = np.zeros((6, 6))
+        self.gt = np.zeros((m, 6))
         if self.settings.terminal_cost:
             from scipy.linalg import solve_discrete_are
 
             self.p_f = solve_discrete_are(a, b, w6, self.r_w)
-            w_inv = np.linalg.inv(w6)
-            self.term[:] = (self.p_f - w6, w_inv @ self.p_w, w_inv @ self.q_w)
+            self.term[:] = self.p_f - w6
             g_n = gam[n_h - 1]
-            hess += g_n.T @ self.term[0] @ g_n
-            fc += g_n.T @ self.term[0] @ apow[n_h - 1]
-            gps[:, -6:] += g_n.T @ self.term[0] @ self.term[1]
-            gqs[:, -6:] += g_n.T @ self.term[0] @ self.term[2]
+            hess += g_n.T @ self.term @ g_n
+            fc += g_n.T @ self.term @ apow[n_h - 1]
+            self.gt[:] = g_n.T @ self.term
         # the drift's effect on the linear cost: x~(n+1) gains sum_{j<n} A^j drift
         fz = np.zeros((m, 6))
         if self.settings.embedding_horizon:
             acc = np.zeros((6, 6))
             for n in range(1, n_h):
                 acc = acc + apow[n - 1]
-                weight = w6 + (self.term[0] if n == n_h - 1 else 0.0)
+                weight = w6 + (self.term if n == n_h - 1 else 0.0)
                 fz += gam[n].T @ weight @ acc
         self.fz = fz
         self.apow, self.gam, self.hess = apow, np.ascontiguousarray(gam), hess
@@ -390,7 +391,7 @@ class DLMPCController:
             "scalars": [self.a_i0, self.u_max, self.hs, self.c_s, self.fhat, self.ds, self.penalty_hat,
                         self.fbar_eff, s.tol, float(s.embedding), float(s.embedding_horizon),
                         float(s.input_deviation)],
-            "fz": self.fz, "term": self.term, "bpinv": self.bpinv,
+            "fz": self.fz, "term": self.term, "gt": self.gt, "bpinv": self.bpinv,
         }
         ints = (n_h, self.n_nb, int(self.contraction_on), int(s.on_infeasible == "relax-contraction"),
                 int(s.max_iter))
@@ -542,7 +543,7 @@ class DLMPCController:
         prob.forced = bool(kern.prepare(
             self.a, self.b, self.apow, self.gam, self.fc, self.gps, self.gqs, self.a_i0, self.a_nb,
             self.d_nb, self.u_max, self.hs, self.qe, self.c_s, self.mt_inv, self.fhat,
-            s.embedding, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, prob.u_ws, self.fz, self.r_w,
+            s.embedding, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, prob.u_ws, self.fz, self.gt, self.r_w,
             prob.u_ref, prob.drift, prob.c, prob.q_hat, prob.ghat, prob.xf, prob.nrm))
         return prob
 

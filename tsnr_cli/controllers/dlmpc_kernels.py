@@ -47,7 +47,7 @@ SQRT_HALF = math.sqrt(0.5)
 
 @njit(cache=True, error_model="numpy")
 def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
-            fhat, emb, x, u_hat, zeta, tau_seq, u_n0, nb, u_ws, fz, r_w, u_ref, drift,
+            fhat, emb, x, u_hat, zeta, tau_seq, u_n0, nb, u_ws, fz, gt, r_w, u_ref, drift,
             c_out, q_out, ghat_out, xf_out, nrm_out):
     """Parameter-dependent vectors of one step; returns True when u~(0) = uhat is forced.
 
@@ -56,7 +56,8 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
     problem is solved with u~(0) fixed, which an interior-point method cannot do on its own.
     ``drift`` (6,) is added to every predicted step after the first (``-zeta`` with the
     embedding held over the horizon, else 0); ``fz`` carries its effect on the linear cost.
-    ``u_ref`` (N, 3) is the input the cost ``||u - u_ref||_R`` pulls towards (0: the paper).
+    ``u_ref`` (N, 3) is the input the cost ``||u - u_ref||_R`` pulls towards (0: the paper);
+    ``gt`` (3N, 6) the terminal cost's pull towards ``tau(N)`` (0 without one).
     The test works in ``w = Mt dv``: the contraction's tangent cone at uhat is the circular
     cone ``h'w >= fhat ||w||`` about ``h = -Mt^-1 ghat``, the box's tangent cone the
     polyhedral cone ``P`` of the saturated axes, and their interiors meet exactly when the
@@ -94,6 +95,8 @@ def prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s,
             acc += fz[r, j] * drift[j]
         for j in range(3):
             acc -= r_w[r % 3, j] * u_ref[r // 3, j]
+        for j in range(6):
+            acc -= gt[r, j] * tau_seq[n_h, j]
         for n in range(n_h):
             for i in range(6):
                 yb = 0.0
@@ -371,9 +374,8 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
     scaled contraction excess]``; ``x_pred`` the prediction; the flags mark neighbours whose
     distance is within 1e-6 m of a bound at some step. ``f_l`` is the SPEC 7 value of the
     first input (nan when the contraction is off); the scaled excess is ``max(0, c_s f_l)``.
-    ``u_ref`` and ``drift`` as in :func:`prepare`; ``term`` (3, 6, 6) holds the terminal
-    weight ``Pf - W`` and the maps ``W^-1 P``, ``W^-1 Q`` of the last step's target (zeros
-    without a terminal cost).
+    ``u_ref`` and ``drift`` as in :func:`prepare`; ``term`` (6, 6) is the terminal weight
+    ``Pf - W`` on ``x~(N) - tau(N)`` (zeros without a terminal cost).
     """
     n_h = u_seq.shape[0]
     n_nb = nb.shape[0]
@@ -413,18 +415,10 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
                 flags_min[jn] = True
             if r_hi[jn] - dist <= 1e-6:
                 flags_max[jn] = True
-    # terminal cost ||x~(N) - y_N||^2_{Pf - W}, y_N the stage cost's own target at N
-    yb = np.zeros(6)
-    for jn in range(n_nb):
-        for i in range(6):
-            yb[i] += a_nb[jn] * (nb[jn, n_h - 1, i] + d_nb[jn, i])
-    dv = xn.copy()
+    # terminal cost ||x~(N) - tau(N)||^2_{Pf - W}
     for i in range(6):
         for j in range(6):
-            dv[i] -= term[1, i, j] * yb[j] + a_i0 * term[2, i, j] * tau_seq[n_h, j]
-    for i in range(6):
-        for j in range(6):
-            jcost += dv[i] * term[0, i, j] * dv[j]
+            jcost += (xn[i] - tau_seq[n_h, i]) * term[i, j] * (xn[j] - tau_seq[n_h, j])
     out[0] = jcost
     if contraction_on:
         e = tau_seq[0] - x
@@ -460,7 +454,7 @@ PACK_FIELDS = (
     ("reach", lambda n, j: (n,)), ("p_w", lambda n, j: (6, 6)), ("q_w", lambda n, j: (6, 6)),
     ("r_w", lambda n, j: (3, 3)),
     ("scalars", lambda n, j: (12,)), ("k_gain", lambda n, j: (3, 6)),
-    ("fz", lambda n, j: (3 * n, 6)), ("term", lambda n, j: (3, 6, 6)), ("bpinv", lambda n, j: (3, 6)),
+    ("fz", lambda n, j: (3 * n, 6)), ("term", lambda n, j: (6, 6)), ("gt", lambda n, j: (3 * n, 6)), ("bpinv", lambda n, j: (3, 6)),
 )
 # scalars: a_i0, u_max, hs, c_s, fhat, ds, penalty_hat, fbar_eff, tol, emb, emb_horizon, input_deviation
 # ints: N, n_nb, contraction_on, relax, max_iter, then the start offset of each block
@@ -606,10 +600,11 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
     emb = sc[9] != 0.0
     k_gain = _blk(cpack, ipack, 21).reshape(3, 6)
     fz = _blk(cpack, ipack, 22).reshape(3 * n_h, 6)
-    term = _blk(cpack, ipack, 23).reshape(3, 6, 6)
+    term = _blk(cpack, ipack, 23).reshape(6, 6)
+    gt = _blk(cpack, ipack, 24).reshape(3 * n_h, 6)
     u_ref = np.empty((n_h, 3))
     drift = np.empty(6)
-    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 24).reshape(3, 6), u_ref,
+    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 25).reshape(3, 6), u_ref,
                     drift)
     c = np.empty(6)
     q_hat = np.empty(3 * n_h)
@@ -617,8 +612,8 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
     xf = np.empty((n_h, 6))
     nrm = np.empty((n_nb, n_h, 3))
     forced = prepare(a, b, apow, gam, fc, gps, gqs, a_i0, a_nb, d_nb, u_max, hs, qe, c_s, mt_inv,
-                     fhat, emb, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, u_ws, fz, r_w, u_ref, drift, c,
-                     q_hat, ghat, xf, nrm)
+                     fhat, emb, x, u_hat, zeta, tau_seq, u_n_seq[0], nb, u_ws, fz, gt, r_w, u_ref, drift,
+                     c, q_hat, ghat, xf, nrm)
     for i in range(log.shape[0]):
         log[i] = -1
     total = 0
@@ -709,14 +704,14 @@ def evaluate_packed(cpack, ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq, o
     emb = sc[9] != 0.0
     u_ref = np.empty((n_h, 3))
     drift = np.empty(6)
-    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 24).reshape(3, 6), u_ref,
+    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 25).reshape(3, 6), u_ref,
                     drift)
     c = a @ x
     if emb:
         c = c - zeta
     evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, sc[0], a_nb, d_nb, tau_seq, nb, sc[1], r_lo,
              r_hi, qe, sc[3], sc[7], c_on, x, u_hat, u_n_seq[0], u_ref, drift,
-             _blk(cpack, ipack, 23).reshape(3, 6, 6), out_x, out_min, out_max, out_metrics)
+             _blk(cpack, ipack, 23).reshape(6, 6), out_x, out_min, out_max, out_metrics)
 
 
 # numba keys its cache on this file alone; kernels here may use the other kernel modules
