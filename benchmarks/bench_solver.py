@@ -12,8 +12,11 @@ A second part records the problems of the tethered-net f3 run (``configs/f3.yaml
 (SPEC 7), and replays them with ``ipm`` and ``clarabel``: median / p95 per solve, apart for
 the steps that end optimal and those that do not, and the verdicts of the two compared.
 
+A third part replays the first ``--certified`` seconds of the ``dlmpc-certified`` variant
+(README) on the discrete f3 run with ``ipm`` and ``clarabel``.
+
 Usage: ``python benchmarks/bench_solver.py [--steps 150] [--baseline 60] [--net-from 30]
-[--net-to 45]`` (``--net-to 0`` skips the net part)
+[--net-to 45] [--certified 30]`` (``--net-to 0`` / ``--certified 0`` skip those parts)
 """
 
 from __future__ import annotations
@@ -164,12 +167,17 @@ class _Recorder:
         return sol
 
 
-def net_records(t_from, t_to, config=str(Path(__file__).resolve().parents[1] / "configs" / "f3.yaml")):
-    """Problems of the f3 tethered-net closed loop between ``t_from`` and ``t_to`` seconds."""
+F3_CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "f3.yaml")
+CERTIFIED = ["controller.variant=dlmpc-certified", "simulation.plant=discrete"]
+
+
+def net_records(t_from, t_to, config=F3_CONFIG, sets=()):
+    """Problems of the f3 tethered-net closed loop (or of ``config`` with ``sets``) between
+    ``t_from`` and ``t_to`` seconds."""
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.simulate import build_scenario, run_loop
 
-    cfg = load_experiment(config, [f"simulation.duration_s={t_to}"])
+    cfg = load_experiment(config, [f"simulation.duration_s={t_to}", *sets])
     sc = build_scenario(cfg)
     k_from = int(round(t_from / cfg.simulation.dt_s))
     out = []
@@ -181,12 +189,12 @@ def net_records(t_from, t_to, config=str(Path(__file__).resolve().parents[1] / "
     return config, t_to, [(idx[id(c)], k, args, prev, sol) for c, k, args, prev, sol in out]
 
 
-def net_replay(config, t_to, records, solver):
+def net_replay(config, t_to, records, solver, sets=()):
     """Replay recorded net problems with ``solver`` (fresh controllers, recorded warm starts)."""
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.simulate import build_scenario
 
-    cfg = load_experiment(config, [f"simulation.duration_s={t_to}", f"controller.solver={solver}"])
+    cfg = load_experiment(config, [f"simulation.duration_s={t_to}", f"controller.solver={solver}", *sets])
     ctls = build_scenario(cfg).controllers
     out = []
     for i, k, args, prev, _ in records:
@@ -222,6 +230,26 @@ def net_part(t_from, t_to):
           f"numerical failure or iteration limit: {failed}, of them handed to the clarabel fallback: {fallback}")
 
 
+def certified_part(t_to):
+    """dlmpc-certified (README) on the discrete f3 run: solve time and ipm / clarabel agreement."""
+    t0 = time.perf_counter()
+    config, t_end, records = net_records(0.0, t_to, sets=CERTIFIED)
+    print(f"\ndlmpc-certified, discrete f3, t in [0, {t_to:g}) s: {len(records)} problems in "
+          f"{time.perf_counter() - t0:.1f} s")
+    results = {}
+    for solver in ("ipm", "clarabel"):
+        net_replay(config, t_end, records[:8], solver, CERTIFIED)
+        results[solver] = net_replay(config, t_end, records, solver, CERTIFIED)
+    both = [(s, c) for s, c in zip(results["ipm"], results["clarabel"]) if s.path == c.path == "optimal"]
+    du = max((np.abs(s.u - c.u).max() for s, c in both), default=np.nan)
+    for solver, sols in results.items():
+        med, p95 = stats([s.wall_time_s for s in sols])
+        counts = "/".join(str(sum(s.path == p for s in sols)) for p in ("optimal", "relaxed", "auxiliary"))
+        viol = max((s.violation for s in sols if s.path == "optimal"), default=0.0)
+        print(f"{solver:<12}median {med:.3f} ms  p95 {p95:.3f} ms  paths (opt/rel/aux) {counts}  max viol {viol:.1e}")
+    print(f"ipm vs clarabel, both optimal on {len(both)} problems: max |du| {du:.2e} m/s^2")
+
+
 def stats(times_s):
     t = np.asarray(times_s) * 1e3
     return np.median(t), np.percentile(t, 95)
@@ -233,6 +261,8 @@ def main():
     ap.add_argument("--baseline", type=int, default=60, help="problems solved by the Opti-rebuild baseline")
     ap.add_argument("--net-from", type=float, default=30.0, help="start of the recorded f3 net window [s]")
     ap.add_argument("--net-to", type=float, default=45.0, help="end of the f3 net window [s] (0: skip)")
+    ap.add_argument("--certified", type=float, default=30.0,
+                    help="seconds of the dlmpc-certified discrete f3 run to replay (0: skip)")
     args = ap.parse_args()
     a, b = discretise(W0, T)
     t0 = time.perf_counter()
@@ -280,6 +310,8 @@ def main():
             print(f"  {solver}: {worse} problems with a higher objective than the reference")
     if args.net_to > args.net_from:
         net_part(args.net_from, args.net_to)
+    if args.certified > 0:
+        certified_part(args.certified)
 
 
 if __name__ == "__main__":

@@ -160,7 +160,7 @@ def validate(
                 f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
                 f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
                 f"disturbance {c.disturbance.kind} (fbar {c.disturbance.resolved_fbar(c.n_agents):.4g} m/s^2), "
-                f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {'on' if emb else 'off'}, "
+                f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {c.controller.embedding_mode()}, "
                 f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
             )
             if full:
@@ -369,17 +369,35 @@ def reproduce(
     pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
     force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
     update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
+    variant: Optional[str] = typer.Option(
+        None, "--variant", help="Judge the claims with this controller variant as the proposed method (e.g. "
+        "dlmpc-certified; default output reports/paper-VARIANT); the paper's verdicts are printed beside"),
 ):
     """Run the paper's study, evaluate its nine claims and compare with the recorded baseline."""
     import json
 
     from tsnr_cli import reproduce as rp
     from tsnr_cli.claims import evaluate
+    from tsnr_cli.config.schema import VARIANT_PRESETS
+    from tsnr_cli.errors import ConfigError
 
     mode = "quick" if quick else "full"
+    if variant is not None:
+        if variant not in VARIANT_PRESETS or variant == "dlmpc":
+            raise ConfigError(f"--variant {variant}: not another controller variant; valid example: "
+                              f"--variant dlmpc-certified (one of {', '.join(v for v in VARIANT_PRESETS if v != 'dlmpc')})")
+        if update_baseline:
+            raise ConfigError("--update-baseline records the paper's method only; drop --variant")
+        if out == Path("reports/paper"):
+            out = Path(f"reports/paper-{variant}")
     results_dir = out / "results"
     log = (lambda msg: typer.echo(msg, err=True))
     studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
+    paper_studies = []
+    if variant is not None:
+        # the paper's method beside it, stored apart; runs of the same physics are copies
+        paper_studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, out / "paper-results", quick)
+        studies = rp.with_variant(studies, variant)
     sens = [] if not sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
     with contextlib.ExitStack() as stack:
         pool, started, on_study_done = None, None, None
@@ -397,25 +415,32 @@ def reproduce(
                 if id(st) in figure_studies:
                     started.append(pool.submit(figure_document, figure_task(st, out, pdf, jobs)))
 
-        outcomes = rp.run_studies(studies + sens, jobs, force, log, pool, on_study_done)
+        outcomes = rp.run_studies(studies + sens + paper_studies, jobs, force, log, pool, on_study_done)
         failed = [o for o in outcomes if o[1]]
         if failed:
             raise TsnrError(f"{len(failed)} runs failed; first: {failed[0][0]}: {failed[0][1]}")
         runs = rp.load_runs(studies)
         verdicts = evaluate(runs)
+        paper_verdicts = evaluate(rp.load_runs(paper_studies)) if variant is not None else None
         baseline = rp.read_baseline(configs)
         if update_baseline:
             baseline[mode] = rp.baseline_entry(verdicts)
             (configs / rp.BASELINE_FILE).write_text(json.dumps(baseline, indent=2) + "\n")
             log(f"baseline for mode {mode!r} written to {configs / rp.BASELINE_FILE}")
-        changes, notes = rp.compare_with_baseline(verdicts, baseline, mode)
+        # the recorded baseline is the paper's method's; a variant has none to compare with
+        changes, notes = rp.compare_with_baseline(verdicts, baseline, mode) if variant is None else ([], [])
         if not no_report:
             from tsnr_cli.reproduce_report import write_documents
 
             written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes)
             log(f"summary: {written}")
     if json_out:
-        typer.echo(json.dumps({str(v.number): v.to_dict() for v in verdicts}, indent=2))
+        doc = {str(v.number): v.to_dict() for v in verdicts}
+        if paper_verdicts is not None:
+            doc = {"variant": variant, "claims": doc, "paper": {str(v.number): v.to_dict() for v in paper_verdicts}}
+        typer.echo(json.dumps(doc, indent=2))
+    elif paper_verdicts is not None:
+        typer.echo(rp.format_side_by_side(paper_verdicts, verdicts, variant))
     else:
         typer.echo(rp.format_table(verdicts))
     for n in notes:

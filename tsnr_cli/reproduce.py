@@ -62,6 +62,51 @@ def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[S
     return studies
 
 
+def with_variant(studies: list[Study], variant: str) -> list[Study]:
+    """The studies with ``variant`` as the proposed method (``tsnr reproduce --variant``).
+
+    Every run of ``dlmpc`` becomes a run of ``variant`` with everything else its config says;
+    an explicit ``controller.embedding: true`` (fig 8's "embedding on") becomes the variant's
+    own embedding. The other variants' runs (fig 13, embedding off) stay as they are.
+    """
+    import dataclasses
+
+    from tsnr_cli.config.checks import check_scenario
+    from tsnr_cli.config.schema import VARIANT_PRESETS, ExperimentConfig
+
+    out = []
+    for st in studies:
+        specs = []
+        for spec in st.specs:
+            if spec.config.controller.variant == "dlmpc":
+                data = spec.config.model_dump(exclude_unset=True)
+                data["name"] = spec.config.name
+                ctl = data.setdefault("controller", {})
+                ctl["variant"] = variant
+                if ctl.get("embedding") is True:
+                    ctl["embedding"] = VARIANT_PRESETS[variant][0]
+                cfg = ExperimentConfig.model_validate(data)
+                problem = check_scenario(cfg)
+                if problem is not None:
+                    raise TsnrError(f"{st.config}: {spec.name} with --variant {variant}: {problem[0]}: {problem[1]}")
+                spec = dataclasses.replace(spec, config=cfg, overrides={**spec.overrides, "controller.variant": variant})
+            specs.append(spec)
+        out.append(Study(st.config, specs, st.paths))
+    return out
+
+
+def format_side_by_side(paper, variant, name: str) -> str:
+    """The nine claims judged with the paper's method and with ``name`` as the proposed method."""
+    lines = [f"claim  paper's dlmpc     {name}"]
+    for p, v in zip(paper, variant):
+        def word(x):
+            return ("holds" if x.reproduced else "fails") + (" (fragile)" if x.fragile else "")
+        lines.append(f"{p.number:>5}  {word(p):<16}  {word(v):<16}  {p.claim}")
+        lines.append(f"       paper:   {p.measured}")
+        lines.append(f"       variant: {v.measured}")
+    return "\n".join(lines)
+
+
 def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=None,
                 on_study_done=None) -> list[tuple[str, str | None]]:
     """Run every study's runs that are not already stored with the same config.
@@ -101,6 +146,8 @@ def run_studies(studies: list[Study], jobs: int, force: bool, log=print, pool=No
             study_finished(st)
     if not todo:
         return []
+    for _, p in todo:
+        p.parent.mkdir(parents=True, exist_ok=True)
     distinct = len({physics_key(s) for s, _ in todo})
     log(f"running {len(todo)} runs ({distinct} distinct, the others are copies) with {jobs} job(s)")
 

@@ -237,21 +237,18 @@ def observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi) -> tuple[np.ndarra
 def observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
     """``M`` (n, n) with ``-M zeta = B f`` exactly once the observer settles on a constant f.
 
-    SPEC 5 reads ``-zeta`` as the estimate of ``B f``; in steady state it is ``E f`` with the
-    DC gain ``E = -(C_psi (I - A_psi)^-1 B_psi + D_psi) (I - A - D_psi - C_psi (I - A_psi)^-1
-    B_psi)^-1 B``, which is near ``B`` but not equal (with the paper's values the position
-    rows carry ``T (A - I) B f / 1.15``, 1 % of the estimate). ``M = B pinv(E)`` maps zeta to
-    the correction whose steady state is exact, as offset-free MPC needs.
+    SPEC 5 reads ``-zeta`` as the estimate of ``B f``; in steady state ``chi = (I - A_chi)^-1
+    B_chi f`` (A_chi is Schur, so the inverse exists) and ``-zeta = E f`` with the DC gain
+    ``E = -[D_psi, C_psi] (I - A_chi)^-1 B_chi``, which is near ``B`` but not equal (with the
+    paper's values the position rows carry ``(A - I) B f / 1.15``, 1 % of the estimate; with
+    A_psi = I the integrator makes it exact). ``M = B pinv(E)`` maps zeta to the correction
+    whose steady state is exact, as offset-free MPC needs.
     """
-    a = _square("A", a)
-    n = a.shape[0]
-    b = _matrix("B", b)
-    a_psi, b_psi, c_psi, d_psi = (_square(nm, v, n) for nm, v in
-                                  (("A_psi", a_psi), ("B_psi", b_psi), ("C_psi", c_psi), ("D_psi", d_psi)))
-    eye = np.eye(n)
-    z = c_psi @ np.linalg.solve(eye - a_psi, b_psi) + d_psi
-    e = -z @ np.linalg.solve(eye - a - d_psi - c_psi @ np.linalg.solve(eye - a_psi, b_psi), b)
-    return b @ np.linalg.pinv(e)
+    a_chi, b_chi = observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi)
+    n = a_chi.shape[0] // 2
+    e = -np.hstack([_square("D_psi", d_psi, n), _square("C_psi", c_psi, n)]) @ np.linalg.solve(
+        np.eye(2 * n) - a_chi, b_chi)
+    return np.asarray(b, dtype=float) @ np.linalg.pinv(e)
 
 
 def auxiliary_error_matrices(a, b, k_gain) -> tuple[np.ndarray, np.ndarray]:
