@@ -238,7 +238,7 @@ def check(
 
     from dataclasses import asdict
 
-    from tsnr_cli.config.checks import neighbour_pairs, saturation_level_set, theorem1_results
+    from tsnr_cli.config.checks import compensated, neighbour_pairs, saturation_level_set, theorem1_results
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.theory import check_to_dict, format_check_table, format_saturation, tighten_pairs
 
@@ -258,6 +258,9 @@ def check(
         c = cfg.controller
         typer.echo(f"{config}: {cfg.name}, variant {c.variant}, fbar = {results[0].fbar:.4g} m/s^2, "
                    f"Lyapunov weights {c.design('lyapunov_weights')}")
+        if compensated(cfg):
+            typer.echo("(uhat also cancels the observer's estimate: [B_e,0] in delta2, delta3 and lambda1 stands for "
+                       "the coupling G = [B_e,0] - M [D_psi, C_psi], README dlmpc-certified)")
         typer.echo(format_check_table(results, labels, pairs))
         typer.echo("")
         typer.echo(format_saturation(sat, labels))

@@ -552,12 +552,16 @@ class SaturationLevelSet:
         ``V`` at each agent's start (``chi(0) = 0``).
     rho_level : float
         The largest ``V`` on the ball ``||chi|| <= rho_i`` (``e = 0``): ``1/2 lambda_max(Q_chi) rho^2``.
+    rho_input : tuple of float
+        The largest ``|uhat_a - u_n,a|`` on that ball, ``||chi_gain_a|| rho_i`` per axis
+        [m/s^2]: whether the ball itself, rather than a level set around it, is unsaturated.
     """
 
     level: float
     headroom: tuple
     initial: tuple
     rho_level: float
+    rho_input: tuple
 
     @property
     def initial_inside(self) -> tuple:
@@ -598,7 +602,8 @@ def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: fl
     e0 = np.asarray(e0, dtype=float).reshape(-1, 6)
     initial = tuple(float(0.5 * e @ q_e @ e) for e in e0)
     rho_level = 0.5 * float(np.linalg.eigvalsh(q_chi)[-1]) * float(rho) ** 2
-    return SaturationLevelSet(level, tuple(float(h) for h in headroom), initial, rho_level)
+    rho_input = tuple(float(v) for v in np.linalg.norm(g[:, 6:], axis=1) * float(rho))
+    return SaturationLevelSet(level, tuple(float(h) for h in headroom), initial, rho_level, rho_input)
 
 
 def format_saturation(sat: SaturationLevelSet, agent_labels: Sequence) -> str:
@@ -611,7 +616,10 @@ def format_saturation(sat: SaturationLevelSet, agent_labels: Sequence) -> str:
         lines.append("  rho_i ball: undefined (Theorem 1 fails)")
     else:
         lines.append(f"  rho_i ball (||chi|| <= rho_i, e = 0): V <= {sat.rho_level:.5g}  "
-                     f"{'inside' if sat.rho_inside else 'OUTSIDE'}")
+                     f"{'inside' if sat.rho_inside else 'OUTSIDE'}; on the ball itself |uhat - u_n| <= "
+                     + ", ".join(f"{v:.3g}" for v in sat.rho_input) + " m/s^2 per axis, "
+                     + ("inside" if all(v <= h for v, h in zip(sat.rho_input, sat.headroom)) else "OUTSIDE")
+                     + " the headroom")
     return "\n".join(lines)
 
 

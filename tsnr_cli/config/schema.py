@@ -240,6 +240,11 @@ CERTIFIED_DAMPING = 1.0
 PAPER_DAMPING = 10.4 / (2.0 * math.sqrt(9.4))
 
 
+def preset_field(description: str):
+    """A design field whose null means the variant's preset (:data:`DESIGN_PRESETS`)."""
+    return Field(None, description=description + "; null = the variant's preset")
+
+
 def _embedding_mode(value):
     """``true``/``false`` keep meaning the paper's ``first`` / ``off`` (YAML reads bare off as False)."""
     if value is True:
@@ -277,25 +282,24 @@ class ControllerConfig(Strict):
         "paper's 10.4 / (2 sqrt(9.4)) = 1.696", examples=[1.0])
     Q: Matrix(6, "Tracking weight Q") = 5.0
     R: Matrix(3, "Input weight R (used when input_weight = given)") = 1.0
-    input_weight: Literal["given", "bandwidth"] | None = Field(
-        None, description="given: R as written; bandwidth: R = (lambda_max(Q) + lambda_max(P)) / w^4 I3 with w the "
-        "auxiliary law's bandwidth, so that the MPC's unconstrained law is about as fast as it (README); "
-        "null = the variant's preset")
+    input_weight: Literal["given", "bandwidth"] | None = preset_field(
+        "given: R as written; bandwidth: R = (lambda_max(Q) + lambda_max(P)) / w^4 I3 with w the "
+        "auxiliary law's bandwidth, so that the MPC's unconstrained law is about as fast as it (README)")
     P: Matrix(6, "Neighbour weight P (not given in the paper; default 5 I6)") = 5.0
     Q_e: Matrix(6, "Lyapunov weight on the tracking error (used when lyapunov_weights = given)") = 1.0
     Q_chi: Matrix(12, "Lyapunov weight on the observer error (used when lyapunov_weights = given)") = 1.0
-    lyapunov_weights: Literal["given", "theorem1"] | None = Field(
-        None, description="given: Q_e and Q_chi as written; theorem1: from the discrete Lyapunov equations of A_e "
-        "and A_chi, scaled for Theorem 1 (README); null = the variant's preset")
-    terminal_cost: Literal["none", "dare"] | None = Field(
-        None, description="none (the paper); dare: the unconstrained LQR's infinite-horizon cost on the last "
-        "predicted state (discrete algebraic Riccati equation); null = the variant's preset")
-    aux_compensation: Literal["none", "estimate"] | None = Field(
-        None, description="none: uhat = sat(K (tau - x_o) + u_n) (the paper); estimate: the auxiliary law also "
-        "cancels the observer's disturbance estimate, + pinv(B) M zeta (README); null = the variant's preset")
-    input_cost: Literal["absolute", "deviation"] | None = Field(
-        None, description="absolute: ||u||_R (the paper); deviation: ||u - u_s||_R, u_s the reference input u_n "
-        "(plus the input cancelling the disturbance estimate with embedding horizon); null = the variant's preset")
+    lyapunov_weights: Literal["given", "theorem1"] | None = preset_field(
+        "given: Q_e and Q_chi as written; theorem1: from the discrete Lyapunov equations of A_e "
+        "and A_chi, scaled for Theorem 1 (README)")
+    terminal_cost: Literal["none", "dare"] | None = preset_field(
+        "none (the paper); dare: ||x~(N) - tau(N)||^2 of (Pf - W), Pf the unconstrained LQR's infinite-horizon cost "
+        "(discrete algebraic Riccati equation of A, B, W, R)")
+    aux_compensation: Literal["none", "estimate"] | None = preset_field(
+        "none: uhat = sat(K (tau - x_o) + u_n) (the paper); estimate: the auxiliary law also "
+        "cancels the observer's disturbance estimate, + pinv(B) M zeta (README)")
+    input_cost: Literal["absolute", "deviation"] | None = preset_field(
+        "absolute: ||u||_R (the paper); deviation: ||u - u_s||_R, u_s the reference input u_n "
+        "(plus the input cancelling the disturbance estimate with embedding horizon)")
     u_max_mps2: float = Field(0.02, gt=0, description="Input bound ||u||_inf [m/s^2]")
     solver: Literal["auto", "ipm", "clarabel", "ipopt"] = Field(
         "auto", description="Back-end of the per-agent problem: ipm (compiled conic interior point), clarabel, "

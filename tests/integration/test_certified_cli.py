@@ -1,0 +1,41 @@
+"""The dlmpc-certified variant from the command line: `tsnr check` and `tsnr reproduce --variant`."""
+
+import json
+
+from tsnr_cli import reproduce as rp
+
+
+def test_check_of_the_certified_variant_prints_rho_bands_and_the_level_set(cli, configs_dir):
+    code, out, err = cli("check", configs_dir / "f3.yaml", "--set", "controller.variant=dlmpc-certified", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["theorem1_holds"] and all(a["rho"] > 0 for a in doc["agents"])
+    assert doc["pairs"] and all(p["nonempty"] and p["lo"] < p["hi"] for p in doc["pairs"])
+    sat = doc["saturation"]
+    assert sat["level"] > 0 and len(sat["initial"]) == 4 and sat["initial_inside"] == [False] * 4
+    code, out, _ = cli("check", configs_dir / "f3.yaml", "--set", "controller.variant=dlmpc-certified")
+    assert "Theorem 1 conditions HOLD for every agent." in out and "Auxiliary law unsaturated on V <=" in out
+    code, out, _ = cli("check", configs_dir / "f3.yaml")
+    assert "DO NOT HOLD" in out
+
+
+def test_reproduce_with_a_variant_replaces_only_the_proposed_method(configs_dir, tmp_path):
+    studies = rp.load_studies(configs_dir / "paper", ["fig08_embedding.yaml", "fig13_variants.yaml"], tmp_path, True)
+    swapped = rp.with_variant(studies, "dlmpc-certified")
+    before = {s.name: s.config.controller for st in studies for s in st.specs}
+    after = {s.name: s.config.controller for st in swapped for s in st.specs}
+    assert after.keys() == before.keys()
+    for name, c in after.items():
+        if before[name].variant == "dlmpc":
+            assert c.variant == "dlmpc-certified"
+        else:
+            assert c.variant == before[name].variant and c == before[name]
+    # fig 8's "embedding on" is the variant's own embedding, "off" stays off
+    assert after["fig08-embedding-on"].embedding_mode() == "horizon"
+    assert after["fig08-embedding-off"].embedding_mode() == "off"
+    assert after["fig08-embedding-on"].design("terminal_cost") == "dare"
+
+
+def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):
+    code, out, err = cli("reproduce", "--variant", "mpc", "--quick", "--no-report")
+    assert code == 2 and "--variant mpc" in err and "dlmpc-certified" in err and len(err.strip().splitlines()) == 1
