@@ -435,7 +435,8 @@ def reproduce(
         if not no_report:
             from tsnr_cli.reproduce_report import write_documents
 
-            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes)
+            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes,
+                                      None if variant is None else (variant, paper_verdicts))
             log(f"summary: {written}")
     if json_out:
         doc = {str(v.number): v.to_dict() for v in verdicts}

@@ -46,14 +46,15 @@ def figure_task(study, out: Path, pdf: bool, jobs: int) -> tuple:
 
 
 def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1,
-                    started=None, notes=()) -> Path:
+                    started=None, notes=(), beside=None) -> Path:
     """Write ``out/<figure>.html`` per figure config and ``out/summary.html``; return the summary path.
 
     ``started``: futures of the figure documents, already given to a process pool as their
     runs finished (``tsnr reproduce`` with ``--jobs`` > 1); the summary is computed here
     meanwhile. Without, the documents are drawn here one after the other, each sharing
     its figures among the CPUs. ``changes`` and ``notes``: what
-    :func:`tsnr_cli.reproduce.compare_with_baseline` found.
+    :func:`tsnr_cli.reproduce.compare_with_baseline` found. ``beside``: ``(variant, paper's
+    verdicts)`` when ``verdicts`` judge another variant as the proposed method.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -61,7 +62,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     if started is None:
         for st in studies:
             figure_document(figure_task(st, out, pdf, jobs))
-    html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs)
+    html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, beside)
     for f in started or ():
         f.result()
     target = out / "summary.html"
@@ -69,7 +70,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     return target
 
 
-def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs) -> str:
+def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, beside=None) -> str:
     """The summary document: verdicts, diagnoses of the claims that fail, sensitivity studies."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
@@ -115,7 +116,9 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
                      "axes": axes, "rows": rows, "figures": figs})
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     return env.get_template("summary.html.j2").render(
-        title="tsnr reproduce: the paper's claims", version=__version__, mode=mode,
+        title="tsnr reproduce: the paper's claims" + (f", {beside[0]} as the proposed method" if beside else ""),
+        version=__version__, mode=mode,
+        beside=beside and {"variant": beside[0], "pairs": list(zip(beside[1], verdicts))},
         generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         verdicts=verdicts, changes=changes, notes=notes, fig_docs=fig_docs, diagnoses=diagnoses, sensitivity=sens,
         n_ok=sum(v.reproduced for v in verdicts), isnan=lambda x: isinstance(x, float) and np.isnan(x),

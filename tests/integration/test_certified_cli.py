@@ -39,3 +39,20 @@ def test_reproduce_with_a_variant_replaces_only_the_proposed_method(configs_dir,
 def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):
     code, out, err = cli("reproduce", "--variant", "mpc", "--quick", "--no-report")
     assert code == 2 and "--variant mpc" in err and "dlmpc-certified" in err and len(err.strip().splitlines()) == 1
+
+
+def test_summary_shows_both_methods_claim_by_claim():
+    from tsnr_cli.claims import Verdict
+    from tsnr_cli.reproduce_report import _summary_html
+
+    def v(n, ok, measured):
+        return Verdict(n, f"claim {n}", measured, "threshold", ok, 0.0, [])
+
+    variant = [v(1, True, "variant-one"), v(2, True, "variant-two")]
+    paper = [v(1, False, "paper-one"), v(2, True, "paper-two")]
+    html = _summary_html([], [], variant, [], [], "quick", {}, ("dlmpc-certified", paper))
+    assert "dlmpc-certified as the proposed method" in html and 'data-table="beside"' in html
+    table = html[html.index('data-table="beside"'):]
+    row = table[table.index('data-claim="1"'):table.index('data-claim="2"')]
+    assert row.index("fails") < row.index("paper-one") < row.index("holds") < row.index("variant-one")
+    assert 'data-table="beside"' not in _summary_html([], [], variant, [], [], "quick", {})

@@ -134,6 +134,12 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         if key in c.model_fields_set and given:
             return f"controller.{key}", (f"gives the auxiliary law a second time ({', '.join(given)} also given); "
                                          f"give one of them, e.g. aux_bandwidth_radps: 3.066 alone (the paper's K)")
+    paper_only = [k for k, v in (("embedding", c.embedding_mode() == "horizon"),
+                                 ("terminal_cost", c.design("terminal_cost") != "none"),
+                                 ("input_cost", c.design("input_cost") != "absolute")) if v]
+    if c.solver == "ipopt" and paper_only and c.variant != "auxiliary":
+        return "controller.solver", (f"ipopt is the reference of the paper's problem only, and {', '.join(paper_only)} "
+                                     "of this variant; valid example: solver: ipm (or clarabel)")
     if "aux_damping" in c.model_fields_set and c.aux_bandwidth_radps is None:
         return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):

@@ -240,9 +240,9 @@ CERTIFIED_DAMPING = 1.0
 PAPER_DAMPING = 10.4 / (2.0 * math.sqrt(9.4))
 
 
-def preset_field(description: str):
+def preset_field(description: str, example: str):
     """A design field whose null means the variant's preset (:data:`DESIGN_PRESETS`)."""
-    return Field(None, description=description + "; null = the variant's preset")
+    return Field(None, description=description + "; null = the variant's preset", examples=[example])
 
 
 def _embedding_mode(value):
@@ -260,7 +260,7 @@ class ControllerConfig(Strict):
     )
     embedding: Union[bool, Literal["first", "horizon", "off"], None] = Field(
         None, description="Observer embedding in the prediction: first (-zeta in the first predicted step, the paper's; "
-        "true), horizon (-zeta held over every predicted step), off (false); null = the variant's preset")
+        "true), horizon (-zeta held over every predicted step), off (false); null = the variant's preset", examples=["horizon"])
     contraction: Annotated[Literal["worst_case", "nominal", "off"] | None, BeforeValidator(_yaml_off)] = Field(
         None, description="Lyapunov contraction constraint; null = the variant's preset"
     )
@@ -284,22 +284,22 @@ class ControllerConfig(Strict):
     R: Matrix(3, "Input weight R (used when input_weight = given)") = 1.0
     input_weight: Literal["given", "bandwidth"] | None = preset_field(
         "given: R as written; bandwidth: R = (lambda_max(Q) + lambda_max(P)) / w^4 I3 with w the "
-        "auxiliary law's bandwidth, so that the MPC's unconstrained law is about as fast as it (README)")
+        "auxiliary law's bandwidth, so that the MPC's unconstrained law is about as fast as it (README)", "bandwidth")
     P: Matrix(6, "Neighbour weight P (not given in the paper; default 5 I6)") = 5.0
     Q_e: Matrix(6, "Lyapunov weight on the tracking error (used when lyapunov_weights = given)") = 1.0
     Q_chi: Matrix(12, "Lyapunov weight on the observer error (used when lyapunov_weights = given)") = 1.0
     lyapunov_weights: Literal["given", "theorem1"] | None = preset_field(
         "given: Q_e and Q_chi as written; theorem1: from the discrete Lyapunov equations of A_e "
-        "and A_chi, scaled for Theorem 1 (README)")
+        "and A_chi, scaled for Theorem 1 (README)", "theorem1")
     terminal_cost: Literal["none", "dare"] | None = preset_field(
         "none (the paper); dare: ||x~(N) - tau(N)||^2 of (Pf - W), Pf the unconstrained LQR's infinite-horizon cost "
-        "(discrete algebraic Riccati equation of A, B, W, R)")
+        "(discrete algebraic Riccati equation of A, B, W, R)", "dare")
     aux_compensation: Literal["none", "estimate"] | None = preset_field(
         "none: uhat = sat(K (tau - x_o) + u_n) (the paper); estimate: the auxiliary law also "
-        "cancels the observer's disturbance estimate, + pinv(B) M zeta (README)")
+        "cancels the observer's disturbance estimate, + pinv(B) M zeta (README)", "estimate")
     input_cost: Literal["absolute", "deviation"] | None = preset_field(
         "absolute: ||u||_R (the paper); deviation: ||u - u_s||_R, u_s the reference input u_n "
-        "(plus the input cancelling the disturbance estimate with embedding horizon)")
+        "(plus the input cancelling the disturbance estimate with embedding horizon)", "deviation")
     u_max_mps2: float = Field(0.02, gt=0, description="Input bound ||u||_inf [m/s^2]")
     solver: Literal["auto", "ipm", "clarabel", "ipopt"] = Field(
         "auto", description="Back-end of the per-agent problem: ipm (compiled conic interior point), clarabel, "
