@@ -112,6 +112,9 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         "seed": cfg.simulation.seed,
         "variant": cfg.controller.variant,
         **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
+        # what the variant's preset resolved to (README dlmpc-certified)
+        "embedding_mode": cfg.controller.embedding_mode(),
+        **{k: cfg.controller.design(k) for k in DESIGN_FIELDS},
         "plant": cfg.simulation.plant,
         "tsnr_version": __version__,
         "fbar_resolved_mps2": sc.disturbance.fbar,

@@ -56,3 +56,16 @@ def test_summary_shows_both_methods_claim_by_claim():
     row = table[table.index('data-claim="1"'):table.index('data-claim="2"')]
     assert row.index("fails") < row.index("paper-one") < row.index("holds") < row.index("variant-one")
     assert 'data-table="beside"' not in _summary_html([], [], variant, [], [], "quick", {})
+
+
+def test_a_run_records_what_the_preset_resolved_to(configs_dir, tmp_path):
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.runner import execute
+    from tsnr_cli.store import load_result
+
+    sets = ["controller.variant=dlmpc-certified", "simulation.plant=discrete", "simulation.duration_s=0.5"]
+    res = load_result(execute(load_study(configs_dir / "f3.yaml", sets)[0], tmp_path / "c.h5"))
+    a = res.attrs
+    assert (a["embedding_mode"], a["terminal_cost"], a["input_cost"], a["lyapunov_weights"], a["aux_compensation"],
+            a["input_weight"]) == ("horizon", "dare", "deviation", "theorem1", "estimate", "bandwidth")
+    assert abs(res["model/K"][0, 0] - 0.01) < 1e-15 and abs(res["model/K"][0, 3] - 0.2) < 1e-15
