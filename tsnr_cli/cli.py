@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import gc
 from pathlib import Path
@@ -209,7 +208,7 @@ def validate(
                 f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
                 f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
                 f"disturbance {c.disturbance.kind} (fbar {design_bound(c.disturbance, c.n_agents):.4g} m/s^2), "
-                f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {'on' if emb else 'off'}, "
+                f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {c.controller.embedding_mode()}, "
                 f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
             )
             if full:
@@ -292,10 +291,14 @@ def check(
     """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
     import json
 
+    from dataclasses import asdict
+
     from tsnr_cli.communication import neighbour_pairs
-    from tsnr_cli.config.checks import theorem1_results
     from tsnr_cli.config.loading import load_experiment
-    from tsnr_cli.theory import check_to_dict, format_check_table, tighten_pairs
+    from tsnr_cli.theory import (
+        check_to_dict, compensated, format_check_table, format_saturation, saturation_level_set, theorem1_results,
+        tighten_pairs,
+    )
 
     cfg = load_experiment(config, set_)
     results = theorem1_results(cfg)
@@ -303,11 +306,22 @@ def check(
     pairs = tighten_pairs({f"S{i + 1}": r.rho for i, r in enumerate(results)},
                           [(f"S{i + 1}", f"S{j + 1}") for i, j in neighbour_pairs(cfg.topology.adjacency)],
                           cfg.safety.r_min_m, cfg.safety.r_max_m)
+    sat = saturation_level_set(cfg, results[0].rho)
     if json_out:
-        typer.echo(json.dumps(check_to_dict(results, labels, pairs), indent=2, allow_nan=False))
+        out = check_to_dict(results, labels, pairs)
+        out["saturation"] = {**{k: None if isinstance(v, float) and v != v else v for k, v in asdict(sat).items()},
+                             "initial_inside": list(sat.initial_inside), "rho_inside": sat.rho_inside}
+        typer.echo(json.dumps(out, indent=2, allow_nan=False))
     else:
-        typer.echo(f"{config}: {cfg.name}, fbar = {results[0].fbar:.4g} m/s^2")
+        c = cfg.controller
+        typer.echo(f"{config}: {cfg.name}, variant {c.variant}, fbar = {results[0].fbar:.4g} m/s^2, "
+                   f"Lyapunov weights {c.design('lyapunov_weights')}")
+        if compensated(cfg):
+            typer.echo("(uhat also cancels the observer's estimate: [B_e,0] in delta2, delta3 and lambda1 stands for "
+                       "the coupling G = [B_e,0] - M [D_psi, C_psi], README dlmpc-certified)")
         typer.echo(format_check_table(results, labels, pairs))
+        typer.echo("")
+        typer.echo(format_saturation(sat, labels))
 
 
 @app.command()
@@ -417,17 +431,35 @@ def reproduce(
     pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
     force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
     update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
+    variant: Optional[str] = typer.Option(
+        None, "--variant", help="Judge the claims with this controller variant as the proposed method (e.g. "
+        "dlmpc-certified; default output reports/paper-VARIANT); the paper's verdicts are printed beside"),
 ):
     """Run the paper's study, evaluate its nine claims and compare with the recorded baseline."""
     import json
 
     from tsnr_cli import reproduce as rp
     from tsnr_cli.analysis.claims import evaluate
+    from tsnr_cli.config.schema import VARIANT_PRESETS
+    from tsnr_cli.errors import ConfigError
 
     mode = "quick" if quick else "full"
+    if variant is not None:
+        if variant not in VARIANT_PRESETS or variant == "dlmpc":
+            raise ConfigError(f"--variant {variant}: not another controller variant; valid example: "
+                              f"--variant dlmpc-certified (one of {', '.join(v for v in VARIANT_PRESETS if v != 'dlmpc')})")
+        if update_baseline:
+            raise ConfigError("--update-baseline records the paper's method only; drop --variant")
+        if out == Path("reports/paper"):
+            out = Path(f"reports/paper-{variant}")
     results_dir = out / "results"
     log = (lambda msg: typer.echo(msg, err=True))
     studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, results_dir, quick)
+    paper_studies = []
+    if variant is not None:
+        # the paper's method beside it, stored apart; runs of the same physics are copies
+        paper_studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, out / "paper-results", quick)
+        studies = rp.with_variant(studies, variant)
     sens = [] if not sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
     from tsnr_cli.experiments.launcher import Launcher
 
@@ -445,25 +477,33 @@ def reproduce(
                 if id(st) in figure_studies:
                     started.append(launcher.submit(figure_document, figure_task(st, out, pdf, jobs)))
 
-        outcomes = rp.run_studies(studies + sens, launcher, force, log, on_study_done)
+        outcomes = rp.run_studies(studies + sens + paper_studies, launcher, force, log, on_study_done)
         failed = [o for o in outcomes if o.error]
         if failed:
             raise TsnrError(f"{len(failed)} runs failed; first: {failed[0].path}: {failed[0].error}")
         runs = rp.load_runs(studies)
         verdicts = evaluate(runs)
+        paper_verdicts = evaluate(rp.load_runs(paper_studies)) if variant is not None else None
         baseline = rp.read_baseline(configs)
         if update_baseline:
             baseline[mode] = rp.baseline_entry(verdicts)
             (configs / rp.BASELINE_FILE).write_text(json.dumps(baseline, indent=2) + "\n")
             log(f"baseline for mode {mode!r} written to {configs / rp.BASELINE_FILE}")
-        changes, notes = rp.compare_with_baseline(verdicts, baseline, mode)
+        # the recorded baseline is the paper's method's; a variant has none to compare with
+        changes, notes = rp.compare_with_baseline(verdicts, baseline, mode) if variant is None else ([], [])
         if not no_report:
             from tsnr_cli.reproduce_report import write_documents
 
-            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes)
+            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes,
+                                      None if variant is None else (variant, paper_verdicts))
             log(f"summary: {written}")
     if json_out:
-        typer.echo(json.dumps({str(v.number): v.to_dict() for v in verdicts}, indent=2))
+        doc = {str(v.number): v.to_dict() for v in verdicts}
+        if paper_verdicts is not None:
+            doc = {"variant": variant, "claims": doc, "paper": {str(v.number): v.to_dict() for v in paper_verdicts}}
+        typer.echo(json.dumps(doc, indent=2))
+    elif paper_verdicts is not None:
+        typer.echo(rp.format_side_by_side(paper_verdicts, verdicts, variant))
     else:
         typer.echo(rp.format_table(verdicts))
     for n in notes:

@@ -160,3 +160,26 @@ def reference_inputs(a: np.ndarray, b: np.ndarray, tau: np.ndarray) -> np.ndarra
     """
     resid = tau[1:] - tau[:-1] @ a.T
     return resid @ np.linalg.pinv(b).T
+
+
+# --------------------------------------------------------------------------- of a config
+
+
+def build_reference(cfg) -> Reference:
+    """The reference of an ExperimentConfig: a named trajectory or its custom terms."""
+    r = cfg.reference
+    if r.name != "custom":
+        return NAMED_REFERENCES[r.name]
+
+    def terms(axis):
+        return tuple(Term(t.kind, tuple(t.coeffs), t.amplitude_m, t.omega_radps, t.phase_rad) for t in axis)
+
+    return Reference((terms(r.x), terms(r.y), terms(r.z)))
+
+
+def initial_state(cfg) -> np.ndarray:
+    """Initial spacecraft states (M, 6) of an ExperimentConfig (zero velocity unless given)."""
+    f = cfg.formation
+    p = np.asarray(f.initial_positions_m, dtype=float)
+    v = np.zeros_like(p) if f.initial_velocities_mps is None else np.asarray(f.initial_velocities_mps, dtype=float)
+    return np.hstack([p, v])

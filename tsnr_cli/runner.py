@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from tsnr_cli.config.loading import RunSpec, dump_config
+from tsnr_cli.config.schema import DESIGN_FIELDS
 from tsnr_cli.errors import SimulationError, TsnrError
 
 
@@ -94,6 +95,9 @@ def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
         "seed": cfg.simulation.seed,
         "variant": cfg.controller.variant,
         **dict(zip(("embedding", "contraction", "aux_state"), cfg.controller.resolved_flags())),
+        # what the variant's preset resolved to (README dlmpc-certified)
+        "embedding_mode": cfg.controller.embedding_mode(),
+        **{k: cfg.controller.design(k) for k in DESIGN_FIELDS},
         "plant": cfg.simulation.plant,
         "record_every": cfg.net.record_every,
         "tsnr_version": __version__,

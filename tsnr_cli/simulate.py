@@ -18,27 +18,10 @@ from tsnr_cli.communication import neighbour_pairs, neighbours_of
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
 from tsnr_cli.disturbances import Disturbance, build_disturbance, design_bound
-from tsnr_cli.dynamics import NAMED_REFERENCES, Reference, Term, discretise, reference_inputs, reference_states
+from tsnr_cli.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
 from tsnr_cli.observer import Observer, observer_matrices
-
-
-def build_reference(cfg: ExperimentConfig) -> Reference:
-    r = cfg.reference
-    if r.name != "custom":
-        return NAMED_REFERENCES[r.name]
-
-    def terms(axis):
-        return tuple(Term(t.kind, tuple(t.coeffs), t.amplitude_m, t.omega_radps, t.phase_rad) for t in axis)
-
-    return Reference((terms(r.x), terms(r.y), terms(r.z)))
-
-
-def initial_state(cfg: ExperimentConfig) -> np.ndarray:
-    f = cfg.formation
-    p = np.asarray(f.initial_positions_m, dtype=float)
-    v = np.zeros_like(p) if f.initial_velocities_mps is None else np.asarray(f.initial_velocities_mps, dtype=float)
-    return np.hstack([p, v])
+from tsnr_cli.theory import compensated, compensation_gain, lyapunov_weights
 
 
 def build_plant(cfg: ExperimentConfig, disturbance: Disturbance, x0: np.ndarray):
@@ -66,24 +49,26 @@ def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
     if t == "none":
         return np.zeros((m, m))
     if t == "theorem1":
-        from tsnr_cli.config.checks import theorem1_results
+        from tsnr_cli.theory import theorem1_results
 
         rho_i = np.array([r.rho for r in theorem1_results(cfg)])
         return rho_i[:, None] + rho_i[None, :]
     return np.full((m, m), float(t))
 
 
-def mpc_settings(cfg: ExperimentConfig):
-    """The per-agent problem's settings from a validated config (SPEC 7, 8)."""
+def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
+    """The per-agent problem's settings from a validated config (SPEC 7, 8; README dlmpc-certified)."""
     from tsnr_cli.controllers.dlmpc import MPCSettings
 
     c, s = cfg.controller, cfg.safety
     embedding, contraction, _ = c.resolved_flags()
     return MPCSettings(
-        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=as_matrix(c.R, 3), P=as_matrix(c.P, 6), Q_e=as_matrix(c.Q_e, 6),
+        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=c.input_weight_matrix(), P=as_matrix(c.P, 6), Q_e=q_e,
         u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
         fbar=design_bound(cfg.disturbance, cfg.n_agents), on_infeasible=c.on_infeasible,
-        relax_penalty=c.relax_penalty, solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
+        relax_penalty=c.relax_penalty, embedding_horizon=c.embedding_mode() == "horizon",
+        terminal_cost=c.design("terminal_cost") == "dare", input_deviation=c.design("input_cost") == "deviation",
+        solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
     )
 
 
@@ -92,7 +77,7 @@ def mpc_settings(cfg: ExperimentConfig):
 DEFAULT_SOLVER = "ipm"
 
 
-def build_controllers(cfg: ExperimentConfig, a, b, rho):
+def build_controllers(cfg: ExperimentConfig, a, b, rho, q_e):
     c = cfg.controller
     embedding, contraction, _ = c.resolved_flags()
     k_gain = c.gain()
@@ -100,7 +85,10 @@ def build_controllers(cfg: ExperimentConfig, a, b, rho):
         return [AuxiliaryController(a, b, k_gain, c.u_max_mps2, embedding) for _ in range(cfg.n_agents)]
     from tsnr_cli.controllers.dlmpc import DLMPCController
 
-    settings = mpc_settings(cfg)
+    from tsnr_cli.theory import observer_estimate_map
+
+    settings = mpc_settings(cfg, q_e)
+    zeta_map = observer_estimate_map(a, b, *observer_matrices(cfg, a))
     adj = np.asarray(cfg.topology.adjacency, dtype=float)
     d = np.asarray(cfg.formation.offsets_m, dtype=float)
     out = []
@@ -109,7 +97,7 @@ def build_controllers(cfg: ExperimentConfig, a, b, rho):
         d_ij = np.zeros((len(nb), 6))
         d_ij[:, :3] = d[i] - d[nb] if nb else np.zeros((0, 3))
         out.append(DLMPCController(a, b, k_gain, settings, float(adj[i + 1, 0]),
-                                   adj[i + 1, [j + 1 for j in nb]], rho[i, nb], d_ij))
+                                   adj[i + 1, [j + 1 for j in nb]], rho[i, nb], d_ij, zeta_map))
     return out
 
 
@@ -137,6 +125,7 @@ class Scenario:
     pairs: list[tuple[int, int]]
     aux_uses_observer: bool
     embedding: bool
+    aux_compensation: np.ndarray | None = None  # F (3, 6): uhat also gets + F zeta (README dlmpc-certified)
 
 
 def build_scenario(cfg: ExperimentConfig) -> Scenario:
@@ -152,7 +141,8 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
     plant = build_plant(cfg, disturbance, x0)
     observer = Observer(a, b, *observer_matrices(cfg, a), x0)
     rho = tightening(cfg, a, b)
-    controllers = build_controllers(cfg, a, b, rho)
+    q_e, q_chi = lyapunov_weights(cfg, a, b)
+    controllers = build_controllers(cfg, a, b, rho, q_e)
     embedding, _, aux_state = cfg.controller.resolved_flags()
     mailbox = None
     if cfg.controller.variant != "auxiliary":
@@ -163,10 +153,11 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
         mailbox = Mailbox(a, x0, horizon, cfg.communication.delay_steps, cfg.communication.drop_probability,
                           drop_seed, links)
     return Scenario(
-        cfg, a, b, cfg.controller.gain(), as_matrix(cfg.controller.Q_e, 6), as_matrix(cfg.controller.Q_chi, 12),
-        n_steps, horizon, tau, u_n, x0, disturbance, plant, observer, controllers, mailbox,
+        cfg, a, b, cfg.controller.gain(), q_e, q_chi, n_steps, horizon, tau, u_n, x0, disturbance, plant, observer,
+        controllers, mailbox,
         [neighbours_of(cfg.topology.adjacency, i) for i in range(cfg.n_agents)],
         neighbour_pairs(cfg.topology.adjacency), aux_state == "observer", embedding,
+        compensation_gain(a, b, *observer_matrices(cfg, a)) if compensated(cfg) else None,
     )
 
 
@@ -247,7 +238,8 @@ def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
         x_e, zeta = sc.observer.correction(x)                       # 2
         x_used = sc.observer.x_o if sc.aux_uses_observer else x
         tau_k, u_n_k = sc.tau[k], sc.u_n[k]
-        u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_n_k, u_max)   # 3, every agent
+        u_ff = u_n_k if sc.aux_compensation is None else u_n_k + zeta @ sc.aux_compensation.T
+        u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_ff, u_max)   # 3, every agent
         sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],   # 4
                                           sc.u_n[k:k + n_h, i], _neighbour_traj(sc, k, i)) for i in range(m)]
         u = np.array([sol.u for sol in sols])

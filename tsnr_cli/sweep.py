@@ -54,7 +54,7 @@ def _cell(value) -> str:
     return value if isinstance(value, str) else json.dumps(value)
 
 
-def write_index(specs, outcomes: list[Outcome], out_dir: Path) -> Path:
+def write_index(specs, outcomes: list, out_dir: Path) -> Path:
     """One CSV row per run: its axes (asked), status, headline metrics and file (pandas / spreadsheet)."""
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result

@@ -129,15 +129,21 @@ __all__ = [
     "Theorem1Result",
     "TightenedInterval",
     "auxiliary_error_matrices",
+    "SaturationLevelSet",
     "check_to_dict",
+    "compensation_gain",
+    "designed_lyapunov_weights",
     "format_check_table",
+    "format_saturation",
     "observer_error_matrices",
+    "observer_estimate_map",
     "pairwise_rho",
     "spectral_radius",
     "theorem1",
     "tighten_pairs",
     "tightened_interval",
     "ultimate_bound",
+    "unsaturated_level_set",
 ]
 
 _SYMMETRY_RTOL = 1e-9
@@ -226,6 +232,23 @@ def observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi) -> tuple[np.ndarra
     a_chi = np.block([[a + d_psi, c_psi], [b_psi, a_psi]])
     b_chi = np.vstack([b, np.zeros_like(b)])
     return a_chi, b_chi
+
+
+def observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
+    """``M`` (n, n) with ``-M zeta = B f`` exactly once the observer settles on a constant f.
+
+    SPEC 5 reads ``-zeta`` as the estimate of ``B f``; in steady state ``chi = (I - A_chi)^-1
+    B_chi f`` (A_chi is Schur, so the inverse exists) and ``-zeta = E f`` with the DC gain
+    ``E = -[D_psi, C_psi] (I - A_chi)^-1 B_chi``, which is near ``B`` but not equal (with the
+    paper's values the position rows carry ``(A - I) B f / 1.15``, 1 % of the estimate; with
+    A_psi = I the integrator makes it exact). ``M = B pinv(E)`` maps zeta to the correction
+    whose steady state is exact, as offset-free MPC needs.
+    """
+    a_chi, b_chi = observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi)
+    n = a_chi.shape[0] // 2
+    e = -np.hstack([_square("D_psi", d_psi, n), _square("C_psi", c_psi, n)]) @ np.linalg.solve(
+        np.eye(2 * n) - a_chi, b_chi)
+    return np.asarray(b, dtype=float) @ np.linalg.pinv(e)
 
 
 def auxiliary_error_matrices(a, b, k_gain) -> tuple[np.ndarray, np.ndarray]:
@@ -366,7 +389,20 @@ def _infeasibility_reason(d1: float, d2: float, l1: float, r_e: float, r_chi: fl
     return "Theorem 1 fails: " + "; ".join(parts)
 
 
-def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) -> Theorem1Result:
+def compensation_gain(a, b, a_psi, b_psi, c_psi, d_psi) -> np.ndarray:
+    """``F`` (m, n) of the auxiliary law's disturbance compensation ``uhat += F zeta``.
+
+    ``F = pinv(B) M`` with ``M`` of :func:`observer_estimate_map`: the input that cancels the
+    observer's (steady-state exact) estimate ``-M zeta`` of ``B f``. With it the tracking
+    error obeys ``e(k+1) = A_e e + G chi - B f`` with the coupling
+    ``G = [B_e, 0] - M [D_psi, C_psi]`` (``B F = M`` as M maps into the range of B), which
+    is what :func:`theorem1` takes as ``coupling``.
+    """
+    return np.linalg.pinv(_matrix("B", b)) @ observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi)
+
+
+def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float,
+             compensated: bool = False) -> Theorem1Result:
     """Theorem 1 quantities, its feasibility and the ultimate bound for one agent (SPEC 11).
 
     Parameters
@@ -383,6 +419,10 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
         Symmetric weight of the observer-error part of V.
     fbar : float
         Disturbance bound ``||f||_2 <= fbar`` [m/s^2], >= 0.
+    compensated : bool
+        The auxiliary law also cancels the observer's disturbance estimate
+        (:func:`compensation_gain`): ``[B_e, 0]`` becomes the coupling ``G`` in delta2,
+        delta3 and lambda1 (``lambda1 = ||A_e'Q_e G||``, which is ``||A_e'Q_e B_e||`` without).
 
     Returns
     -------
@@ -400,6 +440,8 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
     q_e = _symmetric("Q_e", q_e, n)
     q_chi = _symmetric("Q_chi", q_chi, 2 * n)
     b_e0 = np.hstack([b_e, np.zeros((n, n))])
+    if compensated:
+        b_e0 = b_e0 - observer_estimate_map(a, b, a_psi, b_psi, c_psi, d_psi) @ np.hstack([d_psi, c_psi])
 
     def lam_min(m):
         return float(np.linalg.eigvalsh(0.5 * (m + m.T))[0])
@@ -411,7 +453,7 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
     d2 = lam_min(q_chi - a_chi.T @ q_chi @ a_chi - b_e0.T @ q_e @ b_e0)
     d3 = float(np.linalg.norm(b_chi.T @ q_chi @ a_chi - b.T @ q_e @ b_e0, 2))
     d4 = lam_max(b.T @ q_e @ b + b_chi.T @ q_chi @ b_chi)
-    l1 = float(np.linalg.norm(a_e.T @ q_e @ b_e, 2))
+    l1 = float(np.linalg.norm(a_e.T @ q_e @ (b_e0 if compensated else b_e), 2))
     l2 = float(np.linalg.norm(a_e.T @ q_e @ b, 2))
     r_chi = spectral_radius(a_chi)
     r_e = spectral_radius(a_e)
@@ -446,6 +488,139 @@ def theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, q_e, q_chi, fbar: float) 
     rho = ultimate_bound(d3, d4, l2, b_val, alpha2, fbar)
     return Theorem1Result(**common, feasible=True, alpha1=alpha1, alpha2=alpha2, a=a_val,
                           b=b_val, rho=rho, reason=None)
+
+
+# ------------------------------------------------------------------ designed weights
+
+#: ratios Q_chi / Q_e tried by :func:`designed_lyapunov_weights` (log-spaced)
+_RATIOS = 10.0 ** np.arange(-6.0, 12.01, 0.25)
+
+
+def designed_lyapunov_weights(a, b, k_gain, a_psi, b_psi, c_psi, d_psi,
+                              compensated: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+    """Q_e and Q_chi from discrete Lyapunov equations, scaled so that Theorem 1 holds best.
+
+    ``X_e - A_e'X_e A_e = I6`` and ``X_chi - A_chi'X_chi A_chi = I12``
+    (``scipy.linalg.solve_discrete_lyapunov``) make delta1 = 1 and the observer part of
+    delta2 = 1, so only the cross terms can still break the conditions. Theorem 1 is
+    invariant to scaling V, so one ratio ``r`` remains: ``Q_e = X_e``, ``Q_chi = r X_chi``.
+    rho_i is linear in fbar (so the choice does not depend on it) and falls as r grows,
+    to a limit (the observer's own bound: a heavy chi term swamps the cross terms). We take
+    the smallest r of a log grid whose rho_i is within 1 % of the grid's best, so that the
+    tracking error keeps as much weight in V as the certificate allows.
+
+    Returns
+    -------
+    q_e : ndarray (6, 6), q_chi : ndarray (12, 12), ratio : float
+        ``ratio`` is nan when no r makes Theorem 1 hold (then ``q_chi = X_chi``).
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    a_chi, _ = observer_error_matrices(a, b, a_psi, b_psi, c_psi, d_psi)
+    a_e, _ = auxiliary_error_matrices(a, b, k_gain)
+    if spectral_radius(a_e) >= 1.0 or spectral_radius(a_chi) >= 1.0:
+        raise ValueError("designed Lyapunov weights need Schur A_e and A_chi")
+    x_e = solve_discrete_lyapunov(a_e.T, np.eye(6))
+    x_chi = solve_discrete_lyapunov(a_chi.T, np.eye(12))
+    x_e, x_chi = 0.5 * (x_e + x_e.T), 0.5 * (x_chi + x_chi.T)
+    rho = np.array([theorem1(a, b, k_gain, a_psi, b_psi, c_psi, d_psi, x_e, r * x_chi, 1.0, compensated).rho
+                    for r in _RATIOS])
+    if np.all(np.isnan(rho)):
+        return x_e, x_chi, float("nan")
+    ratio = float(_RATIOS[int(np.argmax(rho <= 1.01 * np.nanmin(rho)))])
+    return x_e, ratio * x_chi, ratio
+
+
+@dataclass(frozen=True)
+class SaturationLevelSet:
+    """The largest level set ``{V <= level}`` on which the auxiliary input stays in the box.
+
+    ``V = 1/2 e'Q_e e + 1/2 chi'Q_chi chi`` and ``uhat - u_n = K (tau - x_o) = K (e + x_e)``
+    (plus ``F zeta``, linear in chi, when compensated) is linear in ``z = [e; chi]``, so the
+    largest value of ``|uhat_a - u_n,a|`` on ``{V <= c}`` is ``sqrt(2 c g_a'Q_z^-1 g_a)``
+    with ``g_a = [K_a, K_a, 0]`` (``[K_a, chi_gain_a]``); the level is
+    the largest c with it below the headroom ``u_max - max_k |u_n,a(k)|`` of every axis.
+    Inside the set the saturated law is the linear one Theorem 1 analyses.
+
+    Attributes
+    ----------
+    level : float
+        The largest such c (0 when some axis has no headroom).
+    headroom : tuple of float
+        ``u_max - max |u_n,a|`` per axis [m/s^2].
+    initial : tuple of float
+        ``V`` at each agent's start (``chi(0) = 0``).
+    rho_level : float
+        The largest ``V`` on the ball ``||chi|| <= rho_i`` (``e = 0``): ``1/2 lambda_max(Q_chi) rho^2``.
+    rho_input : tuple of float
+        The largest ``|uhat_a - u_n,a|`` on that ball, ``||chi_gain_a|| rho_i`` per axis
+        [m/s^2]: whether the ball itself, rather than a level set around it, is unsaturated.
+    """
+
+    level: float
+    headroom: tuple
+    initial: tuple
+    rho_level: float
+    rho_input: tuple
+
+    @property
+    def initial_inside(self) -> tuple:
+        return tuple(bool(v <= self.level) for v in self.initial)
+
+    @property
+    def rho_inside(self) -> bool:
+        return bool(self.rho_level <= self.level)
+
+
+def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: float,
+                          chi_gain=None) -> SaturationLevelSet:
+    """:class:`SaturationLevelSet` of the auxiliary law ``K`` for ``V`` with ``Q_e``, ``Q_chi``.
+
+    Parameters
+    ----------
+    k_gain : (3, 6); q_e : (6, 6); q_chi : (12, 12)
+    u_max : float
+        Input bound per axis [m/s^2].
+    u_n_max : (3,)
+        Largest ``|u_n,a|`` over the run and the agents [m/s^2].
+    e0 : (M, 6)
+        Initial tracking errors ``tau_i(0) - x_i(0)``.
+    rho : float
+        Theorem 1's rho_i (nan when it fails: then ``rho_level`` is nan).
+    chi_gain : (3, 12), optional
+        ``uhat - u_n = K e + chi_gain chi``; default ``[K, 0]`` (add ``F [D_psi, C_psi]`` for
+        the compensated law, :func:`compensation_gain`).
+    """
+    k = _matrix("K", k_gain, (3, 6))
+    q_e = _symmetric("Q_e", q_e, 6)
+    q_chi = _symmetric("Q_chi", q_chi, 12)
+    qz_inv = np.linalg.inv(np.block([[q_e, np.zeros((6, 12))], [np.zeros((12, 6)), q_chi]]))
+    g = np.hstack([k, np.hstack([k, np.zeros((3, 6))]) if chi_gain is None else _matrix("chi_gain", chi_gain, (3, 12))])
+    spread = np.einsum("ai,ij,aj->a", g, qz_inv, g)
+    headroom = float(u_max) - np.abs(np.asarray(u_n_max, dtype=float))
+    level = float(np.min(np.maximum(headroom, 0.0) ** 2 / (2.0 * spread)))
+    e0 = np.asarray(e0, dtype=float).reshape(-1, 6)
+    initial = tuple(float(0.5 * e @ q_e @ e) for e in e0)
+    rho_level = 0.5 * float(np.linalg.eigvalsh(q_chi)[-1]) * float(rho) ** 2
+    rho_input = tuple(float(v) for v in np.linalg.norm(g[:, 6:], axis=1) * float(rho))
+    return SaturationLevelSet(level, tuple(float(h) for h in headroom), initial, rho_level, rho_input)
+
+
+def format_saturation(sat: SaturationLevelSet, agent_labels: Sequence) -> str:
+    """The saturation part of the ``tsnr check`` report (SaturationLevelSet in words)."""
+    lines = [f"Auxiliary law unsaturated on V <= {sat.level:.5g} (headroom u_max - max|u_n| per axis "
+             + ", ".join(f"{h:.4g}" for h in sat.headroom) + " m/s^2)."]
+    for lab, v, inside in zip(agent_labels, sat.initial, sat.initial_inside):
+        lines.append(f"  {lab}: V(0) = {v:.5g}  {'inside' if inside else 'OUTSIDE: the law starts saturated'}")
+    if math.isnan(sat.rho_level):
+        lines.append("  rho_i ball: undefined (Theorem 1 fails)")
+    else:
+        lines.append(f"  rho_i ball (||chi|| <= rho_i, e = 0): V <= {sat.rho_level:.5g}  "
+                     f"{'inside' if sat.rho_inside else 'OUTSIDE'}; on the ball itself |uhat - u_n| <= "
+                     + ", ".join(f"{v:.3g}" for v in sat.rho_input) + " m/s^2 per axis, "
+                     + ("inside" if all(v <= h for v, h in zip(sat.rho_input, sat.headroom)) else "OUTSIDE")
+                     + " the headroom")
+    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- tightening
@@ -695,3 +870,58 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
         "pairs": [{k: _json_value(v) for k, v in asdict(p).items()} for p in (pairs or ())],
     }
     return out
+
+
+# --------------------------------------------------------------------------- of a config
+
+
+def lyapunov_weights(cfg, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Q_e, Q_chi): as given, or designed for Theorem 1 (``controller.lyapunov_weights``)."""
+    from tsnr_cli.config.schema import as_matrix
+    from tsnr_cli.observer import observer_matrices
+
+    c = cfg.controller
+    if c.design("lyapunov_weights") == "given":
+        return as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12)
+    q_e, q_chi, _ = designed_lyapunov_weights(a, b, c.gain(), *observer_matrices(cfg, a), compensated(cfg))
+    return q_e, q_chi
+
+
+def compensated(cfg) -> bool:
+    """Whether the auxiliary law cancels the observer's disturbance estimate."""
+    return cfg.controller.design("aux_compensation") == "estimate"
+
+
+def theorem1_results(cfg) -> list:
+    """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
+    from tsnr_cli.disturbances import design_bound
+    from tsnr_cli.dynamics import discretise
+
+    from tsnr_cli.observer import observer_matrices
+
+    a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
+    res = theorem1(a, b, cfg.controller.gain(), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
+                   design_bound(cfg.disturbance, cfg.n_agents), compensated(cfg))
+    return [res] * cfg.n_agents
+
+
+def saturation_level_set(cfg, rho: float):
+    """The auxiliary law's unsaturated level set of V along this run's reference (``tsnr check``)."""
+    from tsnr_cli.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
+
+    sim = cfg.simulation
+    a, b = discretise(sim.orbit_rate_radps, sim.dt_s)
+    n_steps = int(round(sim.duration_s / sim.dt_s))
+    times = np.arange(n_steps + cfg.controller.horizon + 1) * sim.dt_s
+    tau = reference_states(build_reference(cfg), np.asarray(cfg.formation.offsets_m, dtype=float), times)
+    u_n = reference_inputs(a, b, tau)
+    e0 = tau[0] - initial_state(cfg)
+    k = cfg.controller.gain()
+    chi_gain = np.hstack([k, np.zeros((3, 6))])
+    if compensated(cfg):
+        from tsnr_cli.observer import observer_matrices
+
+        obs = observer_matrices(cfg, a)
+        chi_gain = chi_gain + compensation_gain(a, b, *obs) @ np.hstack([obs[3], obs[2]])
+    return unsaturated_level_set(k, *lyapunov_weights(cfg, a, b), cfg.controller.u_max_mps2,
+                                 np.abs(u_n[:n_steps]).max(axis=(0, 1)), e0, rho, chi_gain)

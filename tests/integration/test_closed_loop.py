@@ -1,6 +1,5 @@
 """The auxiliary closed loop end to end: determinism, stored records, plants, interruption."""
 
-import os
 import signal
 import subprocess
 import sys

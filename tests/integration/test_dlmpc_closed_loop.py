@@ -170,7 +170,7 @@ def test_check_reports_hand_computed_theorem1_quantities(tmp_path, configs_dir, 
 
 def test_theorem1_tightening_is_applied_to_the_constraints(tmp_path, configs_dir):
     path, _ = theorem1_config(tmp_path, configs_dir)
-    from tsnr_cli.config.checks import theorem1_results
+    from tsnr_cli.theory import theorem1_results
     from tsnr_cli.simulate import tightening
 
     cfg = load_study(path, ["safety.tightening=theorem1"])[0].config

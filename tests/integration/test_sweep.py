@@ -1,7 +1,6 @@
 """Sweeps: local pool and Dask LocalCluster agree, resume skips finished runs, dispersions are applied."""
 
 import csv
-import os
 import signal
 import subprocess
 import sys

@@ -8,19 +8,7 @@ from tsnr_cli.communication import neighbour_pairs
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.disturbances import sup_bound
 from tsnr_cli.observer import observer_matrices
-
-
-def theorem1_results(cfg: ExperimentConfig) -> list:
-    """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
-    from tsnr_cli.disturbances import design_bound
-    from tsnr_cli.dynamics import discretise
-    from tsnr_cli.theory import theorem1
-
-    a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
-    c = cfg.controller
-    res = theorem1(a, b, c.gain(), *observer_matrices(cfg, a), as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12),
-                   design_bound(cfg.disturbance, cfg.n_agents))
-    return [res] * cfg.n_agents
+from tsnr_cli.theory import theorem1_results
 
 
 def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
@@ -82,6 +70,19 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
                 f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside "
                 f"[R_min, R_max] = [{s.r_min_m:g}, {s.r_max_m:g}] m")
     c = cfg.controller
+    given = c.explicit_gain_fields()
+    for key in ("aux_bandwidth_radps", "aux_damping"):
+        if key in c.model_fields_set and given:
+            return f"controller.{key}", (f"gives the auxiliary law a second time ({', '.join(given)} also given); "
+                                         f"give one of them, e.g. aux_bandwidth_radps: 3.066 alone (the paper's K)")
+    paper_only = [k for k, v in (("embedding", c.embedding_mode() == "horizon"),
+                                 ("terminal_cost", c.design("terminal_cost") != "none"),
+                                 ("input_cost", c.design("input_cost") != "absolute")) if v]
+    if c.solver == "ipopt" and paper_only and c.variant != "auxiliary":
+        return "controller.solver", (f"ipopt is the reference of the paper's problem only, and {', '.join(paper_only)} "
+                                     "of this variant; valid example: solver: ipm (or clarabel)")
+    if "aux_damping" in c.model_fields_set and c.aux_bandwidth_radps is None:
+        return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
         mat = as_matrix(getattr(c, key), n)
         if not np.allclose(mat, mat.T, atol=1e-12 * max(1.0, np.abs(mat).max())):

@@ -13,18 +13,23 @@ import json
 from pathlib import Path
 
 from tsnr_cli.config.loading import RunSpec, dump_config
+from tsnr_cli.config.schema import DESIGN_FIELDS
 
 
 def physics_key(spec: RunSpec) -> str:
     """What decides every number a run stores: its resolved config without the name,
     description and output path, the controller flags resolved from the variant preset (so
-    that ``embedding: true`` on ``dlmpc`` equals the preset). Runs with equal keys compute
-    the same data."""
+    that ``embedding: true`` on ``dlmpc`` equals the preset, and a variant's design fields
+    count as resolved). Runs with equal keys compute the same data."""
     d = spec.config.model_dump(mode="json")
     for k in ("name", "description"):
         d.pop(k, None)
     d["output"].pop("path", None)
-    d["controller"].update(zip(("embedding", "contraction", "aux_state"), spec.config.controller.resolved_flags()))
+    c = spec.config.controller
+    d["controller"].update(zip(("embedding", "contraction", "aux_state"), c.resolved_flags()))
+    if c.embedding_mode() == "horizon":
+        d["controller"]["embedding"] = "horizon"
+    d["controller"].update({k: c.design(k) for k in DESIGN_FIELDS})
     return json.dumps(d, sort_keys=True)
 
 
