@@ -15,3 +15,29 @@ def test_libyaml_and_python_emitters_write_the_same_config_text(configs_dir):
         for spec in load_study(path):
             data = spec.config.model_dump(mode="json")
             assert dump_config(spec.config) == yaml.safe_dump(data, sort_keys=False, width=120), spec.name
+
+
+@pytest.mark.parametrize("sets", [[], ["controller.variant=dlmpc-certified"], ["controller.aux_bandwidth_radps=0.5"],
+                                  ["controller.gain_position=5.0"],
+                                  ["controller.aux_bandwidth_radps=0.2", "controller.aux_damping=0.8"]])
+def test_a_resolved_config_validates_again_to_the_same_experiment(configs_dir, tmp_path, sets):
+    """What a run stores (and `tsnr validate --full` prints) is a config: run again, it is the
+    same experiment. A rule keyed on which fields a file wrote would break this."""
+    from tsnr_cli.errors import ConfigError
+    from tsnr_cli.experiments.cache import physics_key
+
+    checked = 0
+    for path in sorted(configs_dir.rglob("*.yaml")):
+        try:
+            specs = load_study(path, sets)
+        except ConfigError:   # the override does not fit this file (its runs give the law as a bandwidth)
+            continue
+        for spec in specs:
+            checked += 1
+            again = tmp_path / "again.yaml"
+            again.write_text(dump_config(spec.config))
+            (twin,) = load_study(again)
+            assert dump_config(twin.config) == dump_config(spec.config), spec.name
+            assert physics_key(twin) == physics_key(spec), spec.name
+            assert (twin.config.controller.gain() == spec.config.controller.gain()).all(), spec.name
+    assert checked >= 40

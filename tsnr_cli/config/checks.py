@@ -72,7 +72,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     c = cfg.controller
     given = c.explicit_gain_fields()
     for key in ("aux_bandwidth_radps", "aux_damping"):
-        if key in c.model_fields_set and given:
+        if getattr(c, key) is not None and given:
             return f"controller.{key}", (f"gives the auxiliary law a second time ({', '.join(given)} also given); "
                                          f"give one of them, e.g. aux_bandwidth_radps: 3.066 alone (the paper's K)")
     paper_only = [k for k, v in (("embedding", c.embedding_mode() == "horizon"),
@@ -81,7 +81,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if c.solver == "ipopt" and paper_only and c.variant != "auxiliary":
         return "controller.solver", (f"ipopt is the reference of the paper's problem only, and {', '.join(paper_only)} "
                                      "of this variant; valid example: solver: ipm (or clarabel)")
-    if "aux_damping" in c.model_fields_set and c.aux_bandwidth_radps is None:
+    if c.aux_damping is not None and c.aux_bandwidth_radps is None:
         return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
         mat = as_matrix(getattr(c, key), n)

@@ -217,6 +217,8 @@ DESIGN_FIELDS = ("terminal_cost", "input_cost", "lyapunov_weights", "aux_compens
 #: the auxiliary law of dlmpc-certified: bandwidth [rad/s] and damping (README)
 CERTIFIED_BANDWIDTH_RADPS = 0.1
 CERTIFIED_DAMPING = 1.0
+#: the paper's auxiliary gains (K_p, K_v) of K = [K_p I3, K_v I3] (SPEC 6)
+PAPER_GAINS = (9.4, 10.4)
 #: aux_damping when only the bandwidth is given: the paper's K = (9.4, 10.4) at w = sqrt(9.4)
 PAPER_DAMPING = 10.4 / (2.0 * math.sqrt(9.4))
 
@@ -249,8 +251,12 @@ class ControllerConfig(Strict):
         None, description="State the auxiliary law uses (x_o or x); null = the variant's preset"
     )
     horizon: int = Field(6, ge=1, le=200, description="Prediction horizon N [steps]")
-    gain_position: float = Field(9.4, description="Auxiliary gain on position error, K = [kp I3, kv I3]")
-    gain_velocity: float = Field(10.4, description="Auxiliary gain on velocity error")
+    # null, not the paper's number, when not given: the resolved config must say which way the
+    # law was given, or it would not validate again (and, for dlmpc-certified, not mean the same K)
+    gain_position: float | None = Field(None, description="Auxiliary gain on position error, K = [kp I3, kv I3]; "
+                                        "null = the paper's 9.4 unless the law is given as a bandwidth", examples=[9.4])
+    gain_velocity: float | None = Field(None, description="Auxiliary gain on velocity error; null = the paper's 10.4",
+                                        examples=[10.4])
     gain_matrix: list[list[float]] | None = Field(
         None, description="Full 3x6 gain K; overrides the two scalars",
         examples=[[[9.4, 0, 0, 10.4, 0, 0], [0, 9.4, 0, 0, 10.4, 0], [0, 0, 9.4, 0, 0, 10.4]]],
@@ -326,7 +332,9 @@ class ControllerConfig(Strict):
         if w is not None:
             zeta = PAPER_DAMPING if zeta is None else zeta
             return np.hstack([w * w * np.eye(3), 2.0 * zeta * w * np.eye(3)])
-        return np.hstack([self.gain_position * np.eye(3), self.gain_velocity * np.eye(3)])
+        kp = PAPER_GAINS[0] if self.gain_position is None else self.gain_position
+        kv = PAPER_GAINS[1] if self.gain_velocity is None else self.gain_velocity
+        return np.hstack([kp * np.eye(3), kv * np.eye(3)])
 
     def input_weight_matrix(self) -> np.ndarray:
         """R as given, or from the auxiliary bandwidth (``input_weight: bandwidth``)."""
@@ -337,8 +345,8 @@ class ControllerConfig(Strict):
         return lam / w2**2 * np.eye(3)
 
     def explicit_gain_fields(self) -> list[str]:
-        """The gain fields the config gives itself (not their defaults)."""
-        return [k for k in ("gain_position", "gain_velocity", "gain_matrix") if k in self.model_fields_set]
+        """The gain fields the config gives itself (not null)."""
+        return [k for k in ("gain_position", "gain_velocity", "gain_matrix") if getattr(self, k) is not None]
 
 
 class SafetyConfig(Strict):
