@@ -54,7 +54,7 @@ def signatures() -> dict:
                                     arr(u4), arr(u4), f8, v, m, b1, m, m, m, m, b1, m, m),
         "net_kernel.element_state": (m, m, arr(i8), arr(i8), v, v, v, v, v),
         "dlmpc_kernels.fast_step": (v, arr(i8), v, v, v, v, m, m, t3, m, m, m, v, arr(b1), arr(b1), arr(i8)),
-        "base.rollout_into": (m, m, m, f8, v, v, v, m, m, b1, m, m),
+        "base.rollout_into": (m, m, m, f8, v, v, v, m, m, b1, v, m, m),
         "disturbances.continuous_accel": (f8, m, m, m, m),
     }
 
