@@ -35,3 +35,18 @@ def cli():
         return res.exit_code, res.stdout, res.stderr
 
     return invoke
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _run_store(tmp_path_factory):
+    """The shared run store (TSNR_STORE) of `reproduce`, `sweep` and `audit` in a temporary
+    directory, not the repository's results/store; subprocesses inherit it."""
+    import os
+
+    old = os.environ.get("TSNR_STORE")
+    os.environ["TSNR_STORE"] = str(tmp_path_factory.mktemp("store"))
+    yield
+    if old is None:
+        os.environ.pop("TSNR_STORE", None)
+    else:
+        os.environ["TSNR_STORE"] = old

@@ -338,8 +338,10 @@ def sweep(
         if bar is not None:
             bar.update(task, advance=1, note=f"{counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed")
 
+    from tsnr_cli.experiments.cache import RunStore
+
     try:
-        outcomes = run_sweep(specs, out, jobs, scheduler, cluster, on_done)
+        outcomes = run_sweep(specs, out, jobs, scheduler, cluster, on_done, RunStore.default())
     finally:
         if bar is not None:
             bar.stop()
@@ -393,7 +395,11 @@ def reproduce(
                 if id(st) in figure_studies:
                     started.append(launcher.submit(figure_document, figure_task(st, out, pdf, jobs)))
 
-        outcomes = rp.run_studies(studies + sens, launcher, force, log, on_study_done)
+        from tsnr_cli.experiments.cache import RunStore
+
+        # --force recomputes: nothing is copied from the shared store either
+        store = None if force else RunStore.default()
+        outcomes = rp.run_studies(studies + sens, launcher, force, log, on_study_done, store)
         failed = [o for o in outcomes if o.error]
         if failed:
             raise TsnrError(f"{len(failed)} runs failed; first: {failed[0].path}: {failed[0].error}")

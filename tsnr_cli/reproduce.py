@@ -63,18 +63,19 @@ def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[S
 
 
 def run_studies(studies: list[Study], launcher, force: bool, log=print,
-                on_study_done=None) -> list:
+                on_study_done=None, store=None) -> list:
     """Run every study's runs that are not already stored with the same config.
 
     ``on_study_done(study)`` is called as soon as all of a study's runs are stored (at once
     for a study with nothing to run), so that its document can be drawn while other runs
-    go on. Returns the :class:`~tsnr_cli.experiments.launcher.Outcome` of every run.
+    go on. ``store``: a :class:`~tsnr_cli.experiments.cache.RunStore` shared with other
+    commands. Returns the :class:`~tsnr_cli.experiments.launcher.Outcome` of every run.
     """
     from tsnr_cli.experiments.launcher import plan
 
     specs = [s for st in studies for s in st.specs]
     paths = [p for st in studies for p in st.paths]
-    todo = plan(specs, paths, reuse=not force)
+    todo = plan(specs, paths, reuse=not force, store=store)
     if todo.reused:
         log(f"{len(todo.reused)} runs already stored with the same config: reused")
     # a missing run whose twin is stored (an interrupted study) is a copy, not a new run

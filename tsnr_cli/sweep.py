@@ -34,8 +34,9 @@ def run_path(spec, out_dir: Path) -> Path:
 
 
 def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None, cluster: str | None = None,
-              on_done=None) -> list:
-    """Run every spec not already complete in ``out_dir``; failures are collected, not raised.
+              on_done=None, store=None) -> list:
+    """Run every spec not already complete in ``out_dir`` (or held by the
+    :class:`~tsnr_cli.experiments.cache.RunStore` ``store``); failures are collected, not raised.
     Returns one :class:`~tsnr_cli.experiments.launcher.Outcome` per spec."""
     from tsnr_cli.experiments.launcher import Launcher, launch
 
@@ -43,7 +44,7 @@ def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [run_path(s, out_dir) for s in specs]
     with Launcher(min(jobs, len(specs)), scheduler, cluster) as launcher:
-        return launch(specs, paths, launcher, reuse=True, on_done=on_done)
+        return launch(specs, paths, launcher, reuse=True, on_done=on_done, store=store)
 
 
 INDEX_METRICS = ("centre_rms_m", "formation_rms_m", "tracking_rms_m", "min_distance_m", "max_distance_m",

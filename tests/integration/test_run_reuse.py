@@ -103,3 +103,35 @@ def test_pool_workers_run_many_experiments_with_the_in_process_results(tmp_path,
     assert os.getpid() not in pids and 1 <= len(pids) <= 2
     for a, b in zip(here, there):
         assert np.array_equal(load_result(a)["input"], load_result(b)["input"])
+
+
+def test_the_run_store_shares_runs_between_commands_by_their_physics(tmp_path, configs_dir):
+    # what one command computed (a sweep, say), another (an audit) copies, under its own name
+    import h5py
+
+    from tsnr_cli.experiments.cache import RunStore
+
+    cfg = tmp_path / "reuse.yaml"
+    cfg.write_text(STUDY.format(base=configs_dir / "base.yaml"))
+    specs = load_study(cfg, [])
+    store = RunStore(tmp_path / "store")
+    first = tmp_path / "first" / "preset.h5"
+    first.parent.mkdir()
+    with Launcher(1) as launcher:
+        assert launch(specs[:1], [first], launcher, store=store)[0].copy_of is None
+        entry = store.find(specs[1])            # the explicit flags are the preset's physics
+        assert entry == store.path(specs[0]) and store.find(specs[2]) is None
+        later = tmp_path / "later" / "explicit.h5"
+        later.parent.mkdir()
+        p = plan(specs[1:], [later, tmp_path / "later" / "other.h5"], reuse=True, store=store)
+        assert p.copied == {0: entry} and p.computed == [1]
+        p.run(launcher)
+    with h5py.File(later) as f:
+        assert f.attrs["computed_as"] == first.name and f.attrs["name"] == specs[1].name
+    assert np.array_equal(load_result(first).data["state"], load_result(later).data["state"])
+    assert store.find(specs[2]) is not None         # what the second plan computed was added
+    # an entry that is not a complete run is never used
+    with h5py.File(entry, "r+") as f:
+        f.attrs["complete"] = False
+    assert store.find(specs[0]) is None
+    assert plan(specs[:1], [tmp_path / "x.h5"], reuse=True, store=store).computed == [0]

@@ -4,12 +4,15 @@ One rule for every command: two runs are the same when their :func:`physics_key`
 equal (the resolved config without names and output path). A stored file is reused only
 when it is complete and holds exactly this spec's resolved config (:func:`is_current`);
 a run whose same-physics twin is stored is written as a copy of it (:func:`copy_run`),
-recorded as such in ``computed_as``.
+recorded as such in ``computed_as``. A :class:`RunStore` keeps complete runs by a hash of
+their physics, so that audits, ``reproduce`` and sweeps reuse each other's runs.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from pathlib import Path
 
 from tsnr_cli.config.loading import RunSpec, dump_config
@@ -59,3 +62,56 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
             f.attrs[key] = value
         f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
     tmp.replace(path)
+
+
+#: where runs are shared between commands unless TSNR_STORE names another directory
+DEFAULT_STORE = Path("results") / "store"
+
+
+class RunStore:
+    """A directory of complete runs, each named by a hash of its :func:`physics_key`
+    (``<sha256[:20]>.h5``): what any command computed, another command with the same
+    physics copies instead of running again. Entries are only ever added whole (a copy
+    into ``.part``, then a rename), so an entry that exists is a complete run."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    @classmethod
+    def default(cls) -> RunStore:
+        return cls(os.environ.get("TSNR_STORE") or DEFAULT_STORE)
+
+    def path(self, spec: RunSpec) -> Path:
+        return self.root / f"{hashlib.sha256(physics_key(spec).encode()).hexdigest()[:20]}.h5"
+
+    def find(self, spec: RunSpec) -> Path | None:
+        """The stored run of ``spec``'s physics: complete and of the same physics key, or None."""
+        from tsnr_cli.errors import ResultFileError
+        from tsnr_cli.store import read_attrs
+
+        path = self.path(spec)
+        if not path.exists():
+            return None
+        try:
+            attrs = read_attrs(path)
+        except ResultFileError:
+            return None
+        return path if attrs.get("complete") and attrs.get("physics_key") == physics_key(spec) else None
+
+    def put(self, spec: RunSpec, computed: Path) -> None:
+        """Add the complete run ``computed`` of ``spec`` (kept when its physics is stored already);
+        the entry records the file that was computed in ``computed_as``."""
+        import shutil
+
+        import h5py
+
+        target = self.path(spec)
+        if self.find(spec) is not None:
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f"{target.name}.{os.getpid()}.part")
+        shutil.copyfile(computed, tmp)
+        with h5py.File(tmp, "r+") as f:
+            f.attrs["physics_key"] = physics_key(spec)
+            f.attrs["computed_as"] = str(f.attrs.get("computed_as", Path(computed).name))
+        tmp.replace(target)

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Callable
 
 from tsnr_cli.errors import TsnrError
-from tsnr_cli.experiments.cache import copy_run, is_current, physics_key
+from tsnr_cli.experiments.cache import RunStore, copy_run, is_current, physics_key
 
 
 def warm() -> None:
@@ -217,6 +217,7 @@ class Plan:
     copied: dict[int, Path] = field(default_factory=dict)   # run -> stored file it copies
     computed: list[int] = field(default_factory=list)       # distinct runs, longest first
     twins: dict[int, list[int]] = field(default_factory=dict)  # computed run -> runs that copy it
+    store: RunStore | None = None  # filled with every run computed here
 
     def run(self, launcher: Launcher, on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
         """Copy, compute and copy again as planned; every outcome in the order of the specs.
@@ -236,6 +237,11 @@ class Plan:
         for fut in launcher.as_completed(futures):
             n = futures[fut]
             _, err = fut.result()
+            if err is None and self.store is not None:
+                try:
+                    self.store.put(self.specs[n], self.paths[n])
+                except OSError as exc:  # the run itself is stored; only sharing it failed
+                    err = f"computed, but could not add it to the run store {self.store.root}: {exc}"
             done(n, Outcome(self.paths[n], "failed" if err else "complete", err))
             for c in self.twins.get(n, []):
                 done(c, self._copy(self.paths[n], c) if err is None else
@@ -250,12 +256,14 @@ class Plan:
             return Outcome(self.paths[n], "failed", f"could not copy {source}: {exc}")
 
 
-def plan(specs: list, paths: list, reuse: bool) -> Plan:
+def plan(specs: list, paths: list, reuse: bool, store: RunStore | None = None) -> Plan:
     """Decide, by :func:`~tsnr_cli.experiments.cache.physics_key`, what running ``specs``
     into ``paths`` takes: with ``reuse``, files already holding the complete run of the
     same config are kept; a run whose same-physics twin is stored, or computed in this
-    plan, is written as a copy of it (the paper study names its base run up to eight times)."""
-    p = Plan(list(specs), [Path(x) for x in paths])
+    plan, is written as a copy of it (the paper study names its base run up to eight times).
+    With a ``store``, a run whose physics the store holds is a copy of that entry, and
+    what is computed is added to it."""
+    p = Plan(list(specs), [Path(x) for x in paths], store=store)
     stored: dict[str, Path] = {}
     todo = []
     for n, (spec, path) in enumerate(zip(p.specs, p.paths)):
@@ -267,6 +275,10 @@ def plan(specs: list, paths: list, reuse: bool) -> Plan:
     first: dict[str, int] = {}
     for n in todo:
         key = physics_key(p.specs[n])
+        if key not in stored and key not in first and store is not None:
+            found = store.find(p.specs[n])
+            if found is not None:
+                stored[key] = found
         if key in stored:
             p.copied[n] = stored[key]
         elif key in first:
@@ -279,6 +291,6 @@ def plan(specs: list, paths: list, reuse: bool) -> Plan:
 
 
 def launch(specs: list, paths: list, launcher: Launcher, reuse: bool = False,
-           on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+           on_done: Callable[[Outcome], None] | None = None, store: RunStore | None = None) -> list[Outcome]:
     """:func:`plan` then :meth:`Plan.run`: what ``tsnr run``, ``sweep`` and ``reproduce`` call."""
-    return plan(specs, paths, reuse).run(launcher, on_done)
+    return plan(specs, paths, reuse, store).run(launcher, on_done)
