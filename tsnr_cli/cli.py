@@ -428,6 +428,47 @@ def reproduce(
         raise typer.Exit(1)
 
 
+@app.command()
+@handles_errors
+def audit(
+    audit_file: Path = typer.Argument(Path("configs/paper/audit.yaml"), help="Audit YAML: claims, set, axes, maps"),
+    quick: bool = typer.Option(False, "--quick", help="Shorter runs (20 s each, same physics), as reproduce --quick"),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local processes (or LocalCluster workers)"),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"),
+    cluster: Optional[str] = typer.Option(None, help="'local': start a Dask LocalCluster with --jobs workers"),
+    out: Path = typer.Option(Path("results/audit"), "--out", "-o", help="Directory of the audit's runs and audit.json"),
+    configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
+    json_out: bool = typer.Option(False, "--json", help="Print the JSON document on standard output"),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write reports/audit.pdf"),
+    html: Path = typer.Option(Path("reports/audit.html"), "--html", help="Where the HTML document goes"),
+    screen: Optional[str] = typer.Option(None, "--screen", help="'morris': SALib's Morris screening of the numeric axes"),
+    trajectories: int = typer.Option(4, "--trajectories", min=2, help="Morris trajectories (runs: R x (axes + 1) per claim)"),
+):
+    """Which verdicts rest on which choices, and what it would take for each claim to hold."""
+    import json
+
+    from tsnr_cli.experiments import audit as au
+    from tsnr_cli.experiments.cache import RunStore
+    from tsnr_cli.experiments.launcher import Launcher
+
+    if screen not in (None, "morris"):
+        raise TsnrError(f"--screen {screen!r}: the one screening method is morris (example: --screen morris --trajectories 4)")
+    spec = au.load_audit(audit_file)
+    log = (lambda msg: typer.echo(msg, err=True))
+    with Launcher(jobs, scheduler, cluster) as launcher:
+        doc = au.run_audit(spec, configs, out, quick, launcher, RunStore.default(), screen, trajectories, log)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "audit.json").write_text(json.dumps(doc, indent=1) + "\n")
+    from tsnr_cli.report.audit import write_audit_document
+
+    written = write_audit_document(doc, html, pdf)
+    log(f"audit: {out / 'audit.json'}, " + ", ".join(str(p) for p in written))
+    if json_out:
+        typer.echo(json.dumps(doc, indent=1))
+    else:
+        typer.echo(au.format_summary(doc))
+
+
 def main() -> None:  # pragma: no cover - the console script and ``python -m tsnr_cli.cli``
     try:
         app()

@@ -453,11 +453,13 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
     return rows
 
 
-def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None) -> list[RunSpec]:
+def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
+               origin: str = "--set") -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last.
 
     ``overrides``: ``--set`` texts (``"a.b=value"``, the value read as YAML) or a mapping
-    from dotted keys to values."""
+    from dotted keys to values; ``origin``: where error messages say they came from
+    (``--set key=value``, or a ``file:line`` of the file that asked for them)."""
     path = Path(path)
     raw = load_raw(path)
     cli = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides or [])
@@ -468,9 +470,9 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
         raw = apply_overrides(raw, study_sets)
     specs = []
     for label, sets in _study_runs(raw, str(path)):
-        origin = f"{path}: runs[{label}]" if label else "--set"
-        r = apply_overrides(raw, sets, origin=origin) if sets else raw
-        r = apply_overrides(r, cli) if cli else r
+        run_origin = f"{path}: runs[{label}]" if label else "--set"
+        r = apply_overrides(raw, sets, origin=run_origin) if sets else raw
+        r = apply_overrides(r, cli, origin=origin) if cli else r
         stem = raw.data.get("name") or path.stem
         name = f"{stem}-{label}" if label else None
         cfg = validate(r, str(path), name=name)

@@ -1,0 +1,175 @@
+"""The document of `tsnr audit`: per claim its verdict at the base point, what it rests on or
+what it would take, a small plot per scan (verdict band, flip points), a heatmap per map
+(verdict colour, metric value, base point marked, each cell linked to its result files).
+Draws only what :func:`tsnr_cli.experiments.audit.run_audit` computed."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from pathlib import Path
+
+HOLDS, FAILS, NONE = "#2e8b57", "#c0392b", "#bbbbbb"
+
+
+def _is_log(values) -> bool:
+    from tsnr_cli.experiments.audit import is_geometric
+
+    return is_geometric(values)
+
+
+def scan_figure(scan: dict, base, metric_name: str):
+    """The claim's metric against one axis: points coloured by verdict, the axis shaded where
+    the claim holds, dashed lines at the flip points, the base point's value marked."""
+    from tsnr_cli.experiments.audit import is_numeric
+    from tsnr_cli.report.style import new_figure
+
+    fig = new_figure(2.2, 4.6)
+    ax = fig.subplots()
+    values = scan["values"]
+    numeric = is_numeric(values)
+    xs = values if numeric else list(range(len(values)))
+    ys = [m["value"] if m["value"] is not None else math.nan for m in scan["metric"]]
+    for x, y, ok, fr in zip(xs, ys, scan["holds"], scan["fragile"]):
+        ax.plot([x], [y], "o", color=HOLDS if ok else FAILS, mfc="white" if fr else None, ms=6)
+    ax.plot(xs, ys, "-", color="#888888", lw=0.8, zorder=0)
+    # the verdict band: shaded where the claim holds, to the flip points (or halfway) between values
+    log = numeric and _is_log(values)
+
+    def edge(i, j):
+        if not numeric:
+            return (xs[i] + xs[j]) / 2
+        for f in scan["flips"]:
+            if f["at"] is not None and sorted(f["between"]) == sorted([xs[i], xs[j]]):
+                return f["at"]
+        return math.sqrt(xs[i] * xs[j]) if log else (xs[i] + xs[j]) / 2
+
+    for i, ok in enumerate(scan["holds"]):
+        if ok:
+            left = edge(i - 1, i) if i else xs[i] - (0 if numeric else 0.5)
+            right = edge(i, i + 1) if i + 1 < len(xs) else xs[i] + (0 if numeric else 0.5)
+            ax.axvspan(left, right, color=HOLDS, alpha=0.12, lw=0)
+    for f in scan["flips"]:
+        if f["at"] is not None:
+            ax.axvline(f["at"], color="#444444", ls="--", lw=0.9)
+    if numeric:
+        ax.axvline(base, color="#0b5cad", lw=1.2, alpha=0.6)
+        if _is_log(values):
+            ax.set_xscale("log")
+    else:
+        ax.set_xticks(xs, [str(v) for v in values])
+    ax.set_xlabel(scan["axis"])
+    ax.set_ylabel(metric_name, fontsize=7)
+    return fig
+
+
+def map_figure(m: dict, base_point: dict, metric_name: str):
+    """A map as a heatmap for the PDF: verdict colour, metric value in each cell, base framed."""
+    import numpy as np
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Rectangle
+
+    from tsnr_cli.report.style import new_figure
+
+    (a, b), (va, vb) = m["axes"], m["values"]
+    fig = new_figure(3.2, 5.0)
+    ax = fig.subplots()
+    grid = np.array([[np.nan if h is None else float(h) for h in row] for row in m["holds"]])
+    ax.imshow(grid, cmap=ListedColormap([FAILS, HOLDS]), vmin=0, vmax=1, aspect="auto", alpha=0.75)
+    for i in range(len(va)):
+        for j in range(len(vb)):
+            cell = m["metric"][i][j]
+            if cell is not None and cell["value"] is not None:
+                ax.text(j, i, f"{cell['value']:.3g}", ha="center", va="center", fontsize=7)
+            if va[i] == base_point[a] and vb[j] == base_point[b]:
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, lw=2.2, ec="#0b5cad"))
+    ax.set_xticks(range(len(vb)), [f"{v:g}" if isinstance(v, float) else str(v) for v in vb])
+    ax.set_yticks(range(len(va)), [f"{v:g}" if isinstance(v, float) else str(v) for v in va])
+    ax.set_xlabel(b)
+    ax.set_ylabel(a)
+    ax.set_title(metric_name, fontsize=8)
+    return fig
+
+
+def _link(path: str, html: Path) -> str:
+    return os.path.relpath(Path(path).resolve(), Path(html).resolve().parent)
+
+
+def _short(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]:
+    """Write the audit's HTML (and PDF next to it); return the files written."""
+    from jinja2 import Environment, PackageLoader, select_autoescape
+
+    from tsnr_cli import __version__
+    from tsnr_cli.experiments.audit import METRIC_NAMES
+    from tsnr_cli.report.document import _png
+    from tsnr_cli.report.style import styled
+
+    html = Path(html)
+    html.parent.mkdir(parents=True, exist_ok=True)
+    claims, figures = [], []
+    with styled():
+        for c in doc["claims"]:
+            name = METRIC_NAMES[c["id"]]
+            scans = []
+            for s in c["scans"]:
+                entry = {"s": s, "png": None, "cells": []}
+                if not s["skipped"] and s["values"]:
+                    fig = scan_figure(s, doc["base_point"][s["axis"]], name)
+                    figures.append((f"claim {c['id']}: {s['axis']}", fig))
+                    entry["png"], entry["w"], entry["h"] = _png(fig)
+                    entry["cells"] = [{"value": _short(v), "holds": h, "fragile": f, "metric": m,
+                                       "links": [_link(p, html) for p in files],
+                                       "base": v == doc["base_point"][s["axis"]]}
+                                      for v, h, f, m, files in zip(s["values"], s["holds"], s["fragile"], s["metric"],
+                                                                   s["files"])]
+                scans.append(entry)
+            maps = []
+            for m in c["maps"]:
+                entry = {"m": m, "rows": []}
+                if not m["skipped"]:
+                    figures.append((f"claim {c['id']}: {m['axes'][0]} x {m['axes'][1]}",
+                                    map_figure(m, doc["base_point"], name)))
+                    (a, b), (va, vb) = m["axes"], m["values"]
+                    entry["cols"] = [_short(v) for v in vb]
+                    for i, x in enumerate(va):
+                        entry["rows"].append({"value": _short(x), "cells": [
+                            {"holds": m["holds"][i][j], "metric": m["metric"][i][j],
+                             "links": [_link(p, html) for p in m["files"][i][j]],
+                             "base": x == doc["base_point"][a] and y == doc["base_point"][b]}
+                            for j, y in enumerate(vb)]})
+                maps.append(entry)
+            claims.append({"c": c, "metric_name": name, "scans": scans, "maps": maps,
+                           "base_links": [_link(p, html) for p in c["at_paper"].get("files", [])]})
+    env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
+    text = env.get_template("audit.html.j2").render(
+        title="tsnr audit: what each verdict rests on", version=__version__, doc=doc, claims=claims, short=_short,
+        generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+    html.write_text(text)
+    written = [html]
+    if pdf:
+        written.append(_write_pdf(doc, figures, html.with_suffix(".pdf")))
+    return written
+
+
+def _write_pdf(doc: dict, figures: list, path: Path) -> Path:
+    """A summary page (the two tables as text), then every scan plot and heatmap, one per page."""
+    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.figure import Figure
+
+    from tsnr_cli.experiments.audit import format_summary
+    from tsnr_cli.report.style import styled
+
+    with styled(), PdfPages(path, metadata={"Title": "tsnr audit", "Creator": "tsnr audit"}) as pages:
+        page = Figure(figsize=(11.69, 8.27))
+        page.text(0.04, 0.96, "tsnr audit" + (" (quick)" if doc["quick"] else ""), fontsize=14, va="top")
+        page.text(0.04, 0.90, format_summary(doc, top=4), fontsize=7, va="top", family="monospace", wrap=True)
+        pages.savefig(page)
+        for title, fig in figures:
+            fig.suptitle(title, fontsize=9)
+            pages.savefig(fig)
+    return path
