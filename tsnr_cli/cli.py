@@ -457,6 +457,7 @@ def audit(
     log = (lambda msg: typer.echo(msg, err=True))
     with Launcher(jobs, scheduler, cluster) as launcher:
         doc = au.run_audit(spec, configs, out, quick, launcher, RunStore.default(), screen, trajectories, log)
+    doc["html"] = str(html)
     out.mkdir(parents=True, exist_ok=True)
     (out / "audit.json").write_text(json.dumps(doc, indent=1) + "\n")
     from tsnr_cli.report.audit import write_audit_document

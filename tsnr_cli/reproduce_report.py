@@ -61,7 +61,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     if started is None:
         for st in studies:
             figure_document(figure_task(st, out, pdf, jobs))
-    html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs)
+    html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, out)
     for f in started or ():
         f.result()
     target = out / "summary.html"
@@ -69,7 +69,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     return target
 
 
-def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs) -> str:
+def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, out: Path) -> str:
     """The summary document: verdicts, diagnoses of the claims that fail, sensitivity studies."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
@@ -113,8 +113,11 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
                          "fallback_share": (r.metrics.get("fallback_count", 0) or 0) / n})
         sens.append({"title": st.specs[0].config.description or st.config.stem, "file": st.config.name,
                      "axes": axes, "rows": rows, "figures": figs})
+    from tsnr_cli.experiments.audit import audit_link
+
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     return env.get_template("summary.html.j2").render(
+        audit=audit_link(studies[0].config.parent, out) if studies else None,
         title="tsnr reproduce: the paper's claims", version=__version__, mode=mode,
         generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         verdicts=verdicts, changes=changes, notes=notes, fig_docs=fig_docs, diagnoses=diagnoses, sensitivity=sens,

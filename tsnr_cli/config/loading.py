@@ -454,14 +454,15 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
 
 def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
-               origin: str = "--set") -> list[RunSpec]:
+               origin: str = "--set", raw: RawConfig | None = None) -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last.
 
     ``overrides``: ``--set`` texts (``"a.b=value"``, the value read as YAML) or a mapping
     from dotted keys to values; ``origin``: where error messages say they came from
-    (``--set key=value``, or a ``file:line`` of the file that asked for them)."""
+    (``--set key=value``, or a ``file:line`` of the file that asked for them); ``raw``: the
+    file as :func:`load_raw` read it, for a caller that expands it many times."""
     path = Path(path)
-    raw = load_raw(path)
+    raw = load_raw(path) if raw is None else raw
     cli = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides or [])
     # overrides of the study itself (grid.*, monte_carlo.samples ...) change the expansion
     study_sets = {k: v for k, v in cli.items() if k.split(".")[0] in STUDY_KEYS}

@@ -71,6 +71,8 @@ def load_audit(path: str | Path) -> AuditFile:
     from tsnr_cli.config.loading import load_raw
 
     path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such audit file (example: tsnr audit configs/paper/audit.yaml)")
     raw = load_raw(path)
     data = raw.data
 
@@ -310,9 +312,12 @@ class Audit:
                 if any(_overlaps(key, v) for v in self.varied[n]):
                     raise ConfigError(f"{w}: set.{key}: claim {n}'s figure config ({self.files[n].name}) varies "
                                       f"this field to tell its runs apart; leave it out of set or the claim out of claims")
-        self.base_specs = {n: self._specs(n, {}, audit.set_where) for n in audit.claims}
+        self._raw = {}                         # figure config -> its file as read once
+        self.base_specs = {n: self._specs(n, {}, {}) for n in audit.claims}
         self.base_point = {}
         for name, ax in audit.axes.items():
+            # a field the schema does not know is refused here, with the line of its axis
+            self._specs(audit.claims[0], {name: ax.values[0]}, {name: ax.where})
             value = _get(self.base_specs[audit.claims[0]][0].config.model_dump(mode="json"), name)
             if ax.base is not None:
                 value = ax.base
@@ -328,12 +333,21 @@ class Audit:
         self.computed = 0
 
     def _specs(self, claim: int, point: dict, where: dict):
-        from tsnr_cli.config.loading import load_study
+        from tsnr_cli.config.loading import load_raw, load_study
 
-        # validated key by key first so that a refused value names its own line of the audit file
-        for key, value in point.items():
-            load_study(self.files[claim], {**self.common, **self.audit.set, key: value}, origin=where[key])
-        return load_study(self.files[claim], {**self.common, **self.audit.set, **point})
+        file = self.files[claim]
+        if file not in self._raw:
+            self._raw[file] = load_raw(file)
+        raw = self._raw[file]
+        try:
+            return load_study(file, {**self.common, **self.audit.set, **point}, raw=raw)
+        except ConfigError:
+            # again key by key, so that the message names the audit file's line of the refused value
+            for key, value in self.audit.set.items():
+                load_study(file, {**self.common, key: value}, origin=self.audit.set_where[key], raw=raw)
+            for key, value in point.items():
+                load_study(file, {**self.common, **self.audit.set, key: value}, origin=where[key], raw=raw)
+            raise
 
     def skip_reason(self, claim: int, axis: str) -> str | None:
         for v in self.varied[claim]:
@@ -613,3 +627,18 @@ def format_summary(doc: dict, top: int = 3) -> str:
                 if takes else "no scanned change"))
     lines.append(f"{doc['runs']} distinct runs ({doc['computed']} computed now), {doc['wall_time_s']:.0f} s")
     return "\n".join(lines)
+
+
+def audit_link(configs_dir: Path, document_dir: Path, audit_json: Path = DEFAULT_OUT / "audit.json") -> str | None:
+    """The link from a document in ``document_dir`` to the audit's HTML, when an audit of
+    this code and of these configs is stored at ``audit_json``; else None."""
+    import os
+
+    try:
+        doc = json.loads(Path(audit_json).read_text())
+        html, audit_file = Path(doc["html"]), Path(doc["audit_file"])
+        same = (doc.get("code") == code_id() and audit_file.is_file()
+                and doc.get("configs_sha256") == configs_fingerprint(configs_dir, audit_file))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return os.path.relpath(html.resolve(), Path(document_dir).resolve()) if same and html.is_file() else None

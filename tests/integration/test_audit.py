@@ -1,0 +1,161 @@
+"""`tsnr audit` end to end on a small audit (2 claims, 2 axes x 2 values, short net runs):
+the JSON document against its schema, the runs shared through the run store, the HTML in
+headless Chromium, and the link from `tsnr reproduce`'s summary."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+SMALL = """\
+claims: [2, 4]
+set: {simulation.duration_s: 2.0, output.record_prediction: false}
+axes:
+  net.spacecraft_mass_kg: {values: [10, 60], provenance: ours}
+  controller.u_max_mps2: {values: [0.01, 0.05], provenance: paper}
+maps:
+  - [controller.u_max_mps2, net.spacecraft_mass_kg]
+"""
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    from typer.testing import CliRunner
+
+    from tsnr_cli.cli import app
+
+    tmp = tmp_path_factory.mktemp("audit")
+    audit = tmp / "small.yaml"
+    audit.write_text(SMALL)
+    args = ["audit", str(audit), "--configs", str(REPO / "configs" / "paper"), "--out", str(tmp / "out"),
+            "--html", str(tmp / "audit.html"), "--json", "--jobs", "2"]
+    res = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert res.exit_code == 0, res.stderr
+    again = CliRunner().invoke(app, args, catch_exceptions=False)   # everything stored: nothing computed
+    return {"doc": json.loads(res.stdout), "again": json.loads(again.stdout), "tmp": tmp, "stderr": res.stderr}
+
+
+def _is_metric(m):
+    return isinstance(m, dict) and isinstance(m["name"], str) and (m["value"] is None or isinstance(m["value"], float))
+
+
+def test_the_json_document_has_the_documented_schema(small):
+    doc = small["doc"]
+    assert doc["version"] == 1 and doc["quick"] is False
+    assert doc["base_point"] == {"net.spacecraft_mass_kg": 20.0, "controller.u_max_mps2": 0.02}
+    assert [c["id"] for c in doc["claims"]] == [2, 4]
+    assert isinstance(doc["runs"], int) and doc["runs"] > 0 and isinstance(doc["wall_time_s"], float)
+    for c in doc["claims"]:
+        assert isinstance(c["text"], str)
+        assert isinstance(c["at_paper"]["holds"], bool) and isinstance(c["at_paper"]["fragile"], bool)
+        assert _is_metric(c["at_paper"]["metric"])
+        assert [s["axis"] for s in c["scans"]] == ["net.spacecraft_mass_kg", "controller.u_max_mps2"]
+        for s in c["scans"]:
+            # the base point's value joins the scanned ones, in order
+            assert s["values"] == sorted(s["values"]) and len(s["values"]) == 3 and s["skipped"] is None
+            assert s["provenance"] in ("ours", "paper")
+            assert len(s["holds"]) == len(s["fragile"]) == len(s["metric"]) == 3
+            assert all(isinstance(h, bool) for h in s["holds"]) and all(_is_metric(m) for m in s["metric"])
+            flips = [(a, b) for a, b, ha, hb in zip(s["values"], s["values"][1:], s["holds"], s["holds"][1:]) if ha != hb]
+            assert [tuple(f["between"]) for f in s["flips"]] == flips
+            for f in s["flips"]:
+                assert min(f["between"]) < f["at"] < max(f["between"]) and len(f["probes"]) <= 3
+            # the scan's value at the base point is the verdict at the base point
+            i = s["values"].index(doc["base_point"][s["axis"]])
+            assert s["holds"][i] == c["at_paper"]["holds"]
+        (m,) = c["maps"]
+        assert m["axes"] == ["controller.u_max_mps2", "net.spacecraft_mass_kg"]
+        assert len(m["holds"]) == len(m["values"][0]) == 3 and all(len(r) == 3 for r in m["holds"])
+        assert all(_is_metric(x) for row in m["metric"] for x in row)
+        # map row i, column j: values[0][i] with values[1][j]; the scans are its base row and column
+        mass = next(s for s in c["scans"] if s["axis"] == "net.spacecraft_mass_kg")
+        assert m["holds"][1] == mass["holds"]
+        for t in c["what_it_takes"]:
+            assert isinstance(t["set"], dict) and isinstance(t["distance"], float)
+        for r in c["rests_on"]:
+            assert set(r) == {"axis", "nearest_flip"}
+        assert (c["what_it_takes"] == []) or not c["at_paper"]["holds"]
+        assert (c["rests_on"] == []) or c["at_paper"]["holds"]
+
+
+def test_runs_are_shared_between_claims_and_reused_by_the_next_audit(small):
+    import h5py
+
+    doc, again = small["doc"], small["again"]
+    # claim 4's run with embedding is claim 2's run: computed once, stored under both names
+    (two,), (on, off) = (c["at_paper"]["files"] for c in doc["claims"])
+    with h5py.File(two) as a, h5py.File(on) as b, h5py.File(off) as c:
+        assert ("computed_as" in a.attrs) != ("computed_as" in b.attrs) and "computed_as" not in c.attrs
+        assert (a["state"][...] == b["state"][...]).all()
+    assert doc["computed"] > 0 and again["computed"] == 0
+    strip = lambda d: [{k: v for k, v in c.items()} for c in d["claims"]]  # noqa: E731
+    assert strip(again) == strip(doc)
+
+
+def test_an_axis_the_claims_figure_varies_is_skipped_with_its_reason(tmp_path, cli):
+    audit = tmp_path / "a.yaml"
+    audit.write_text("claims: [5]\nset: {simulation.duration_s: 1.0, simulation.plant: discrete}\naxes:\n"
+                     "  communication.delay_steps: {values: [0, 1], provenance: paper}\n"
+                     "  controller.u_max_mps2: {values: [0.02, 0.05], provenance: paper}\n")
+    code, out, err = cli("audit", audit, "--configs", REPO / "configs" / "paper", "--out", tmp_path / "out",
+                         "--html", tmp_path / "a.html", "--json")
+    assert code == 0, err
+    (c,) = json.loads(out)["claims"]
+    delay, umax = c["scans"]
+    assert "varies communication.delay_steps" in delay["skipped"] and delay["holds"] == []
+    assert umax["skipped"] is None and len(umax["holds"]) == 2
+    assert "varies communication.delay_steps" in (tmp_path / "a.html").read_text()
+
+
+def test_reproduce_links_an_audit_of_the_same_code_and_configs_only(small, tmp_path):
+    from tsnr_cli.experiments.audit import audit_link
+
+    configs = tmp_path / "configs" / "paper"
+    shutil.copytree(REPO / "configs", tmp_path / "configs")
+    doc = dict(small["doc"])
+    from tsnr_cli.experiments.audit import configs_fingerprint
+
+    doc["configs_sha256"] = configs_fingerprint(configs, Path(doc["audit_file"]))
+    doc["html"] = str(small["tmp"] / "audit.html")
+    stored = tmp_path / "audit.json"
+    stored.write_text(json.dumps(doc))
+    summary_dir = tmp_path / "reports" / "paper"
+    summary_dir.mkdir(parents=True)
+    link = audit_link(configs, summary_dir, stored)
+    assert link is not None and (summary_dir / link).resolve() == (small["tmp"] / "audit.html").resolve()
+    (configs / "fig09_delay.yaml").write_text((configs / "fig09_delay.yaml").read_text() + "# changed\n")
+    assert audit_link(configs, summary_dir, stored) is None
+    assert audit_link(configs, summary_dir, tmp_path / "missing.json") is None
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="headless browser check needs the chromium binary (Debian package chromium)")
+def test_the_audit_document_renders_in_headless_chromium(small, tmp_path):
+    pytest.importorskip("playwright.sync_api", reason="the browser check drives chromium through playwright")
+    from playwright.sync_api import sync_playwright
+
+    html = small["tmp"] / "audit.html"
+    args = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync"]
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=args)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            requests = []
+            page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
+            page.goto(html.as_uri())
+            widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
+            scans = page.evaluate("[...document.querySelectorAll('figure[data-scan]')].map(f => f.dataset.scan)")
+            cells = page.evaluate("[...document.querySelectorAll('table.heat td')].length")
+            base = page.evaluate("[...document.querySelectorAll('table.heat td.base')].length")
+            links = page.evaluate("[...document.querySelectorAll('table.heat td a')].map(a => a.href)")
+            page.screenshot(path=str(tmp_path / "audit.png"), full_page=True)
+        finally:
+            browser.close()
+    assert requests == []
+    assert len(widths) == 4 and all(w > 0 for w in widths)   # a plot per scan, per claim
+    assert scans == ["net.spacecraft_mass_kg", "controller.u_max_mps2"] * 2
+    assert cells == 2 * 9 and base == 2
+    assert len(links) == 18 and all(Path(l.removeprefix("file://")).is_file() for l in links)
