@@ -50,3 +50,23 @@ def _run_store(tmp_path_factory):
         os.environ.pop("TSNR_STORE", None)
     else:
         os.environ["TSNR_STORE"] = old
+
+
+@pytest.fixture
+def chromium():
+    """A headless Chromium driven by playwright, for checking documents as a browser shows
+    them; the test is skipped, with the reason, when either is missing."""
+    import shutil
+
+    binary = shutil.which("chromium") or shutil.which("chromium-browser")
+    if binary is None:
+        pytest.skip("headless browser check needs the chromium binary (Debian package chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="the browser check drives chromium through playwright")
+    args = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync"]
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=binary, args=args)
+        try:
+            yield browser
+        finally:
+            browser.close()

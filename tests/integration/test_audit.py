@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 SMALL = """\
 claims: [2, 4]
 set: {simulation.duration_s: 2.0, output.record_prediction: false}
@@ -131,31 +130,39 @@ def test_reproduce_links_an_audit_of_the_same_code_and_configs_only(small, tmp_p
     assert audit_link(configs, summary_dir, tmp_path / "missing.json") is None
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="headless browser check needs the chromium binary (Debian package chromium)")
-def test_the_audit_document_renders_in_headless_chromium(small, tmp_path):
-    pytest.importorskip("playwright.sync_api", reason="the browser check drives chromium through playwright")
-    from playwright.sync_api import sync_playwright
-
+def test_the_audit_document_renders_in_headless_chromium(small, tmp_path, chromium):
     html = small["tmp"] / "audit.html"
-    args = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
-            "--disable-component-update", "--disable-sync"]
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=args)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 900})
-            requests = []
-            page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
-            page.goto(html.as_uri())
-            widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
-            scans = page.evaluate("[...document.querySelectorAll('figure[data-scan]')].map(f => f.dataset.scan)")
-            cells = page.evaluate("[...document.querySelectorAll('table.heat td')].length")
-            base = page.evaluate("[...document.querySelectorAll('table.heat td.base')].length")
-            links = page.evaluate("[...document.querySelectorAll('table.heat td a')].map(a => a.href)")
-            page.screenshot(path=str(tmp_path / "audit.png"), full_page=True)
-        finally:
-            browser.close()
+    browser = chromium
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    requests = []
+    page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
+    page.goto(html.as_uri())
+    widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
+    scans = page.evaluate("[...document.querySelectorAll('figure[data-scan]')].map(f => f.dataset.scan)")
+    cells = page.evaluate("[...document.querySelectorAll('table.heat td')].length")
+    base = page.evaluate("[...document.querySelectorAll('table.heat td.base')].length")
+    links = page.evaluate("[...document.querySelectorAll('table.heat td a')].map(a => a.href)")
+    page.screenshot(path=str(tmp_path / "audit.png"), full_page=True)
     assert requests == []
     assert len(widths) == 4 and all(w > 0 for w in widths)   # a plot per scan, per claim
     assert scans == ["net.spacecraft_mass_kg", "controller.u_max_mps2"] * 2
     assert cells == 2 * 9 and base == 2
     assert len(links) == 18 and all(Path(l.removeprefix("file://")).is_file() for l in links)
+
+
+def test_morris_screening_ranks_the_numeric_axes_by_their_effect(tmp_path, cli):
+    pytest.importorskip("SALib", reason="--screen morris needs the audit extra (SALib)")
+    audit = tmp_path / "m.yaml"
+    audit.write_text("claims: [2]\nset: {simulation.duration_s: 1.0, simulation.plant: discrete}\naxes:\n"
+                     "  controller.u_max_mps2: {values: [0.005, 0.2], provenance: paper}\n"
+                     "  net.spacecraft_mass_kg: {values: [10, 60], provenance: ours}\n"
+                     "  controller.variant: {values: [dlmpc, dmpc], provenance: ours}\n")
+    code, out, err = cli("audit", audit, "--configs", REPO / "configs" / "paper", "--out", tmp_path / "out",
+                         "--html", tmp_path / "m.html", "--json", "--screen", "morris", "--trajectories", "3")
+    assert code == 0, err
+    (c,) = json.loads(out)["claims"]
+    ranked = c["screening"]
+    # the numeric axes only; on the discrete plant the spacecraft mass changes nothing
+    assert [r["axis"] for r in ranked] == ["controller.u_max_mps2", "net.spacecraft_mass_kg"]
+    assert ranked[0]["mu_star"] > 0 and ranked[1]["mu_star"] == 0 and ranked[1]["sigma"] == 0
+    assert "Morris screening" in err

@@ -22,7 +22,6 @@ from tsnr_cli.report.animation import frame_indices
 from tsnr_cli.report.document import FIGURES
 
 REPO = Path(__file__).resolve().parents[2]
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 PDFTOPPM = shutil.which("pdftoppm")
 PDFTOTEXT = shutil.which("pdftotext")
 SHORT = ["simulation.duration_s=5", "controller.variant=auxiliary", "simulation.plant=discrete",
@@ -79,32 +78,22 @@ def test_missing_groups_are_skipped_and_said_so(comparison):
     assert "net-snapshots" not in keys and "safety" in keys and "centre-error" in keys
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="headless browser check needs the chromium binary (Debian package chromium)")
-def test_html_renders_in_headless_chromium(comparison, tmp_path):
-    pytest.importorskip("playwright.sync_api", reason="the browser check drives chromium through playwright")
-    from playwright.sync_api import sync_playwright
-
-    args = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
-            "--disable-component-update", "--disable-sync"]
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=args)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 900})
-            requests = []
-            page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
-            page.goto(comparison["html"].as_uri())
-            widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
-            figures = page.evaluate("[...document.querySelectorAll('figure[data-figure]')].map(f => f.dataset.figure)")
-            tables = page.evaluate("[...document.querySelectorAll('table[data-table]')].map(t => t.dataset.table)")
-            best = page.evaluate("[...document.querySelectorAll('td.best')].map(td => td.dataset.col)")
-            details = page.evaluate("document.querySelectorAll('details > pre').length")
-            page.screenshot(path=str(tmp_path / "desktop.png"), full_page=True)
-            phone = browser.new_page(viewport={"width": 390, "height": 844})
-            phone.goto(comparison["html"].as_uri())
-            overflow = phone.evaluate("document.documentElement.scrollWidth - window.innerWidth")
-            img_fit = phone.evaluate("[...document.images].every(i => i.getBoundingClientRect().width <= window.innerWidth)")
-        finally:
-            browser.close()
+def test_html_renders_in_headless_chromium(comparison, tmp_path, chromium):
+    browser = chromium
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    requests = []
+    page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
+    page.goto(comparison["html"].as_uri())
+    widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
+    figures = page.evaluate("[...document.querySelectorAll('figure[data-figure]')].map(f => f.dataset.figure)")
+    tables = page.evaluate("[...document.querySelectorAll('table[data-table]')].map(t => t.dataset.table)")
+    best = page.evaluate("[...document.querySelectorAll('td.best')].map(td => td.dataset.col)")
+    details = page.evaluate("document.querySelectorAll('details > pre').length")
+    page.screenshot(path=str(tmp_path / "desktop.png"), full_page=True)
+    phone = browser.new_page(viewport={"width": 390, "height": 844})
+    phone.goto(comparison["html"].as_uri())
+    overflow = phone.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+    img_fit = phone.evaluate("[...document.images].every(i => i.getBoundingClientRect().width <= window.innerWidth)")
     assert requests == []
     assert len(widths) == len(comparison["figures"]) and all(w > 0 for w in widths)
     assert figures == [f["key"] for f in comparison["figures"]]
