@@ -33,7 +33,11 @@ def test_validate_summarises_every_run_of_a_study(cli, configs_dir):
 
 
 def test_every_shipped_config_validates(cli, configs_dir):
-    files = sorted(configs_dir.rglob("*.yaml"))
+    from tsnr_cli.experiments.audit import load_audit
+
+    # the audit file is not an experiment: `tsnr audit` reads it
+    files = sorted(f for f in configs_dir.rglob("*.yaml") if f.name != "audit.yaml")
     assert len(files) >= 17
     code, out, err = cli("validate", *files)
     assert code == 0, err
+    assert len(load_audit(configs_dir / "paper" / "audit.yaml").axes) >= 13

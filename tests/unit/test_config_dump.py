@@ -9,7 +9,7 @@ from tsnr_cli.config.loading import dump_config, load_study
 
 @pytest.mark.skipif(not hasattr(yaml, "CSafeDumper"), reason="PyYAML without libyaml: only one emitter")
 def test_libyaml_and_python_emitters_write_the_same_config_text(configs_dir):
-    files = sorted(configs_dir.rglob("*.yaml"))
+    files = sorted(f for f in configs_dir.rglob("*.yaml") if f.name != "audit.yaml")  # not an experiment
     assert len(files) >= 10
     for path in files:
         for spec in load_study(path):

@@ -141,6 +141,11 @@ def is_numeric(values) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
 
+def is_integer(values, base) -> bool:
+    """An integer field (the base point's value, from the schema, is an int): bisect on integers."""
+    return isinstance(base, int) and not isinstance(base, bool) and all(isinstance(v, int) for v in values)
+
+
 def is_geometric(values) -> bool:
     """An axis of positive numbers spanning a decade or more: bisect and measure in log."""
     return is_numeric(values) and min(values) > 0 and max(values) / min(values) >= 10.0
@@ -289,9 +294,9 @@ def _overlaps(a: str, b: str) -> bool:
 class Audit:
     """The runs an audit needs, planned and run round by round on one launcher.
 
-    ``verdict(claim, overrides)`` asks for a claim's verdict at a point (a dict of dotted
-    fields on top of ``set``); :meth:`run_pending` computes every point asked for since the
-    last round in one :func:`~tsnr_cli.experiments.launcher.plan`."""
+    :meth:`ask` asks for a claim's verdict at a point (a dict of dotted fields on top of
+    ``set``); :meth:`run_pending` validates and computes every point asked for since the
+    last round in one :func:`~tsnr_cli.experiments.launcher.plan`; :meth:`verdict` reads it."""
 
     def __init__(self, audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launcher, store, log=print):
         from tsnr_cli.analysis.claims import CLAIM_CONFIGS
@@ -325,7 +330,6 @@ class Audit:
                 raise ConfigError(f"{ax.where}: axes.{name}: the configs leave this field unset, so the audit has "
                                   f"no base value for it; give one (example: base: {ax.values[0]!r})")
             self.base_point[name] = value
-        self.skipped = {n: {} for n in audit.claims}
         self._verdicts: dict[str, Any] = {}   # point key -> Verdict (or the reason it cannot be judged)
         self._pending: dict[str, tuple[int, dict, dict]] = {}
         self.slots: dict[str, Any] = {}        # result path -> spec, every run the audit asked for
@@ -354,14 +358,14 @@ class Audit:
             if _overlaps(axis, v):
                 return (f"claim {claim}'s figure config ({self.files[claim].name}) varies {v} to tell its runs "
                         f"apart, so it cannot be scanned for this claim")
-        return self.skipped[claim].get(axis)
+        return None
 
     @staticmethod
     def _key(claim: int, point: dict) -> str:
         return json.dumps([claim, point], sort_keys=True)
 
     def ask(self, claim: int, point: dict) -> None:
-        """Ask for the verdict of ``claim`` at ``point``; validated now, run by :meth:`run_pending`."""
+        """Ask for the verdict of ``claim`` at ``point`` (validated and run by :meth:`run_pending`)."""
         k = self._key(claim, point)
         if k in self._verdicts or k in self._pending:
             return
@@ -465,7 +469,7 @@ def run_audit(audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launc
             if a.skip_reason(n, name) is not None or not is_numeric(vals):
                 continue
             hs = [holds_at(n, {name: v}) for v in vals]
-            brackets[(n, name)] = [Bracket(x, y, hx, hy, is_geometric(vals), all(isinstance(v, int) for v in vals))
+            brackets[(n, name)] = [Bracket(x, y, hx, hy, is_geometric(vals), is_integer(vals, a.base_point[name]))
                                    for x, y, hx, hy in zip(vals, vals[1:], hs, hs[1:])
                                    if hx is not None and hy is not None and hx != hy]
     for r in range(1, BISECT_RUNS + 1):
@@ -582,7 +586,7 @@ def _morris(a: Audit, claims, axes, scan_values, trajectories: int) -> dict:
             pt = {}
             for x, g, u in zip(names, geo, row):
                 val = 10.0 ** u if g else float(u)
-                pt[x] = int(round(val)) if all(isinstance(v, int) for v in scan_values[x]) else float(val)
+                pt[x] = int(round(val)) if is_integer(scan_values[x], a.base_point[x]) else float(val)
             points.append(pt)
             a.ask(n, pt)
         problems[n] = (problem, X, points)
