@@ -52,6 +52,21 @@ def _run_store(tmp_path_factory):
         os.environ["TSNR_STORE"] = old
 
 
+class _Browser:
+    """A headless Chromium; :meth:`open` loads a document and records what it fetches from
+    outside (a document must need nothing but itself and local files)."""
+
+    def __init__(self, browser):
+        self.browser = browser
+
+    def open(self, uri: str, width: int = 1280, height: int = 900):
+        page = self.browser.new_page(viewport={"width": width, "height": height})
+        external = []
+        page.on("request", lambda r: external.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
+        page.goto(uri)
+        return page, external
+
+
 @pytest.fixture
 def chromium():
     """A headless Chromium driven by playwright, for checking documents as a browser shows
@@ -67,6 +82,6 @@ def chromium():
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=binary, args=args)
         try:
-            yield browser
+            yield _Browser(browser)
         finally:
             browser.close()

@@ -33,7 +33,7 @@ def small(tmp_path_factory):
             "--html", str(tmp / "audit.html"), "--json", "--jobs", "2"]
     res = CliRunner().invoke(app, args, catch_exceptions=False)
     assert res.exit_code == 0, res.stderr
-    again = CliRunner().invoke(app, args, catch_exceptions=False)   # everything stored: nothing computed
+    again = CliRunner().invoke(app, args + ["--pdf"], catch_exceptions=False)   # all stored: nothing computed
     return {"doc": json.loads(res.stdout), "again": json.loads(again.stdout), "tmp": tmp, "stderr": res.stderr}
 
 
@@ -94,6 +94,15 @@ def test_runs_are_shared_between_claims_and_reused_by_the_next_audit(small):
     assert strip(again) == strip(doc)
 
 
+def test_the_pdf_has_a_summary_page_then_every_scan_and_map(small):
+    from pypdf import PdfReader
+
+    pages = PdfReader(small["tmp"] / "audit.pdf").pages
+    assert len(pages) == 1 + 2 * 2 + 2 * 1       # summary, 2 scans and 1 map per claim
+    text = pages[0].extract_text()
+    assert "distinct runs" in text and all(f"{c['id']}  " in text for c in small["doc"]["claims"])
+
+
 def test_an_axis_the_claims_figure_varies_is_skipped_with_its_reason(tmp_path, cli):
     audit = tmp_path / "a.yaml"
     audit.write_text("claims: [5]\nset: {simulation.duration_s: 1.0, simulation.plant: discrete}\naxes:\n"
@@ -131,12 +140,7 @@ def test_reproduce_links_an_audit_of_the_same_code_and_configs_only(small, tmp_p
 
 
 def test_the_audit_document_renders_in_headless_chromium(small, tmp_path, chromium):
-    html = small["tmp"] / "audit.html"
-    browser = chromium
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
-    requests = []
-    page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
-    page.goto(html.as_uri())
+    page, requests = chromium.open((small["tmp"] / "audit.html").as_uri())
     widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
     scans = page.evaluate("[...document.querySelectorAll('figure[data-scan]')].map(f => f.dataset.scan)")
     cells = page.evaluate("[...document.querySelectorAll('table.heat td')].length")

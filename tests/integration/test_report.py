@@ -79,19 +79,14 @@ def test_missing_groups_are_skipped_and_said_so(comparison):
 
 
 def test_html_renders_in_headless_chromium(comparison, tmp_path, chromium):
-    browser = chromium
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
-    requests = []
-    page.on("request", lambda r: requests.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
-    page.goto(comparison["html"].as_uri())
+    page, requests = chromium.open(comparison["html"].as_uri())
     widths = page.evaluate("[...document.images].map(i => i.complete ? i.naturalWidth : 0)")
     figures = page.evaluate("[...document.querySelectorAll('figure[data-figure]')].map(f => f.dataset.figure)")
     tables = page.evaluate("[...document.querySelectorAll('table[data-table]')].map(t => t.dataset.table)")
     best = page.evaluate("[...document.querySelectorAll('td.best')].map(td => td.dataset.col)")
     details = page.evaluate("document.querySelectorAll('details > pre').length")
     page.screenshot(path=str(tmp_path / "desktop.png"), full_page=True)
-    phone = browser.new_page(viewport={"width": 390, "height": 844})
-    phone.goto(comparison["html"].as_uri())
+    phone, _ = chromium.open(comparison["html"].as_uri(), 390, 844)
     overflow = phone.evaluate("document.documentElement.scrollWidth - window.innerWidth")
     img_fit = phone.evaluate("[...document.images].every(i => i.getBoundingClientRect().width <= window.innerWidth)")
     assert requests == []

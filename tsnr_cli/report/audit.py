@@ -167,7 +167,7 @@ def _write_pdf(doc: dict, figures: list, path: Path) -> Path:
     with styled(), PdfPages(path, metadata={"Title": "tsnr audit", "Creator": "tsnr audit"}) as pages:
         page = Figure(figsize=(11.69, 8.27))
         page.text(0.04, 0.96, "tsnr audit" + (" (quick)" if doc["quick"] else ""), fontsize=14, va="top")
-        page.text(0.04, 0.90, format_summary(doc, top=4), fontsize=7, va="top", family="monospace", wrap=True)
+        page.text(0.04, 0.90, format_summary(doc, top=4), fontsize=8, va="top", family="monospace", wrap=True)
         pages.savefig(page)
         for title, fig in figures:
             fig.suptitle(title, fontsize=9)
