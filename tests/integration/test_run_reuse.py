@@ -121,8 +121,7 @@ def test_the_run_store_shares_runs_between_commands_by_their_physics(tmp_path, c
         assert launch(specs[:1], [first], launcher, store=store)[0].copy_of is None
         entry = store.find(specs[1])            # the explicit flags are the preset's physics
         assert entry == store.path(specs[0]) and store.find(specs[2]) is None
-        later = tmp_path / "later" / "explicit.h5"
-        later.parent.mkdir()
+        later = tmp_path / "later" / "explicit.h5"       # into a directory not made yet
         p = plan(specs[1:], [later, tmp_path / "later" / "other.h5"], reuse=True, store=store)
         assert p.copied == {0: entry} and p.computed == [1]
         p.run(launcher)

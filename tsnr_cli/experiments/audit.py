@@ -402,8 +402,6 @@ class Audit:
         todo = sorted({p for _, paths in points.values() for p in paths})
         if todo:
             specs = [self.slots[str(p)] for p in todo]
-            for d in {p.parent for p in todo}:
-                d.mkdir(parents=True, exist_ok=True)
             pl = plan(specs, todo, reuse=True, store=self.store)
             self.log(f"{label}: {len(points)} verdicts, {len(todo)} result files ({len(pl.computed)} runs to compute, "
                      f"{len(pl.reused)} already here, {len(pl.copied)} copied from stored runs)")

@@ -56,6 +56,7 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
     from tsnr_cli.runner import spec_attrs
 
     tmp = path.with_name(path.name + ".part")
+    path.parent.mkdir(parents=True, exist_ok=True)   # a command's first run may be a copy
     shutil.copyfile(source, tmp)
     with h5py.File(tmp, "r+") as f:
         for key, value in spec_attrs(spec).items():
