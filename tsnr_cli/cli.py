@@ -22,20 +22,27 @@ app = typer.Typer(
 SET_HELP = "Override a config value, dotted.key=value (value parsed as YAML); repeatable."
 
 
+def _warn(specs) -> None:
+    """Each distinct config warning once, one line on stderr."""
+    for note in dict.fromkeys(n for spec in specs for n in spec.warnings):
+        typer.echo(f"tsnr: warning: {note}", err=True)
+
+
 def _fail(message: str, code: int = 2) -> None:
     typer.echo(f"tsnr: error: {message}", err=True)
     raise typer.Exit(code)
 
 
 def handles_errors(fn):
-    """Turn TsnrError into one line on stderr with exit status 2, never a traceback."""
+    """Turn TsnrError into one line on stderr with its exit status (2: bad input, 3: a result
+    file cannot be written; see tsnr_cli.errors), never a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except TsnrError as exc:
-            _fail(str(exc))
+            _fail(str(exc), exc.exit_status)
         except KeyboardInterrupt:
             # every result file is closed as it stood (complete or marked incomplete)
             _fail("interrupted; finished runs are kept, unfinished ones are marked incomplete", code=130)
@@ -58,6 +65,7 @@ def run(
     from tsnr_cli.runner import execute, output_path, refuse_existing
 
     specs = load_study(config, set_)
+    _warn(specs)
     multi = len(specs) > 1
     paths = [output_path(s, out, multi) for s in specs]
     if not multi:
@@ -157,15 +165,18 @@ def validate(
 ):
     """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
     from tsnr_cli.config.loading import dump_config, load_study
+    from tsnr_cli.disturbances import design_bound
 
     for config in configs:
-        for spec in load_study(config, set_):
+        specs = load_study(config, set_)
+        _warn(specs)
+        for spec in specs:
             c = spec.config
             emb, con, aux = c.controller.resolved_flags()
             typer.echo(
                 f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
                 f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
-                f"disturbance {c.disturbance.kind} (fbar {c.disturbance.resolved_fbar(c.n_agents):.4g} m/s^2), "
+                f"disturbance {c.disturbance.kind} (fbar {design_bound(c.disturbance, c.n_agents):.4g} m/s^2), "
                 f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {'on' if emb else 'off'}, "
                 f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
             )
@@ -200,6 +211,7 @@ def show(
 ):
     """Print what a stored run was, whether it completed, and its headline metrics."""
     import json
+    import math
 
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
@@ -217,6 +229,12 @@ def show(
                    f"started {a.get('started')}, wall {a.get('wall_time_s', float('nan')):.2f} s, commit {a.get('git_commit') or '-'}")
         if a.get("computed_as"):
             typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
+        if str(a.get("status", "")).startswith("failed"):
+            finite = all(math.isfinite(v) for v in s.values() if isinstance(v, float))
+            typer.echo(f"  the run failed; the metrics below cover the {res.n_steps} steps stored before it" if finite
+                       else f"  the run failed; its {res.n_steps} stored steps hold values too large for metrics")
+            if not finite:
+                continue
         typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
         typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
         typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
@@ -242,7 +260,8 @@ def check(
     """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
     import json
 
-    from tsnr_cli.config.checks import neighbour_pairs, theorem1_results
+    from tsnr_cli.communication import neighbour_pairs
+    from tsnr_cli.config.checks import theorem1_results
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.theory import check_to_dict, format_check_table, tighten_pairs
 
@@ -319,6 +338,7 @@ def sweep(
     from tsnr_cli.sweep import run_sweep, write_index
 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
+    _warn(specs)
     out = out or Path("results") / "sweeps" / sweep_file.stem
     counts = {"complete": 0, "reused": 0, "failed": 0}
     failures = []
