@@ -35,3 +35,53 @@ def cli():
         return res.exit_code, res.stdout, res.stderr
 
     return invoke
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _run_store(tmp_path_factory):
+    """The shared run store (TSNR_STORE) of `reproduce`, `sweep` and `audit` in a temporary
+    directory, not the repository's results/store; subprocesses inherit it."""
+    import os
+
+    old = os.environ.get("TSNR_STORE")
+    os.environ["TSNR_STORE"] = str(tmp_path_factory.mktemp("store"))
+    yield
+    if old is None:
+        os.environ.pop("TSNR_STORE", None)
+    else:
+        os.environ["TSNR_STORE"] = old
+
+
+class _Browser:
+    """A headless Chromium; :meth:`open` loads a document and records what it fetches from
+    outside (a document must need nothing but itself and local files)."""
+
+    def __init__(self, browser):
+        self.browser = browser
+
+    def open(self, uri: str, width: int = 1280, height: int = 900):
+        page = self.browser.new_page(viewport={"width": width, "height": height})
+        external = []
+        page.on("request", lambda r: external.append(r.url) if not r.url.startswith(("file:", "data:")) else None)
+        page.goto(uri)
+        return page, external
+
+
+@pytest.fixture
+def chromium():
+    """A headless Chromium driven by playwright, for checking documents as a browser shows
+    them; the test is skipped, with the reason, when either is missing."""
+    import shutil
+
+    binary = shutil.which("chromium") or shutil.which("chromium-browser")
+    if binary is None:
+        pytest.skip("headless browser check needs the chromium binary (Debian package chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="the browser check drives chromium through playwright")
+    args = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync"]
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=binary, args=args)
+        try:
+            yield _Browser(browser)
+        finally:
+            browser.close()
