@@ -1,6 +1,7 @@
 """The dlmpc-certified variant from the command line: `tsnr check` and `tsnr reproduce --variant`."""
 
 import json
+from pathlib import Path
 
 from tsnr_cli import reproduce as rp
 
@@ -50,12 +51,12 @@ def test_summary_shows_both_methods_claim_by_claim():
 
     variant = [v(1, True, "variant-one"), v(2, True, "variant-two")]
     paper = [v(1, False, "paper-one"), v(2, True, "paper-two")]
-    html = _summary_html([], [], variant, [], [], "quick", {}, ("dlmpc-certified", paper))
+    html = _summary_html([], [], variant, [], [], "quick", {}, Path("reports/paper"), ("dlmpc-certified", paper))
     assert "dlmpc-certified as the proposed method" in html and 'data-table="beside"' in html
     table = html[html.index('data-table="beside"'):]
     row = table[table.index('data-claim="1"'):table.index('data-claim="2"')]
     assert row.index("fails") < row.index("paper-one") < row.index("holds") < row.index("variant-one")
-    assert 'data-table="beside"' not in _summary_html([], [], variant, [], [], "quick", {})
+    assert 'data-table="beside"' not in _summary_html([], [], variant, [], [], "quick", {}, Path("reports/paper"))
 
 
 def test_a_run_records_what_the_preset_resolved_to(configs_dir, tmp_path):
