@@ -22,20 +22,27 @@ app = typer.Typer(
 SET_HELP = "Override a config value, dotted.key=value (value parsed as YAML); repeatable."
 
 
+def _warn(specs) -> None:
+    """Each distinct config warning once, one line on stderr."""
+    for note in dict.fromkeys(n for spec in specs for n in spec.warnings):
+        typer.echo(f"tsnr: warning: {note}", err=True)
+
+
 def _fail(message: str, code: int = 2) -> None:
     typer.echo(f"tsnr: error: {message}", err=True)
     raise typer.Exit(code)
 
 
 def handles_errors(fn):
-    """Turn TsnrError into one line on stderr with exit status 2, never a traceback."""
+    """Turn TsnrError into one line on stderr with its exit status (2: bad input, 3: a result
+    file cannot be written; see tsnr_cli.errors), never a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except TsnrError as exc:
-            _fail(str(exc))
+            _fail(str(exc), exc.exit_status)
         except KeyboardInterrupt:
             # every result file is closed as it stood (complete or marked incomplete)
             _fail("interrupted; finished runs are kept, unfinished ones are marked incomplete", code=130)
@@ -55,9 +62,10 @@ def run(
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.runner import execute, execute_many, output_path, refuse_existing
+    from tsnr_cli.runner import execute, output_path, refuse_existing
 
     specs = load_study(config, set_)
+    _warn(specs)
     multi = len(specs) > 1
     paths = [output_path(s, out, multi) for s in specs]
     if not multi:
@@ -79,16 +87,22 @@ def run(
     if not quiet:
         typer.echo(f"{len(specs)} runs from {config} ({jobs} job{'s' if jobs > 1 else ''}):", err=True)
 
-    def done(p, err):
-        if not quiet:
-            typer.echo(f"  {'FAILED ' + err if err else 'done'}: {p}", err=True)
+    from tsnr_cli.experiments.launcher import Launcher, launch
 
-    results = execute_many(specs, paths, force, jobs, done)
-    for p, err in results:
-        typer.echo(p)
-    failed = [r for r in results if r[1]]
+    for p in paths:
+        refuse_existing(p, force)
+
+    def done(oc):
+        if not quiet:
+            typer.echo(f"  {'FAILED ' + oc.error if oc.error else 'done'}: {oc.path}", err=True)
+
+    with Launcher(min(jobs, len(specs))) as launcher:
+        results = launch(specs, paths, launcher, on_done=done)
+    for oc in results:
+        typer.echo(str(oc.path))
+    failed = [oc for oc in results if oc.error]
     if failed:
-        _fail(f"{len(failed)} of {len(results)} runs failed; first: {failed[0][0]}: {failed[0][1]}", code=1)
+        _fail(f"{len(failed)} of {len(results)} runs failed; first: {failed[0].path}: {failed[0].error}", code=1)
 
 
 class _progress:
@@ -131,7 +145,7 @@ class _progress:
 
 
 def _print_headline(path: Path) -> None:
-    from tsnr_cli.metrics import SUMMARY_KEYS, summary
+    from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
     s = summary(load_result(path, SUMMARY_KEYS))
@@ -151,15 +165,18 @@ def validate(
 ):
     """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
     from tsnr_cli.config.loading import dump_config, load_study
+    from tsnr_cli.disturbances import design_bound
 
     for config in configs:
-        for spec in load_study(config, set_):
+        specs = load_study(config, set_)
+        _warn(specs)
+        for spec in specs:
             c = spec.config
             emb, con, aux = c.controller.resolved_flags()
             typer.echo(
                 f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
                 f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
-                f"disturbance {c.disturbance.kind} (fbar {c.disturbance.resolved_fbar(c.n_agents):.4g} m/s^2), "
+                f"disturbance {c.disturbance.kind} (fbar {design_bound(c.disturbance, c.n_agents):.4g} m/s^2), "
                 f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {c.controller.embedding_mode()}, "
                 f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
             )
@@ -194,8 +211,9 @@ def show(
 ):
     """Print what a stored run was, whether it completed, and its headline metrics."""
     import json
+    import math
 
-    from tsnr_cli.metrics import SUMMARY_KEYS, summary
+    from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.store import load_result
 
     out = {}
@@ -211,6 +229,12 @@ def show(
                    f"started {a.get('started')}, wall {a.get('wall_time_s', float('nan')):.2f} s, commit {a.get('git_commit') or '-'}")
         if a.get("computed_as"):
             typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
+        if str(a.get("status", "")).startswith("failed"):
+            finite = all(math.isfinite(v) for v in s.values() if isinstance(v, float))
+            typer.echo(f"  the run failed; the metrics below cover the {res.n_steps} steps stored before it" if finite
+                       else f"  the run failed; its {res.n_steps} stored steps hold values too large for metrics")
+            if not finite:
+                continue
         typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
         typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
         typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
@@ -238,7 +262,8 @@ def check(
 
     from dataclasses import asdict
 
-    from tsnr_cli.config.checks import compensated, neighbour_pairs, saturation_level_set, theorem1_results
+    from tsnr_cli.communication import neighbour_pairs
+    from tsnr_cli.config.checks import compensated, saturation_level_set, theorem1_results
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.theory import check_to_dict, format_check_table, format_saturation, tighten_pairs
 
@@ -326,6 +351,7 @@ def sweep(
     from tsnr_cli.sweep import run_sweep, write_index
 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
+    _warn(specs)
     out = out or Path("results") / "sweeps" / sweep_file.stem
     counts = {"complete": 0, "reused": 0, "failed": 0}
     failures = []
@@ -380,7 +406,7 @@ def reproduce(
     import json
 
     from tsnr_cli import reproduce as rp
-    from tsnr_cli.claims import evaluate
+    from tsnr_cli.analysis.claims import evaluate
     from tsnr_cli.config.schema import VARIANT_PRESETS
     from tsnr_cli.errors import ConfigError
 
@@ -402,26 +428,26 @@ def reproduce(
         paper_studies = rp.load_studies(configs, rp.FIGURE_CONFIGS, out / "paper-results", quick)
         studies = rp.with_variant(studies, variant)
     sens = [] if not sensitivity else rp.load_studies(configs, rp.SENSITIVITY_CONFIGS, results_dir, quick)
-    with contextlib.ExitStack() as stack:
-        pool, started, on_study_done = None, None, None
-        if jobs > 1 and not no_report:
+    from tsnr_cli.experiments.launcher import Launcher
+
+    with Launcher(jobs) as launcher:
+        started, on_study_done = None, None
+        if launcher.parallel and not no_report:
             # one pool for runs and documents: a figure's document is drawn as soon as its
             # runs are stored, beside the runs still going
             from tsnr_cli.reproduce_report import figure_document, figure_task
-            from tsnr_cli.runner import process_pool
 
-            pool = stack.enter_context(process_pool(jobs))
             started = []
             figure_studies = {id(st) for st in studies}
 
             def on_study_done(st):
                 if id(st) in figure_studies:
-                    started.append(pool.submit(figure_document, figure_task(st, out, pdf, jobs)))
+                    started.append(launcher.submit(figure_document, figure_task(st, out, pdf, jobs)))
 
-        outcomes = rp.run_studies(studies + sens + paper_studies, jobs, force, log, pool, on_study_done)
-        failed = [o for o in outcomes if o[1]]
+        outcomes = rp.run_studies(studies + sens + paper_studies, launcher, force, log, on_study_done)
+        failed = [o for o in outcomes if o.error]
         if failed:
-            raise TsnrError(f"{len(failed)} runs failed; first: {failed[0][0]}: {failed[0][1]}")
+            raise TsnrError(f"{len(failed)} runs failed; first: {failed[0].path}: {failed[0].error}")
         runs = rp.load_runs(studies)
         verdicts = evaluate(runs)
         paper_verdicts = evaluate(rp.load_runs(paper_studies)) if variant is not None else None

@@ -1,13 +1,18 @@
-"""Execute validated runs into HDF5 files: provenance, interruption safety, parallel jobs."""
+"""Execute one validated run into an HDF5 file: provenance, interruption safety.
+
+Several runs, in parallel or on Dask, go through :mod:`tsnr_cli.experiments.launcher`."""
 
 from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import re
 import signal
 import time
 from pathlib import Path
+
+import numpy as np
 
 from tsnr_cli.config.loading import RunSpec, dump_config
 from tsnr_cli.config.schema import DESIGN_FIELDS
@@ -24,21 +29,6 @@ def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = Fals
         p = Path(spec.config.output.path)
         return p.with_name(f"{p.stem}-{spec.label}{p.suffix}") if spec.label else p
     return Path("results") / f"{name}.h5"
-
-
-def is_current(path: Path, spec) -> bool:
-    """True when ``path`` holds a complete run of exactly this resolved config."""
-    from tsnr_cli.config.loading import dump_config
-    from tsnr_cli.errors import ResultFileError
-    from tsnr_cli.store import read_attrs
-
-    if not path.exists():
-        return False
-    try:
-        attrs = read_attrs(path)
-    except ResultFileError:
-        return False
-    return bool(attrs.get("complete")) and attrs.get("config_resolved") == dump_config(spec.config)
 
 
 def refuse_existing(path: Path, force: bool) -> None:
@@ -63,48 +53,41 @@ def spec_attrs(spec: RunSpec) -> dict:
     }
 
 
-def physics_key(spec: RunSpec) -> str:
-    """What decides every number a run stores: its resolved config without the name,
-    description and output path, the controller flags resolved from the variant preset (so
-    that ``embedding: true`` on ``dlmpc`` equals the preset). Runs with equal keys compute
-    the same data."""
-    d = spec.config.model_dump(mode="json")
-    for k in ("name", "description"):
-        d.pop(k, None)
-    d["output"].pop("path", None)
-    c = spec.config.controller
-    d["controller"].update(zip(("embedding", "contraction", "aux_state"), c.resolved_flags()))
-    if c.embedding_mode() == "horizon":
-        d["controller"]["embedding"] = "horizon"
-    d["controller"].update({k: c.design(k) for k in DESIGN_FIELDS})
-    return json.dumps(d, sort_keys=True)
-
-
-def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
-    """Store the run of ``spec`` at ``path`` as a copy of ``source``, a complete run with the
-    same :func:`physics_key`: same data, this spec's names and config, and ``computed_as``
-    naming the file that was computed."""
-    import shutil
-
-    import h5py
-
-    tmp = path.with_name(path.name + ".part")
-    shutil.copyfile(source, tmp)
-    with h5py.File(tmp, "r+") as f:
-        for key, value in spec_attrs(spec).items():
-            f.attrs[key] = value
-        f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
-    tmp.replace(path)
-
-
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
-    """Run one experiment into ``path``; whatever happens, the file keeps every finished step."""
+    """Run one experiment into ``path``; whatever happens, the file keeps every flushed step.
+
+    The file's :class:`~tsnr_cli.store.ResultLock` is held from the existence check to the
+    close, so a second writer aimed at it is refused at once.
+    """
+    from tsnr_cli.store import ResultLock
+
+    path = Path(path)
+    with ResultLock(path):
+        refuse_existing(path, force)
+        _execute_locked(spec, path, progress)
+    return path
+
+
+def result_layout(sc, static: dict) -> dict:
+    """The run-axis datasets of a scenario's file (:func:`tsnr_cli.result_schema.run_layout`)."""
+    from tsnr_cli.result_schema import run_layout
+
+    cfg = sc.cfg
+    dims = {"K": sc.n_steps, "M": cfg.n_agents, "N": sc.horizon, "P": len(sc.pairs),
+            "NODES": np.shape(static.get("net/node_position0", ()))[0] if "net/node_position0" in static else 0,
+            "record_every": cfg.net.record_every}
+    features = {"prediction"} if cfg.output.record_prediction else set()
+    if cfg.simulation.plant == "net":
+        features.add("net")
+    return run_layout(dims, features)
+
+
+def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
     from tsnr_cli import __version__
+    from tsnr_cli.errors import ResultWriteError
     from tsnr_cli.simulate import build_scenario, run_loop, static_records
     from tsnr_cli.store import RunWriter, provenance
 
-    path = Path(path)
-    refuse_existing(path, force)
     sc = build_scenario(spec.config)
     cfg = spec.config
     attrs = {
@@ -116,16 +99,17 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         "embedding_mode": cfg.controller.embedding_mode(),
         **{k: cfg.controller.design(k) for k in DESIGN_FIELDS},
         "plant": cfg.simulation.plant,
+        "record_every": cfg.net.record_every,
         "tsnr_version": __version__,
         "fbar_resolved_mps2": sc.disturbance.fbar,
         "started": _now(),
         "status": "running",
         **provenance(),
     }
-    writer = RunWriter(path, attrs)
-    writer.write_static(static_records(sc))
+    static = static_records(sc)
+    writer = RunWriter(path, attrs, result_layout(sc, static), static)
     t0 = time.perf_counter()
-    status, complete = "interrupted", False
+    status, write_failure = "interrupted", None
 
     # a signal only sets a flag: raising from a handler can land inside a weakref or
     # __del__ callback, where Python ignores the exception and the run would go on
@@ -139,8 +123,14 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         for sig in (signal.SIGINT, signal.SIGTERM):
             handlers[sig] = signal.signal(sig, on_signal)
     try:
-        run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
-        status, complete = "complete", True
+        # absurd but valid inputs overflow; run_loop stops on the first non-finite value
+        # with a message, so numpy's warnings would only repeat it
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
+        status = "complete"
+    except ResultWriteError as exc:
+        write_failure = f"failed: {exc}"
+        raise
     except SimulationError as exc:
         status = f"failed: {exc}"
         raise
@@ -151,10 +141,15 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
         status = f"failed: {type(exc).__name__}: {exc}"
         raise
     finally:
-        writer.close(complete=complete, status=status, finished=_now(), wall_time_s=time.perf_counter() - t0)
-        for sig, previous in handlers.items():
-            signal.signal(sig, previous)
-    return path
+        end = {"finished": _now(), "wall_time_s": time.perf_counter() - t0}
+        try:
+            if write_failure is not None:
+                writer.abandon(status=write_failure, **end)
+            else:
+                writer.close(complete=status == "complete", status=status, **end)
+        finally:
+            for sig, previous in handlers.items():
+                signal.signal(sig, previous)
 
 
 def _main_thread() -> bool:
@@ -163,91 +158,34 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def run_to_file(args):
-    """Process / Dask-worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
-    spec, path, force = args
-    try:
-        execute(spec, path, force)
-        return str(path), None
-    except TsnrError as exc:
-        return str(path), str(exc)
-    except Exception as exc:  # a bug in one run must not take the others down
-        return str(path), f"{type(exc).__name__}: {exc}"
+def worker_init(parent_pid: int) -> None:
+    """Make a pool worker die with its parent, however the parent dies (SIGKILL included).
 
-
-def process_pool(jobs: int):
-    """The process pool of ``jobs`` workers that execute_many uses (spawned: no forked state)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
-
-
-def execute_many(specs: list[RunSpec], paths: list[Path], force: bool, jobs: int, on_done=None,
-                 pool=None) -> list[tuple[str, str | None]]:
-    """Run several experiments in ``jobs`` processes; failures are collected, not fatal.
-
-    ``pool``: a :func:`process_pool` to run in (the caller may give it other work as runs
-    finish, from ``on_done``); by default one is made for the call when ``jobs`` > 1.
-
-    Runs whose :func:`physics_key` equals an earlier one's are not computed again: once the
-    first has finished, each is stored as its :func:`copy_run` (the paper study names the
-    same run up to eight times, once per figure that shows it).
+    The one set-up of every worker process tsnr starts. On Linux the kernel sends the
+    parent-death signal (prctl PR_SET_PDEATHSIG); everywhere a watchdog thread notices the
+    parent's pid change. Either way the worker gets SIGTERM first, so a run in progress
+    closes its file marked interrupted, and exits for good ``grace_s`` later.
     """
-    for p in paths:
-        refuse_existing(p, force)
-    first: dict[str, int] = {}
-    copies: dict[int, list[int]] = {}
-    for n, key in enumerate(physics_key(spec) for spec in specs):
-        if key in first:
-            copies.setdefault(first[key], []).append(n)
-        else:
-            first[key] = n
-    # longest first, so that no long run is left to finish alone at the end
-    unique = sorted(first.values(), key=lambda n: -specs[n].config.simulation.duration_s)
+    import sys
+    import threading
 
-    def finish(res):
-        out = [res]
-        n = next(i for i in unique if str(paths[i]) == res[0])
-        for c in copies.get(n, []):
-            if res[1] is None:
-                try:
-                    copy_run(Path(paths[n]), specs[c], Path(paths[c]))
-                    out.append((str(paths[c]), None))
-                except OSError as exc:
-                    out.append((str(paths[c]), f"could not copy {paths[n]}: {exc}"))
-            else:
-                out.append((str(paths[c]), f"same run as {paths[n]}, which failed: {res[1]}"))
-        return out
+    global _IN_POOL_WORKER
+    _IN_POOL_WORKER = True
+    if sys.platform.startswith("linux"):
+        import ctypes
 
-    results = _execute_unique([specs[n] for n in unique], [paths[n] for n in unique], force, jobs,
-                              finish, on_done, pool)
-    order = {str(p): i for i, p in enumerate(paths)}
-    return sorted(results, key=lambda r: order[r[0]])
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1: PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass  # the watchdog still covers it
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="tsnr-parent-watchdog").start()
 
 
-def _execute_unique(specs, paths, force, jobs, finish, on_done, pool) -> list[tuple[str, str | None]]:
-    from concurrent.futures import as_completed
-
-    results = []
-
-    def collect(res):
-        for r in finish(res):
-            results.append(r)
-            if on_done:
-                on_done(*r)
-
-    if pool is None and (jobs <= 1 or len(specs) == 1):
-        for spec, p in zip(specs, paths):
-            collect(run_to_file((spec, p, force)))
-        return results
-    own = pool is None
-    pool = process_pool(min(jobs, len(specs))) if own else pool
-    try:
-        futures = [pool.submit(run_to_file, (s, p, force)) for s, p in zip(specs, paths)]
-        for fut in as_completed(futures):
-            collect(fut.result())
-    finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
-    return results
+def _watch_parent(parent_pid: int, interval_s: float = 0.5, grace_s: float = 5.0) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(interval_s)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(grace_s)
+    os._exit(1)

@@ -14,13 +14,14 @@ from typing import Callable
 
 import numpy as np
 
-from tsnr_cli.config.checks import compensated, lyapunov_weights, neighbour_pairs, observer_matrices
+from tsnr_cli.communication import neighbour_pairs, neighbours_of
+from tsnr_cli.config.checks import compensated, lyapunov_weights
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
-from tsnr_cli.disturbances import Disturbance, build_disturbance
+from tsnr_cli.disturbances import Disturbance, build_disturbance, design_bound
 from tsnr_cli.dynamics import NAMED_REFERENCES, Reference, Term, discretise, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
-from tsnr_cli.observer import Observer
+from tsnr_cli.observer import Observer, observer_matrices
 from tsnr_cli.theory import compensation_gain
 
 
@@ -57,12 +58,6 @@ def build_plant(cfg: ExperimentConfig, disturbance: Disturbance, x0: np.ndarray)
     return NetPlant(cfg.net, sim.orbit_rate_radps, sim.dt_s, x0, disturbance)
 
 
-def neighbours_of(adjacency, i: int) -> list[int]:
-    """0-based neighbours N_i of 0-based agent i (those it receives from)."""
-    a = np.asarray(adjacency)
-    return [j - 1 for j in range(1, a.shape[0]) if a[i + 1, j]]
-
-
 def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
     """rho_ij = rho_i + rho_j for every ordered agent pair (M, M) [m] (SPEC 11).
 
@@ -89,7 +84,7 @@ def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
     return MPCSettings(
         horizon=c.horizon, Q=as_matrix(c.Q, 6), R=c.input_weight_matrix(), P=as_matrix(c.P, 6), Q_e=q_e,
         u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
-        fbar=cfg.disturbance.resolved_fbar(cfg.n_agents), on_infeasible=c.on_infeasible,
+        fbar=design_bound(cfg.disturbance, cfg.n_agents), on_infeasible=c.on_infeasible,
         relax_penalty=c.relax_penalty, embedding_horizon=c.embedding_mode() == "horizon",
         terminal_cost=c.design("terminal_cost") == "dare", input_deviation=c.design("input_cost") == "deviation",
         solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
@@ -246,6 +241,7 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],   # 4
                                           sc.u_n[k:k + n_h, i], _neighbour_traj(sc, k, i)) for i in range(m)]
         u = np.array([sol.u for sol in sols])
+        _require_finite(k, dt, input=u)
         psi_k = sc.observer.psi.copy()
         sc.observer.update(u, x_e, zeta)                             # 5
         if sc.mailbox is not None:                                   # 6
@@ -256,16 +252,33 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
         lyapunov = 0.5 * np.einsum("ij,jk,ik->i", chi, sc.q_chi, chi) + 0.5 * np.einsum("ij,jk,ik->i", e, sc.q_e, e)
         record = _step_record(sc, u, u_hat, zeta, lyapunov, sols, record_prediction)
         x_next, f_applied = sc.plant.step(k, t, x, u, sc.disturbance.held(k))   # 7
-        if not np.all(np.isfinite(x_next)):
-            raise SimulationError(f"the state became non-finite at t = {t + dt:.3f} s (step {k + 1}); "
-                                  "the steps before it are stored")
+        _require_finite(k, dt, state=x_next, disturbance=f_applied, lyapunov=lyapunov)
         record["disturbance"] = f_applied
         record.update(sc.plant.records())
         x = x_next
         record.update(sample_record(sc, k + 1, x))
+        _require_finite(k, dt, sc.pairs, distance=record["distance"])
         sink(record, True)
         if progress is not None:
             progress(k + 1, sc.n_steps)
+
+
+_FINITE_LABELS = {"input": "input", "state": "state", "disturbance": "applied disturbance",
+                  "lyapunov": "Lyapunov value", "distance": "distance"}
+
+
+def _require_finite(k: int, dt: float, pairs=(), **quantities: np.ndarray) -> None:
+    """Stop the run at step ``k`` (0-based) when a quantity is not finite: per spacecraft
+    (axis 0), or per neighbour pair for ``distance``."""
+    for name, value in quantities.items():
+        bad = ~np.isfinite(value)
+        if not bad.any():
+            continue
+        n = int(np.argwhere(bad)[0][0])
+        who = f"pair {pairs[n][0] + 1}-{pairs[n][1] + 1}" if name == "distance" else f"spacecraft {n + 1}"
+        kept = f"{k} step{'s' if k != 1 else ''}"
+        raise SimulationError(f"step {k + 1} (t = {(k + 1) * dt:.3f} s): the {_FINITE_LABELS[name]} of {who} is not "
+                              f"finite; the run stops with the {kept} before it stored, marked failed")
 
 
 def _neighbour_traj(sc: Scenario, k: int, i: int) -> np.ndarray:

@@ -42,7 +42,7 @@ def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):
 
 
 def test_summary_shows_both_methods_claim_by_claim():
-    from tsnr_cli.claims import Verdict
+    from tsnr_cli.analysis.claims import Verdict
     from tsnr_cli.reproduce_report import _summary_html
 
     def v(n, ok, measured):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tsnr_cli import claims
+from tsnr_cli.analysis import claims
 from tsnr_cli.store import Result
 
 T = np.round(np.arange(1001) * 0.1, 10)    # 100 s at 0.1 s
@@ -30,7 +30,7 @@ def test_settling_time_is_the_end_of_the_last_excursion():
     err[T < 3.0] = 1.0                        # converges at 3 s, then stays at its steady level
     res = run_with_error(err)
     assert claims.convergence_time(res) == 3.0
-    v = claims.claim3({"fig03-07": res})
+    v = claims.claim3([res])
     assert v.reproduced and not v.fragile    # every factor and window agree: 3 s <= 5 s
 
 
@@ -44,7 +44,7 @@ def test_a_verdict_that_hangs_on_the_window_is_fragile():
     assert claims.convergence_time(res, 0.3, 2.0) == 3.0
     # window 0.2: level 2 x 0.01 -> the snap at 75 s exceeds it: settles at 75.1 s
     assert claims.convergence_time(res, 0.2, 2.0) == 75.1
-    v = claims.claim3({"fig03-07": res})
+    v = claims.claim3([res])
     assert v.reproduced and v.fragile
 
 
@@ -60,7 +60,7 @@ def test_a_ratio_close_to_its_threshold_is_fragile():
 
 
 def test_fragile_verdict_changes_are_notes_not_changes():
-    from tsnr_cli.claims import Verdict
+    from tsnr_cli.analysis.claims import Verdict
     from tsnr_cli.reproduce import compare_with_baseline
 
     robust = Verdict(1, "c", "m", "t", True, 0.5, [])

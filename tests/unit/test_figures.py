@@ -2,7 +2,7 @@
 
 Synthetic in-memory results with random data: every check compares what a figure or
 table holds with the value computed independently from the arrays (or by
-tsnr_cli.metrics), so a figure that plotted the wrong dataset, axis or run would fail.
+tsnr_cli.analysis.metrics), so a figure that plotted the wrong dataset, axis or run would fail.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tsnr_cli import metrics
+from tsnr_cli.analysis import metrics
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.report import figures as F
 from tsnr_cli.report.runs import ReportError, config_differences, resolve_baseline, run_labels
@@ -221,7 +221,7 @@ def test_net_snapshot_mesh_is_drawn_from_the_stored_nodes(rng):
 def test_labels_from_config_differences(rng):
     a = make_result(rng, "a", **{"disturbance.kind": "f1"})
     b = make_result(rng, "b", **{"disturbance.kind": "f3", "communication.delay_steps": 2})
-    assert config_differences([a.config, b.config]) == ["disturbance.kind", "communication.delay_steps"]
+    assert config_differences([a.config_dict, b.config_dict]) == ["disturbance.kind", "communication.delay_steps"]
     assert run_labels([a, b]) == ["disturbance=f1, delay=0", "disturbance=f3, delay=2"]
     # identical configs: run names; free text (name, description) never makes a difference
     assert run_labels([make_result(rng, "x"), make_result(rng, "y")]) == ["x", "y"]

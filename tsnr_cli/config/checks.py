@@ -4,19 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from tsnr_cli.communication import neighbour_pairs
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
-
-
-def neighbour_pairs(adjacency) -> list[tuple[int, int]]:
-    """Unordered agent pairs (0-based, i < j) joined by a link in either direction."""
-    a = np.asarray(adjacency)
-    m = a.shape[0] - 1
-    return [(i, j) for i in range(m) for j in range(i + 1, m) if a[i + 1, j + 1] or a[j + 1, i + 1]]
-
-
-def observer_matrices(cfg: ExperimentConfig, a: np.ndarray):
-    o = cfg.observer
-    return (as_matrix(o.a_psi, 6), as_matrix(o.b_psi, 6), as_matrix(o.c_psi, 6), as_matrix(o.d_psi, 6, a=a))
+from tsnr_cli.disturbances import sup_bound
+from tsnr_cli.observer import observer_matrices
 
 
 def lyapunov_weights(cfg: ExperimentConfig, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -37,12 +28,13 @@ def compensated(cfg: ExperimentConfig) -> bool:
 
 def theorem1_results(cfg: ExperimentConfig) -> list:
     """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
+    from tsnr_cli.disturbances import design_bound
     from tsnr_cli.dynamics import discretise
     from tsnr_cli.theory import theorem1
 
     a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
     res = theorem1(a, b, cfg.controller.gain(), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
-                   cfg.disturbance.resolved_fbar(cfg.n_agents), compensated(cfg))
+                   design_bound(cfg.disturbance, cfg.n_agents), compensated(cfg))
     return [res] * cfg.n_agents
 
 
@@ -126,21 +118,19 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
             return "formation.initial_positions_m", (
                 f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside "
                 f"[R_min, R_max] = [{s.r_min_m:g}, {s.r_max_m:g}] m")
-    if sim.plant == "net" and m != 4:
-        return "simulation.plant", f"the net plant tows a square net with 4 spacecraft, got {m}; use plant: continuous"
     c = cfg.controller
     given = c.explicit_gain_fields()
     for key in ("aux_bandwidth_radps", "aux_damping"):
-        if key in c.model_fields_set and given:
+        if getattr(c, key) is not None and given:
             return f"controller.{key}", (f"gives the auxiliary law a second time ({', '.join(given)} also given); "
                                          f"give one of them, e.g. aux_bandwidth_radps: 3.066 alone (the paper's K)")
     paper_only = [k for k, v in (("embedding", c.embedding_mode() == "horizon"),
                                  ("terminal_cost", c.design("terminal_cost") != "none"),
                                  ("input_cost", c.design("input_cost") != "absolute")) if v]
     if c.solver == "ipopt" and paper_only and c.variant != "auxiliary":
-        return "controller.solver", (f"ipopt is the reference of the paper's problem only, and {', '.join(paper_only)} "
-                                     "of this variant; valid example: solver: ipm (or clarabel)")
-    if "aux_damping" in c.model_fields_set and c.aux_bandwidth_radps is None:
+        return "controller.solver", (f"ipopt is the reference of the paper's problem only, not of this variant's "
+                                     f"{', '.join(paper_only)}; valid example: solver: ipm (or clarabel)")
+    if c.aux_damping is not None and c.aux_bandwidth_radps is None:
         return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
         mat = as_matrix(getattr(c, key), n)
@@ -160,6 +150,18 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if rad >= 1.0:
         return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur (spectral radius "
                                             f"{rad:.4f} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
+    if sim.plant == "net":
+        # the rules only the net's geometry decides (4 spacecraft, a formation plane, cables
+        # that start unstretched, a requested sub-step below the stability limit), checked
+        # by building it, as the run will
+        from tsnr_cli.errors import ConfigError
+        from tsnr_cli.plants.net import NetPlant
+
+        x0 = np.hstack([p0, np.zeros_like(p0)])
+        try:
+            NetPlant(cfg.net, sim.orbit_rate_radps, sim.dt_s, x0, None)
+        except ConfigError as exc:
+            return exc.field or "net", str(exc)
     if s.tightening == "theorem1":
         res = theorem1_results(cfg)[0]
         if not res.feasible:
@@ -174,3 +176,15 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
                                      f"[R_min + rho_ij, R_max - rho_ij]; valid example: tightening: 0.5")
     return None
+
+
+def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
+    """Valid but doubtful choices as (dotted field, message): the run goes on."""
+    out = []
+    bound = sup_bound(cfg.disturbance, cfg.n_agents)
+    u_max = cfg.controller.u_max_mps2
+    if bound > u_max:
+        out.append(("disturbance.kind", f"the disturbance's own bound ||f||_2 <= {bound:.4g} m/s^2 exceeds the input "
+                    f"bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
+                    "(the run goes on)"))
+    return out

@@ -183,26 +183,6 @@ class DisturbanceConfig(Strict):
             return list(dict.fromkeys(self.components))
         return [self.kind]
 
-    def resolved_fbar(self, n_agents: int) -> float:
-        """fbar_mps2, or with ``auto`` the sum of the active components' sup-norm bounds (SPEC 4)."""
-        if self.fbar_mps2 != "auto":
-            return float(self.fbar_mps2)
-        from tsnr_cli.disturbances import F2_AXIS_BOUND
-
-        s3 = math.sqrt(3.0)
-        total = 0.0
-        for kind in self.active_kinds():
-            if kind == "f1":
-                total += self.f1.amplitude_mps2 * s3
-            elif kind == "f2":
-                total += self.f2.scale * F2_AXIS_BOUND * s3
-            elif kind == "f3":
-                total += self.f3.scale * self.f3.clip_mps2 * s3
-            elif kind == "constant":
-                c = np.broadcast_to(np.asarray(self.constant.value_mps2, dtype=float), (n_agents, 3))
-                total += float(np.linalg.norm(c, axis=1).max())
-        return total
-
 
 class ObserverConfig(Strict):
     a_psi: Matrix(6, "A_psi: scalar gamma (gamma I6), diagonal or 6x6") = 0.5
@@ -236,8 +216,10 @@ DESIGN_FIELDS = ("terminal_cost", "input_cost", "lyapunov_weights", "aux_compens
 #: the auxiliary law of dlmpc-certified: bandwidth [rad/s] and damping (README)
 CERTIFIED_BANDWIDTH_RADPS = 0.1
 CERTIFIED_DAMPING = 1.0
-#: aux_damping when only the bandwidth is given: the paper's K = (9.4, 10.4) at w = sqrt(9.4)
-PAPER_DAMPING = 10.4 / (2.0 * math.sqrt(9.4))
+#: the paper's auxiliary gains (K_p, K_v), and aux_damping when only the bandwidth is given:
+#: the paper's K at w = sqrt(9.4)
+PAPER_GAIN = (9.4, 10.4)
+PAPER_DAMPING = PAPER_GAIN[1] / (2.0 * math.sqrt(PAPER_GAIN[0]))
 
 
 def preset_field(description: str, example: str):
@@ -268,8 +250,12 @@ class ControllerConfig(Strict):
         None, description="State the auxiliary law uses (x_o or x); null = the variant's preset"
     )
     horizon: int = Field(6, ge=1, le=200, description="Prediction horizon N [steps]")
-    gain_position: float = Field(9.4, description="Auxiliary gain on position error, K = [kp I3, kv I3]")
-    gain_velocity: float = Field(10.4, description="Auxiliary gain on velocity error")
+    gain_position: float | None = Field(
+        None, description="Auxiliary gain on position error, K = [kp I3, kv I3]; null = the paper's 9.4 (or the "
+        "variant's preset law)", examples=[9.4])
+    gain_velocity: float | None = Field(
+        None, description="Auxiliary gain on velocity error; null = the paper's 10.4 (or the variant's preset law)",
+        examples=[10.4])
     gain_matrix: list[list[float]] | None = Field(
         None, description="Full 3x6 gain K; overrides the two scalars",
         examples=[[[9.4, 0, 0, 10.4, 0, 0], [0, 9.4, 0, 0, 10.4, 0], [0, 0, 9.4, 0, 0, 10.4]]],
@@ -345,7 +331,9 @@ class ControllerConfig(Strict):
         if w is not None:
             zeta = PAPER_DAMPING if zeta is None else zeta
             return np.hstack([w * w * np.eye(3), 2.0 * zeta * w * np.eye(3)])
-        return np.hstack([self.gain_position * np.eye(3), self.gain_velocity * np.eye(3)])
+        kp = PAPER_GAIN[0] if self.gain_position is None else self.gain_position
+        kv = PAPER_GAIN[1] if self.gain_velocity is None else self.gain_velocity
+        return np.hstack([kp * np.eye(3), kv * np.eye(3)])
 
     def input_weight_matrix(self) -> np.ndarray:
         """R as given, or from the auxiliary bandwidth (``input_weight: bandwidth``)."""
@@ -357,7 +345,7 @@ class ControllerConfig(Strict):
 
     def explicit_gain_fields(self) -> list[str]:
         """The gain fields the config gives itself (not their defaults)."""
-        return [k for k in ("gain_position", "gain_velocity", "gain_matrix") if k in self.model_fields_set]
+        return [k for k in ("gain_position", "gain_velocity", "gain_matrix") if getattr(self, k) is not None]
 
 
 class SafetyConfig(Strict):
