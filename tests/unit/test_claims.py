@@ -71,3 +71,23 @@ def test_fragile_verdict_changes_are_notes_not_changes():
     changes, notes = compare_with_baseline([robust, fragile, was_fragile], baseline, "full")
     assert [c.split()[1] for c in changes] == ["1"]
     assert [n.split()[1] for n in notes] == ["4", "6"]
+
+
+def test_claim8_judges_whichever_variant_stands_in_for_the_proposed_method():
+    """`tsnr reproduce --variant` puts another variant in dlmpc's place in fig 13."""
+    import json
+
+    def run(variant, offset):
+        zeros6 = np.zeros((T.size, 1, 6))
+        state = zeros6.copy()
+        state[:, 0, 0] = offset                 # tracking error = offset at every sample
+        data = {"time": T, "state": state, "reference": zeros6, "input": np.zeros((T.size - 1, 1, 3)),
+                "distance": np.zeros((T.size, 0))}
+        return Result(Path(f"{variant}.h5"), {"name": variant, "overrides": json.dumps({"controller.variant": variant})},
+                      data)
+
+    others = [run("dlmpc-nominal", 2.0), run("dmpc", 4.0), run("auxiliary", 8.0)]
+    v = claims.claim8([run("dlmpc-certified", 1.0), *others])
+    assert v.reproduced and v.value == 0.5 and "dlmpc-certified tracking RMS 1.0000 m" in v.measured
+    v = claims.claim8([run("dlmpc", 3.0), *others])
+    assert not v.reproduced and v.value == 1.5 and "(dlmpc tracking RMS 3.0000 m)" in v.measured

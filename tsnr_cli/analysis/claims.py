@@ -213,12 +213,18 @@ def claim7(runs):
                    worst, [_name(by[k]) for k in kinds])
 
 
+#: the paper's methods the proposed one is compared with in fig 13 (claim 8)
+COMPARED_VARIANTS = ("dlmpc-nominal", "dmpc", "auxiliary")
+
+
 def claim8(runs):
     by = _by(runs, "controller.variant")
     rms = {v: tracking_rms(by[v]) for v in sorted(by)}
-    prop = rms["dlmpc"]
-    ratios = {k: prop / v for k, v in rms.items() if k != "dlmpc"}
-    measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" (dlmpc tracking RMS {prop:.4f} m)"
+    # the proposed method: dlmpc, or the variant `tsnr reproduce --variant` put in its place
+    proposed = next(v for v in rms if v not in COMPARED_VARIANTS)
+    prop = rms[proposed]
+    ratios = {k: prop / v for k, v in rms.items() if k != proposed}
+    measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" ({proposed} tracking RMS {prop:.4f} m)"
 
     def judge(rs):
         return all(r < 1.0 for r in rs)
