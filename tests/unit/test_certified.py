@@ -36,6 +36,9 @@ def test_certified_preset_fields_and_their_overrides():
     assert c.embedding_mode() == "horizon"
     assert [c.design(k) for k in DESIGN_FIELDS] == ["dare", "deviation", "theorem1", "estimate", "bandwidth"]
     np.testing.assert_allclose(c.gain(), K_CERT, rtol=1e-14)
+    # a full dump (stored config, api.run) reads back as the same design
+    again = ControllerConfig.model_validate(c.model_dump(mode="json"))
+    assert again == c and np.array_equal(again.gain(), c.gain())
     # R = (lambda_max Q + lambda_max P) / w^4 = 10 / 0.1^4
     np.testing.assert_allclose(c.input_weight_matrix(), 1e5 * np.eye(3), rtol=1e-12)
     np.testing.assert_allclose(ControllerConfig(variant="dlmpc-certified", input_weight="given").input_weight_matrix(),

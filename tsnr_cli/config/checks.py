@@ -79,8 +79,8 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
                                  ("terminal_cost", c.design("terminal_cost") != "none"),
                                  ("input_cost", c.design("input_cost") != "absolute")) if v]
     if c.solver == "ipopt" and paper_only and c.variant != "auxiliary":
-        return "controller.solver", (f"ipopt is the reference of the paper's problem only, and {', '.join(paper_only)} "
-                                     "of this variant; valid example: solver: ipm (or clarabel)")
+        return "controller.solver", (f"ipopt is the reference of the paper's problem only, not of this variant's "
+                                     f"{', '.join(paper_only)}; valid example: solver: ipm (or clarabel)")
     if c.aux_damping is not None and c.aux_bandwidth_radps is None:
         return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):

@@ -7,9 +7,8 @@ are errors everywhere (``extra="forbid"``). Cross-field checks that need the dyn
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
-
 import math
+from typing import Annotated, Literal, Union
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator
@@ -217,10 +216,10 @@ DESIGN_FIELDS = ("terminal_cost", "input_cost", "lyapunov_weights", "aux_compens
 #: the auxiliary law of dlmpc-certified: bandwidth [rad/s] and damping (README)
 CERTIFIED_BANDWIDTH_RADPS = 0.1
 CERTIFIED_DAMPING = 1.0
-#: the paper's auxiliary gains (K_p, K_v) of K = [K_p I3, K_v I3] (SPEC 6)
-PAPER_GAINS = (9.4, 10.4)
-#: aux_damping when only the bandwidth is given: the paper's K = (9.4, 10.4) at w = sqrt(9.4)
-PAPER_DAMPING = 10.4 / (2.0 * math.sqrt(9.4))
+#: the paper's auxiliary gains (K_p, K_v), and aux_damping when only the bandwidth is given:
+#: the paper's K at w = sqrt(9.4)
+PAPER_GAIN = (9.4, 10.4)
+PAPER_DAMPING = PAPER_GAIN[1] / (2.0 * math.sqrt(PAPER_GAIN[0]))
 
 
 def preset_field(description: str, example: str):
@@ -251,12 +250,12 @@ class ControllerConfig(Strict):
         None, description="State the auxiliary law uses (x_o or x); null = the variant's preset"
     )
     horizon: int = Field(6, ge=1, le=200, description="Prediction horizon N [steps]")
-    # null, not the paper's number, when not given: the resolved config must say which way the
-    # law was given, or it would not validate again (and, for dlmpc-certified, not mean the same K)
-    gain_position: float | None = Field(None, description="Auxiliary gain on position error, K = [kp I3, kv I3]; "
-                                        "null = the paper's 9.4 unless the law is given as a bandwidth", examples=[9.4])
-    gain_velocity: float | None = Field(None, description="Auxiliary gain on velocity error; null = the paper's 10.4",
-                                        examples=[10.4])
+    gain_position: float | None = Field(
+        None, description="Auxiliary gain on position error, K = [kp I3, kv I3]; null = the paper's 9.4 (or the "
+        "variant's preset law)", examples=[9.4])
+    gain_velocity: float | None = Field(
+        None, description="Auxiliary gain on velocity error; null = the paper's 10.4 (or the variant's preset law)",
+        examples=[10.4])
     gain_matrix: list[list[float]] | None = Field(
         None, description="Full 3x6 gain K; overrides the two scalars",
         examples=[[[9.4, 0, 0, 10.4, 0, 0], [0, 9.4, 0, 0, 10.4, 0], [0, 0, 9.4, 0, 0, 10.4]]],
@@ -332,8 +331,8 @@ class ControllerConfig(Strict):
         if w is not None:
             zeta = PAPER_DAMPING if zeta is None else zeta
             return np.hstack([w * w * np.eye(3), 2.0 * zeta * w * np.eye(3)])
-        kp = PAPER_GAINS[0] if self.gain_position is None else self.gain_position
-        kv = PAPER_GAINS[1] if self.gain_velocity is None else self.gain_velocity
+        kp = PAPER_GAIN[0] if self.gain_position is None else self.gain_position
+        kv = PAPER_GAIN[1] if self.gain_velocity is None else self.gain_velocity
         return np.hstack([kp * np.eye(3), kv * np.eye(3)])
 
     def input_weight_matrix(self) -> np.ndarray:
