@@ -282,8 +282,10 @@ def uninterrupted_sweep(tmp_path_factory):
 def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_sweep, tmp_path):
     cfg, expected = uninterrupted_sweep
     out = tmp_path / "out"
+    # an empty run store: the runs must be computed to be killed, not copied from the fixture's
+    env = {**os.environ, "TSNR_STORE": str(tmp_path / "store")}
     proc = subprocess.Popen(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, env=env)
     deadline = time.time() + 120
     while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
         time.sleep(0.05)
@@ -298,7 +300,7 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
     statuses = {load_result(p).attrs["status"] for p in out.glob("*.h5") if steps_on_disk(p) >= 0}
     assert "interrupted" in statuses  # the workers closed their runs on the way out
     res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), capture_output=True, text=True,
-                         timeout=300)
+                         timeout=300, env=env)
     assert res.returncode == 0, res.stderr
     assert index_rows(out / "index.csv") == expected
 
