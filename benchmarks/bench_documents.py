@@ -29,9 +29,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="20-s runs (tsnr reproduce --quick)")
     args = ap.parse_args()
-    from tsnr_cli import reproduce as rp
+    from tsnr_cli.experiments import reproduce as rp
     from tsnr_cli.report import render_report
-    from tsnr_cli.reproduce_report import figure_task
+    from tsnr_cli.report.reproduce import figure_task
 
     work = Path(tempfile.mkdtemp(prefix="tsnr-bench-docs-"))
     try:

@@ -28,7 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 ONE_FLUSH = (
-    "import sys, tsnr_cli.store as s, tsnr_cli.cli as c\n"
+    "import sys, tsnr_cli.io.results as s, tsnr_cli.cli as c\n"
     "d = list(s.RunWriter.__init__.__defaults__); d[-1] = float('inf')\n"
     "s.RunWriter.__init__.__defaults__ = tuple(d)\n"
     "sys.argv = ['tsnr'] + sys.argv[1:]\n"

@@ -38,7 +38,7 @@ def timed(args, cwd) -> float:
 def warm_start_ms(specs, work: Path) -> list[float]:
     """Start of a run to the end of its first step, in this process after warm()."""
     from tsnr_cli.experiments.launcher import warm
-    from tsnr_cli.runner import execute
+    from tsnr_cli.experiments.run import execute
 
     warm()
     out = []

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tsnr_cli.communication import Mailbox
-from tsnr_cli.controllers.base import auxiliary_input
-from tsnr_cli.controllers.dlmpc import DLMPCController, MPCSettings
-from tsnr_cli.disturbances import Disturbance, component_tables
-from tsnr_cli.dynamics import TRAJECTORY_1, discretise, reference_inputs, reference_states
+from tsnr_cli.model.communication import Mailbox
+from tsnr_cli.control.base import auxiliary_input
+from tsnr_cli.control.dlmpc import DLMPCController, MPCSettings
+from tsnr_cli.model.disturbances import Disturbance, component_tables
+from tsnr_cli.model.dynamics import TRAJECTORY_1, discretise, reference_inputs, reference_states
 
 W0, T, N, M = 7.2388e-5, 0.1, 6, 4
 OFFSETS = np.array([[0, -6, 6], [0, -6, -6], [0, 6, -6], [0, 6, 6.0]])
@@ -175,7 +175,7 @@ def net_records(t_from, t_to, config=F3_CONFIG, sets=()):
     """Problems of the f3 tethered-net closed loop (or of ``config`` with ``sets``) between
     ``t_from`` and ``t_to`` seconds."""
     from tsnr_cli.config.loading import load_experiment
-    from tsnr_cli.simulate import build_scenario, run_loop
+    from tsnr_cli.sim.loop import build_scenario, run_loop
 
     cfg = load_experiment(config, [f"simulation.duration_s={t_to}", *sets])
     sc = build_scenario(cfg)
@@ -192,7 +192,7 @@ def net_records(t_from, t_to, config=F3_CONFIG, sets=()):
 def net_replay(config, t_to, records, solver, sets=()):
     """Replay recorded net problems with ``solver`` (fresh controllers, recorded warm starts)."""
     from tsnr_cli.config.loading import load_experiment
-    from tsnr_cli.simulate import build_scenario
+    from tsnr_cli.sim.loop import build_scenario
 
     cfg = load_experiment(config, [f"simulation.duration_s={t_to}", f"controller.solver={solver}", *sets])
     ctls = build_scenario(cfg).controllers

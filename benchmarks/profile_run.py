@@ -27,10 +27,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 t_import = time.perf_counter()
 import tsnr_cli.cli  # noqa: E402,F401  (what the command imports before it runs)
-from tsnr_cli import runner, simulate, store  # noqa: E402
+from tsnr_cli.experiments import run as runner
+from tsnr_cli.io import results as store
+from tsnr_cli.sim import loop as simulate  # noqa: E402
 from tsnr_cli.config.loading import load_study  # noqa: E402
-from tsnr_cli.controllers import dlmpc, dlmpc_kernels  # noqa: E402
-from tsnr_cli.observer import Observer  # noqa: E402
+from tsnr_cli.control import dlmpc, dlmpc_kernels  # noqa: E402
+from tsnr_cli.model.observer import Observer  # noqa: E402
 from tsnr_cli.plants.net import NetPlant  # noqa: E402
 
 IMPORT_S = time.perf_counter() - t_import

@@ -20,7 +20,7 @@ from tsnr_cli.errors import ConfigError
 if TYPE_CHECKING:
     from tsnr_cli.config.loading import RunSpec
     from tsnr_cli.config.schema import ExperimentConfig
-    from tsnr_cli.store import Result
+    from tsnr_cli.io.results import Result
 
 #: id of a loaded config -> (a weak reference to it, the spec it was loaded as), so that
 #: run() records the file, its text and the overrides asked for; the entry goes with the config
@@ -55,7 +55,7 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
     with ``cfg.model_copy(update=...)``, or a spec from :func:`load_study`."""
     from tsnr_cli.config.loading import RawConfig, validate
     from tsnr_cli.config.loading import RunSpec as _Spec
-    from tsnr_cli.runner import execute
+    from tsnr_cli.experiments.run import execute
 
     ref, meta = _ORIGIN.get(id(cfg), (lambda: None, None))
     if isinstance(cfg, _Spec):
@@ -71,6 +71,6 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
 def open_result(path: str | Path) -> Result:
     """A stored run: ``.config`` (the ExperimentConfig it used), ``.complete``, ``.attrs``
     (provenance) and every dataset as a numpy array by its name (``res["state"]``)."""
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     return load_result(path)

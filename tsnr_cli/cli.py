@@ -76,7 +76,7 @@ def run(
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.runner import execute, output_path, refuse_existing
+    from tsnr_cli.experiments.run import execute, output_path, refuse_existing
 
     specs = load_study(config, set_)
     _warn(specs)
@@ -163,7 +163,7 @@ class _progress:
 
 def _print_headline(path: Path) -> None:
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     s = summary(load_result(path, SUMMARY_KEYS))
     line = (f"centre RMS {s['centre_rms_m']:.4g} m, formation RMS {s['formation_rms_m']:.4g} m, "
@@ -196,7 +196,7 @@ def validate(
 ):
     """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
     from tsnr_cli.config.loading import dump_config, load_study
-    from tsnr_cli.disturbances import design_bound
+    from tsnr_cli.model.disturbances import design_bound
 
     for config in configs:
         specs = load_study(config, set_)
@@ -245,7 +245,7 @@ def show(
     import math
 
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     out = {}
     for path in results:
@@ -293,9 +293,9 @@ def check(
 
     from dataclasses import asdict
 
-    from tsnr_cli.communication import neighbour_pairs
+    from tsnr_cli.model.communication import neighbour_pairs
     from tsnr_cli.config.loading import load_experiment
-    from tsnr_cli.theory import (
+    from tsnr_cli.model.theory import (
         check_to_dict, compensated, format_check_table, format_saturation, saturation_level_set, theorem1_results,
         tighten_pairs,
     )
@@ -381,7 +381,7 @@ def sweep(
 ):
     """Run a sweep (resumable: complete runs of the same config are reused) and write its index.csv."""
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.sweep import run_sweep, write_index
+    from tsnr_cli.experiments.sweep import run_sweep, write_index
 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
     _warn(specs)
@@ -440,7 +440,7 @@ def reproduce(
     """Run the paper's study, evaluate its nine claims and compare with the recorded baseline."""
     import json
 
-    from tsnr_cli import reproduce as rp
+    from tsnr_cli.experiments import reproduce as rp
     from tsnr_cli.analysis.claims import evaluate
     from tsnr_cli.config.schema import VARIANT_PRESETS
     from tsnr_cli.errors import ConfigError
@@ -470,7 +470,7 @@ def reproduce(
         if launcher.parallel and not no_report:
             # one pool for runs and documents: a figure's document is drawn as soon as its
             # runs are stored, beside the runs still going
-            from tsnr_cli.reproduce_report import figure_document, figure_task
+            from tsnr_cli.report.reproduce import figure_document, figure_task
 
             started = []
             figure_studies = {id(st) for st in studies}
@@ -498,7 +498,7 @@ def reproduce(
         # the recorded baseline is the paper's method's; a variant has none to compare with
         changes, notes = rp.compare_with_baseline(verdicts, baseline, mode) if variant is None else ([], [])
         if not no_report:
-            from tsnr_cli.reproduce_report import write_documents
+            from tsnr_cli.report.reproduce import write_documents
 
             written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes,
                                       None if variant is None else (variant, paper_verdicts))

@@ -18,8 +18,8 @@ import hashlib
 from pathlib import Path
 
 #: every module with numba kernels, relative to the package (a kernel may use any of them)
-KERNEL_MODULES = ("kernel_helpers.py", "disturbances.py", "plants/net_kernel.py", "controllers/base.py", "controllers/conic_ipm.py",
-                  "controllers/dlmpc_kernels.py")
+KERNEL_MODULES = ("kernel_helpers.py", "model/disturbances.py", "plants/net_kernel.py", "control/base.py",
+                  "control/conic_ipm.py", "control/dlmpc_kernels.py")
 
 
 @functools.cache

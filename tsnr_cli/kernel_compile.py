@@ -29,9 +29,9 @@ HELPER_KERNELS = ("conic_ipm.solve", "net_kernel.advance_grid", "net_kernel.elem
 #: compiled by this process in :func:`warm_up`, in the order a run calls them
 MAIN_KERNELS = ("base.rollout_into", "dlmpc_kernels.fast_step", "disturbances.continuous_accel")
 
-_MODULES = {"conic_ipm": "tsnr_cli.controllers.conic_ipm", "net_kernel": "tsnr_cli.plants.net_kernel",
-            "dlmpc_kernels": "tsnr_cli.controllers.dlmpc_kernels", "base": "tsnr_cli.controllers.base",
-            "disturbances": "tsnr_cli.disturbances"}
+_MODULES = {"conic_ipm": "tsnr_cli.control.conic_ipm", "net_kernel": "tsnr_cli.plants.net_kernel",
+            "dlmpc_kernels": "tsnr_cli.control.dlmpc_kernels", "base": "tsnr_cli.control.base",
+            "disturbances": "tsnr_cli.model.disturbances"}
 
 
 @functools.cache

@@ -3,7 +3,7 @@
 import json
 from pathlib import Path
 
-from tsnr_cli import reproduce as rp
+from tsnr_cli.experiments import reproduce as rp
 
 
 def test_check_of_the_certified_variant_prints_rho_bands_and_the_level_set(cli, configs_dir):
@@ -44,7 +44,7 @@ def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):
 
 def test_summary_shows_both_methods_claim_by_claim():
     from tsnr_cli.analysis.claims import Verdict
-    from tsnr_cli.reproduce_report import _summary_html
+    from tsnr_cli.report.reproduce import _summary_html
 
     def v(n, ok, measured):
         return Verdict(n, f"claim {n}", measured, "threshold", ok, 0.0, [])
@@ -61,8 +61,8 @@ def test_summary_shows_both_methods_claim_by_claim():
 
 def test_a_run_records_what_the_preset_resolved_to(configs_dir, tmp_path):
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.runner import execute
-    from tsnr_cli.store import load_result
+    from tsnr_cli.experiments.run import execute
+    from tsnr_cli.io.results import load_result
 
     sets = ["controller.variant=dlmpc-certified", "simulation.plant=discrete", "simulation.duration_s=0.5"]
     res = load_result(execute(load_study(configs_dir / "f3.yaml", sets)[0], tmp_path / "c.h5"))

@@ -19,8 +19,8 @@ import pytest
 
 from tsnr_cli.config.loading import load_study
 from tsnr_cli.errors import ResultWriteError
-from tsnr_cli.runner import execute
-from tsnr_cli.store import load_result
+from tsnr_cli.experiments.run import execute
+from tsnr_cli.io.results import load_result
 
 AUX = ["controller.variant=auxiliary", "output.record_prediction=false", "simulation.plant=discrete"]
 # net-plant runs store node states every 3 steps (node_sample datasets)
@@ -153,7 +153,7 @@ def test_write_failure_mid_run_is_one_line_and_keeps_the_flushed_steps(configs_d
     device gives), raised by the 40th HDF5 flush (the writer flushes after every record)."""
     spec = load_study(configs_dir / "f2.yaml", [*AUX, "simulation.duration_s=20"])[0]
     full = load_result(execute(spec, tmp_path / "full.h5"))
-    import tsnr_cli.store as store
+    import tsnr_cli.io.results as store
 
     calls = {"n": 0}
     real_flush = h5py.File.flush

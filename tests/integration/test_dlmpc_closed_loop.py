@@ -7,11 +7,11 @@ import pytest
 import yaml
 from scipy.linalg import solve_discrete_lyapunov
 
-from tsnr_cli.communication import Mailbox
+from tsnr_cli.model.communication import Mailbox
 from tsnr_cli.config.loading import load_study
-from tsnr_cli.dynamics import discretise
-from tsnr_cli.runner import execute
-from tsnr_cli.store import load_result
+from tsnr_cli.model.dynamics import discretise
+from tsnr_cli.experiments.run import execute
+from tsnr_cli.io.results import load_result
 
 A, B = discretise(7.2388e-5, 0.1)
 
@@ -170,8 +170,8 @@ def test_check_reports_hand_computed_theorem1_quantities(tmp_path, configs_dir, 
 
 def test_theorem1_tightening_is_applied_to_the_constraints(tmp_path, configs_dir):
     path, _ = theorem1_config(tmp_path, configs_dir)
-    from tsnr_cli.theory import theorem1_results
-    from tsnr_cli.simulate import tightening
+    from tsnr_cli.model.theory import theorem1_results
+    from tsnr_cli.sim.loop import tightening
 
     cfg = load_study(path, ["safety.tightening=theorem1"])[0].config
     rho = theorem1_results(cfg)[0].rho

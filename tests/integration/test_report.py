@@ -30,7 +30,7 @@ SHORT = ["simulation.duration_s=5", "controller.variant=auxiliary", "simulation.
 
 def _run(config: str, sets: list[str], path: Path) -> Path:
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.runner import execute
+    from tsnr_cli.experiments.run import execute
 
     (spec,) = load_study(REPO / "configs" / config, sets)
     return execute(spec, path)
@@ -103,7 +103,7 @@ def test_html_renders_in_headless_chromium(comparison, tmp_path, chromium):
 def test_pdf_pages_carry_every_figure(stored, tmp_path, monkeypatch):
     from PIL import Image
 
-    import tsnr_cli.simulate as simulate
+    import tsnr_cli.sim.loop as simulate
 
     def forbidden(*args, **kwargs):
         raise AssertionError("a report must never simulate")
@@ -147,7 +147,7 @@ def test_animation_of_the_net(stored, tmp_path):
     with Image.open(gif) as im:
         n_frames = im.n_frames
         size = im.size
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     res = load_result(stored["net"])
     stored_frames = res["net/node_position"].shape[0] + 1  # + the initial net

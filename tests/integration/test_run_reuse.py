@@ -6,7 +6,7 @@ import numpy as np
 from tsnr_cli.config.loading import load_study
 from tsnr_cli.experiments.cache import is_current, physics_key
 from tsnr_cli.experiments.launcher import Launcher, launch, plan
-from tsnr_cli.store import load_result
+from tsnr_cli.io.results import load_result
 
 STUDY = """\
 extends: {base}
@@ -48,7 +48,7 @@ def test_same_physics_is_computed_once_and_copied(tmp_path, configs_dir):
 
 def test_reproduce_copies_a_missing_run_from_its_stored_twin(tmp_path, configs_dir):
     # an interrupted study: the computed run is there, its copy under another name is not
-    from tsnr_cli.reproduce import Study, run_studies
+    from tsnr_cli.experiments.reproduce import Study, run_studies
 
     cfg = tmp_path / "reuse.yaml"
     cfg.write_text(STUDY.format(base=configs_dir / "base.yaml"))

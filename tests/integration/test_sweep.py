@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tsnr_cli.config.loading import load_study
-from tsnr_cli.store import load_result
-from tsnr_cli.sweep import run_path, run_sweep, write_index
+from tsnr_cli.io.results import load_result
+from tsnr_cli.experiments.sweep import run_path, run_sweep, write_index
 
 SWEEP = """\
 extends: {base}

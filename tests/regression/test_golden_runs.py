@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tsnr_cli.config.loading import load_study
-from tsnr_cli.runner import execute
-from tsnr_cli.store import load_result
+from tsnr_cli.experiments.run import execute
+from tsnr_cli.io.results import load_result
 
 GOLDEN = Path(__file__).parent / "golden"
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"

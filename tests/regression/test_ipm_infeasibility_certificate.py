@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from tsnr_cli.controllers.dlmpc import DLMPCController, MPCSettings
+from tsnr_cli.control.dlmpc import DLMPCController, MPCSettings
 
 GOLDEN = Path(__file__).parent / "golden" / "ipm_f3_relaxed_verdicts.npz"
 _DATA = np.load(GOLDEN)
@@ -161,7 +161,7 @@ def test_inconclusive_solves_fall_back_to_clarabel(n):
 def test_box_certificate_agrees_with_the_solvers_own(n, solver):
     # the infeasible instances are now decided by the box check before any solve; the
     # solvers, asked anyway, must certify the same relaxed problem infeasible
-    from tsnr_cli.controllers import dlmpc_kernels as kern
+    from tsnr_cli.control import dlmpc_kernels as kern
 
     ctl, inst = _controller(n, solver)
     ctl.compute(0, **inst)

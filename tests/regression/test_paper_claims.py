@@ -54,7 +54,7 @@ def test_each_figure_document_draws_what_its_figure_is_judged_on(quick):
     import re
 
     from tsnr_cli.report.document import FIGURES
-    from tsnr_cli.reproduce import DOCUMENT_FIGURES
+    from tsnr_cli.experiments.reproduce import DOCUMENT_FIGURES
 
     titles = {spec.key: spec.title for spec in FIGURES}
     summary = (quick.out_dir / "summary.html").read_text()

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
-from tsnr_cli.theory import saturation_level_set, theorem1_results
+from tsnr_cli.model.theory import saturation_level_set, theorem1_results
 from tsnr_cli.config.schema import DESIGN_FIELDS, ControllerConfig, ExperimentConfig
-from tsnr_cli.controllers.dlmpc import DLMPCController, MPCSettings
-from tsnr_cli.dynamics import discretise
-from tsnr_cli.observer import Observer
-from tsnr_cli.theory import (auxiliary_error_matrices, designed_lyapunov_weights, observer_error_matrices,
+from tsnr_cli.control.dlmpc import DLMPCController, MPCSettings
+from tsnr_cli.model.dynamics import discretise
+from tsnr_cli.model.observer import Observer
+from tsnr_cli.model.theory import (auxiliary_error_matrices, designed_lyapunov_weights, observer_error_matrices,
                              observer_estimate_map, theorem1, unsaturated_level_set)
 
 A, B = discretise(7.2388e-5, 0.1)
@@ -80,7 +80,7 @@ def test_designed_lyapunov_weights_solve_their_equations_and_satisfy_theorem1():
 
 def test_compensated_law_error_coupling_matches_a_simulated_step():
     """e(k+1) = A_e e + G chi - B f for uhat = K (e + x_e) + u_n + F zeta (theorem1's coupling)."""
-    from tsnr_cli.theory import compensation_gain, observer_estimate_map
+    from tsnr_cli.model.theory import compensation_gain, observer_estimate_map
 
     rng = np.random.default_rng(5)
     e, chi, f = rng.normal(size=6), rng.normal(size=12), rng.normal(size=3)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from tsnr_cli.analysis import claims
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 T = np.round(np.arange(1001) * 0.1, 10)    # 100 s at 0.1 s
 
@@ -61,7 +61,7 @@ def test_a_ratio_close_to_its_threshold_is_fragile():
 
 def test_fragile_verdict_changes_are_notes_not_changes():
     from tsnr_cli.analysis.claims import Verdict
-    from tsnr_cli.reproduce import compare_with_baseline
+    from tsnr_cli.experiments.reproduce import compare_with_baseline
 
     robust = Verdict(1, "c", "m", "t", True, 0.5, [])
     fragile = Verdict(4, "c", "m", "t", True, 0.997, [], claims.RATIO_FRAGILE)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tsnr_cli.communication import Mailbox
+from tsnr_cli.model.communication import Mailbox
 from tsnr_cli.errors import ConfigError
 
 N = 3

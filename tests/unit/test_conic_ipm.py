@@ -4,7 +4,7 @@ certificates (and no false ones on a barely feasible problem), the iteration lim
 import numpy as np
 import pytest
 
-from tsnr_cli.controllers import conic_ipm as ipm
+from tsnr_cli.control import conic_ipm as ipm
 
 
 def qp(n, lb=None, ub=None, gl=None, hl=None, gc=None, hc=None, dims=()):

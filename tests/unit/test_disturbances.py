@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tsnr_cli.config.schema import DisturbanceConfig
-from tsnr_cli.disturbances import build_disturbance
+from tsnr_cli.model.disturbances import build_disturbance
 
 P3 = math.pi / 3
 
@@ -69,7 +69,7 @@ def test_sum_adds_components_and_bounds():
     ("f1", 0.005 * math.sqrt(3)), ("f2", 0.008 * math.sqrt(3)), ("f3", 0.01 * math.sqrt(3)), ("none", 0.0),
 ])
 def test_auto_fbar_is_the_scenario_bound(kind, expect):
-    from tsnr_cli.disturbances import design_bound
+    from tsnr_cli.model.disturbances import design_bound
 
     assert design_bound(DisturbanceConfig(kind=kind), 4) == pytest.approx(expect)
     assert design_bound(DisturbanceConfig(kind=kind, fbar_mps2=0.003), 4) == 0.003
@@ -94,7 +94,7 @@ def test_rotated_phasors_stay_on_the_exact_profile_over_a_control_step(kind, rng
     # the net plant's kernels advance the trig terms by angle addition over the 1258
     # sub-steps of a control step (twice that here, at a late time where the arguments are
     # large); the disturbance must stay the SPEC 4 profile to round-off
-    from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
+    from tsnr_cli.model.disturbances import accel_from_phasors, rotate_phasors, start_phasors
 
     d = build_disturbance(DisturbanceConfig(kind=kind), 4, 0)
     t0, h = 98.7, 0.1 / 1258

@@ -5,10 +5,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from tsnr_cli.controllers import dlmpc_kernels as kern
-from tsnr_cli.controllers.base import auxiliary_input
-from tsnr_cli.controllers.dlmpc import DLMPCController, MPCSettings
-from tsnr_cli.dynamics import TRAJECTORY_1, discretise, reference_inputs, reference_states
+from tsnr_cli.control import dlmpc_kernels as kern
+from tsnr_cli.control.base import auxiliary_input
+from tsnr_cli.control.dlmpc import DLMPCController, MPCSettings
+from tsnr_cli.model.dynamics import TRAJECTORY_1, discretise, reference_inputs, reference_states
 from tsnr_cli.errors import ConfigError
 
 # paper set-up, SPEC 2

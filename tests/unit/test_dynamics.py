@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
-from tsnr_cli.dynamics import (
+from tsnr_cli.model.dynamics import (
     TRAJECTORY_1, TRAJECTORY_2, Reference, Term, cw_transition, discretise, hill_matrices,
     reference_inputs, reference_states,
 )

@@ -16,7 +16,7 @@ from tsnr_cli.errors import ResultFileError
 from tsnr_cli.report import figures as F
 from tsnr_cli.report.runs import ReportError, config_differences, resolve_baseline, run_labels
 from tsnr_cli.report.tables import metric_tables
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 M, K, DT = 4, 60, 0.1
 PAIRS = [(1, 2), (2, 3), (3, 4)]

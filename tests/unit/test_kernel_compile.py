@@ -6,7 +6,7 @@ import sys
 
 from tsnr_cli import kernel_compile
 from tsnr_cli.config.loading import load_experiment
-from tsnr_cli.simulate import _helper_kernels, build_scenario
+from tsnr_cli.sim.loop import _helper_kernels, build_scenario
 
 SHORT = ["simulation.duration_s=0.3"]
 
@@ -19,7 +19,7 @@ def _python(code, **env):
 def _runs(configs_dir, *override_sets):
     """Code that runs f3 shortly with each set of overrides, in a fresh process."""
     lines = ["from tsnr_cli.config.loading import load_experiment",
-             "from tsnr_cli.simulate import build_scenario, run_loop"]
+             "from tsnr_cli.sim.loop import build_scenario, run_loop"]
     for extra in override_sets:
         lines.append(f"run_loop(build_scenario(load_experiment({str(configs_dir / 'f3.yaml')!r}, "
                      f"{SHORT + list(extra)!r})), lambda rec, step: None)")

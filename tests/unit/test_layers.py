@@ -13,18 +13,17 @@ PKG = Path(tsnr_cli.__file__).resolve().parent
 #: bottom to top; a module belongs to the first entry that is it or a package containing it
 LAYERS = [
     ("tsnr_cli.errors", "tsnr_cli.kernel_cache", "tsnr_cli.kernel_helpers", "tsnr_cli.kernel_compile",
-     "tsnr_cli.result_schema"),
+     "tsnr_cli.io.schema"),
     ("tsnr_cli.config.schema",),
-    ("tsnr_cli.dynamics", "tsnr_cli.disturbances", "tsnr_cli.observer", "tsnr_cli.communication",
-     "tsnr_cli.theory"),             # the domain model
+    ("tsnr_cli.model",),
     ("tsnr_cli.plants",),
-    ("tsnr_cli.controllers",),
+    ("tsnr_cli.control",),
     ("tsnr_cli.config",),          # loading and the whole-scenario checks use the domain
-    ("tsnr_cli.simulate",),
-    ("tsnr_cli.store",),
+    ("tsnr_cli.sim",),
+    ("tsnr_cli.io",),
     ("tsnr_cli.analysis",),
-    ("tsnr_cli.runner", "tsnr_cli.experiments", "tsnr_cli.sweep", "tsnr_cli.reproduce"),
-    ("tsnr_cli.report", "tsnr_cli.reproduce_report"),
+    ("tsnr_cli.experiments",),
+    ("tsnr_cli.report",),
     ("tsnr_cli.api", "tsnr_cli.about", "tsnr_cli.cli", "tsnr_cli"),
 ]
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
-from tsnr_cli.store import load_result
+from tsnr_cli.io.results import load_result
 
 GOLDEN = Path(__file__).resolve().parents[1] / "regression" / "golden"
 

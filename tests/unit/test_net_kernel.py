@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from tsnr_cli.disturbances import Disturbance, component_tables
+from tsnr_cli.model.disturbances import Disturbance, component_tables
 from tsnr_cli.plants.net import LumpedSystem, kelvin_voigt
 from tsnr_cli.plants.net_kernel import critical_hw
 

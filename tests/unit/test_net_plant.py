@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tsnr_cli.disturbances import Disturbance, component_tables
+from tsnr_cli.model.disturbances import Disturbance, component_tables
 from tsnr_cli.errors import ConfigError, SimulationError
 from tsnr_cli.plants.net import NetPlant, build_net, choose_substep
 from tsnr_cli.plants.net_kernel import critical_hw

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from tsnr_cli.dynamics import discretise
-from tsnr_cli.observer import Observer
-from tsnr_cli.theory import observer_error_matrices, spectral_radius
+from tsnr_cli.model.dynamics import discretise
+from tsnr_cli.model.observer import Observer
+from tsnr_cli.model.theory import observer_error_matrices, spectral_radius
 
 A, B = discretise(7.2388e-5, 0.1)
 I6 = np.eye(6)

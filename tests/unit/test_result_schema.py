@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tsnr_cli.result_schema import BY_PATH, DATASETS, dimension_names, markdown_table
+from tsnr_cli.io.schema import BY_PATH, DATASETS, dimension_names, markdown_table
 
 REPO = Path(__file__).resolve().parents[2]
 

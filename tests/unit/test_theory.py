@@ -1,4 +1,4 @@
-"""Theorem 1 quantities, feasibility, ultimate bound and tightening (tsnr_cli.theory, SPEC 11)."""
+"""Theorem 1 quantities, feasibility, ultimate bound and tightening (tsnr_cli.model.theory, SPEC 11)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from tsnr_cli import theory
-from tsnr_cli.dynamics import discretise
+from tsnr_cli.model import theory
+from tsnr_cli.model.dynamics import discretise
 
 W0, DT = 7.2388e-5, 0.1
 I3, I6 = np.eye(3), np.eye(6)

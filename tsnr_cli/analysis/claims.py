@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from tsnr_cli.analysis.metrics import estimation_errors, steady_window, summary, tracking_errors, tracking_rms
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 #: "small neighbourhood" of claims 2 and 9: steady-state RMS below this [m]
 SMALL_ERROR_M = 0.1

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from tsnr_cli.analysis.metrics import violation_mask
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 
 @dataclass
@@ -38,7 +38,7 @@ class Diagnosis:
 
 def _assumed(res: Result, k: int, i: int, a: np.ndarray) -> np.ndarray:
     """Assumed trajectories of agent i's neighbours at step k, replayed from the broadcasts."""
-    from tsnr_cli.communication import Mailbox
+    from tsnr_cli.model.communication import Mailbox
 
     cfg = res.config
     pred = res["prediction"]

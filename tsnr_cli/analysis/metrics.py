@@ -1,11 +1,11 @@
-"""Error signals and headline numbers computed from a stored :class:`~tsnr_cli.store.Result`."""
+"""Error signals and headline numbers computed from a stored :class:`~tsnr_cli.io.results.Result`."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 
 def tracking_errors(res: Result) -> np.ndarray:

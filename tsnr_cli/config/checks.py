@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from tsnr_cli.communication import neighbour_pairs
+from tsnr_cli.model.communication import neighbour_pairs
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
-from tsnr_cli.disturbances import sup_bound
-from tsnr_cli.observer import observer_matrices
-from tsnr_cli.theory import theorem1_results
+from tsnr_cli.model.disturbances import sup_bound
+from tsnr_cli.model.observer import observer_matrices
+from tsnr_cli.model.theory import theorem1_results
 
 
 def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     """The first problem found as (dotted field, message), or None when the scenario is sound."""
-    from tsnr_cli.dynamics import discretise
+    from tsnr_cli.model.dynamics import discretise
 
     m = cfg.n_agents
     adj = cfg.topology.adjacency
@@ -90,7 +90,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         lam = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
         if lam <= 0:
             return f"controller.{key}", f"is not positive definite (smallest eigenvalue {lam:.3g}); valid example: {key}: 1.0"
-    from tsnr_cli.theory import auxiliary_error_matrices, observer_error_matrices, spectral_radius
+    from tsnr_cli.model.theory import auxiliary_error_matrices, observer_error_matrices, spectral_radius
 
     a_d, b_d = discretise(sim.orbit_rate_radps, sim.dt_s)
     rad = spectral_radius(observer_error_matrices(a_d, b_d, *observer_matrices(cfg, a_d))[0])

@@ -301,7 +301,7 @@ class Audit:
     def __init__(self, audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launcher, store, log=print):
         from tsnr_cli.analysis.claims import CLAIM_CONFIGS
         from tsnr_cli.config.loading import load_study
-        from tsnr_cli.reproduce import QUICK_DURATION_S
+        from tsnr_cli.experiments.reproduce import QUICK_DURATION_S
 
         self.audit, self.configs_dir, self.out, self.quick = audit, Path(configs_dir), Path(out), quick
         self.launcher, self.store, self.log = launcher, store, log
@@ -380,7 +380,7 @@ class Audit:
         together) and judge each claim there."""
         from tsnr_cli.experiments.cache import physics_key
         from tsnr_cli.experiments.launcher import plan
-        from tsnr_cli.sweep import run_path
+        from tsnr_cli.experiments.sweep import run_path
 
         points = {}
         for k, (claim, point, where) in self._pending.items():
@@ -413,7 +413,7 @@ class Audit:
 
     def _judge(self, points: dict) -> None:
         from tsnr_cli.analysis.claims import CLAIMS
-        from tsnr_cli.store import load_result
+        from tsnr_cli.io.results import load_result
 
         for k, (claim, paths) in points.items():
             v = CLAIMS[claim - 1]([load_result(p) for p in paths])
@@ -541,7 +541,7 @@ def run_audit(audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launc
 def code_id() -> dict:
     """The code an audit ran: tsnr's version and git commit ('-dirty' with local changes)."""
     from tsnr_cli import __version__
-    from tsnr_cli.store import provenance
+    from tsnr_cli.io.results import provenance
 
     return {"tsnr_version": __version__, "git_commit": provenance()["git_commit"]}
 

@@ -39,7 +39,7 @@ def physics_key(spec: RunSpec) -> str:
 def is_current(path: Path, spec: RunSpec) -> bool:
     """True when ``path`` holds a complete run of exactly this resolved config."""
     from tsnr_cli.errors import ResultFileError
-    from tsnr_cli.store import read_attrs
+    from tsnr_cli.io.results import read_attrs
 
     if not Path(path).exists():
         return False
@@ -58,8 +58,8 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
 
     import h5py
 
-    from tsnr_cli.runner import spec_attrs
-    from tsnr_cli.store import ResultLock
+    from tsnr_cli.experiments.run import spec_attrs
+    from tsnr_cli.io.results import ResultLock
 
     tmp = path.with_name(path.name + ".part")
     with ResultLock(path):  # the one-writer rule holds for copies too
@@ -94,7 +94,7 @@ class RunStore:
     def find(self, spec: RunSpec) -> Path | None:
         """The stored run of ``spec``'s physics: complete and of the same physics key, or None."""
         from tsnr_cli.errors import ResultFileError
-        from tsnr_cli.store import read_attrs
+        from tsnr_cli.io.results import read_attrs
 
         path = self.path(spec)
         if not path.exists():

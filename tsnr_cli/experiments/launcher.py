@@ -24,7 +24,7 @@ def warm() -> None:
     what is missing) by running two steps of a net-plant and a discrete-plant scenario in
     memory, so that later runs in this process start at once."""
     from tsnr_cli.config.schema import ExperimentConfig
-    from tsnr_cli.simulate import build_scenario, run_loop
+    from tsnr_cli.sim.loop import build_scenario, run_loop
 
     for plant in ("net", "discrete"):
         cfg = ExperimentConfig.model_validate({"simulation": {"plant": plant, "duration_s": 0.2},
@@ -33,8 +33,8 @@ def warm() -> None:
 
 
 def _init_worker(parent_pid: int) -> None:
-    """A local pool worker: dies with its parent (:func:`tsnr_cli.runner.worker_init`), then warms up."""
-    from tsnr_cli.runner import worker_init
+    """A local pool worker: dies with its parent (:func:`tsnr_cli.experiments.run.worker_init`), then warms up."""
+    from tsnr_cli.experiments.run import worker_init
 
     worker_init(parent_pid)
     warm()
@@ -198,7 +198,7 @@ class Launcher:
 
 def run_to_file(args):
     """Worker entry point: run ``(spec, path, force)``; return (path, error or None)."""
-    from tsnr_cli.runner import execute
+    from tsnr_cli.experiments.run import execute
 
     spec, path, force = args
     try:

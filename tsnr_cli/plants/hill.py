@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tsnr_cli.dynamics import discretise, hill_matrices
+from tsnr_cli.model.dynamics import discretise, hill_matrices
 
 
 class DiscretePlant:

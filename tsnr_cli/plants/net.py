@@ -190,7 +190,7 @@ class LumpedSystem:
             Number of sub-steps.
         ext : ndarray, shape (n_act, 3), optional
             Held acceleration of each actuated body (input plus held disturbance) [m/s^2].
-        disturbance : tsnr_cli.disturbances.Disturbance, optional
+        disturbance : tsnr_cli.model.disturbances.Disturbance, optional
             Supplies the continuous part, evaluated on the actuated bodies at every sub-step.
         generic : bool
             Use the generic kernel even when the system has a ``grid`` fast path.
@@ -526,7 +526,7 @@ class NetPlant:
         Control step [s].
     x0 : ndarray, shape (4, 6)
         Initial spacecraft states.
-    disturbance : tsnr_cli.disturbances.Disturbance or None
+    disturbance : tsnr_cli.model.disturbances.Disturbance or None
         Its continuous part acts on the spacecraft at every sub-step.
 
     Raises

@@ -5,9 +5,9 @@ inverse masses; an inverse mass of 0 pins a body) connected by Kelvin-Voigt elem
 (end indices, rest length, stiffness, damping), all under the Hill-frame dynamics of SPEC 1.
 A subset of bodies, the *actuated* ones (the spacecraft), also receives a held acceleration
 (control input plus the held disturbance) and the continuous disturbance of SPEC 4
-(:func:`tsnr_cli.disturbances.accel_from_phasors`), evaluated at every sub-step with the
+(:func:`tsnr_cli.model.disturbances.accel_from_phasors`), evaluated at every sub-step with the
 current velocities; its trigonometric terms start exact at the beginning of each call and
-advance by angle addition (:func:`tsnr_cli.disturbances.rotate_phasors`), not by calls of
+advance by angle addition (:func:`tsnr_cli.model.disturbances.rotate_phasors`), not by calls of
 sin and cos, which took a third of the time of a run under f3.
 
 Integrator (one sub-step of length h, state x, v, the acceleration a and the acceleration
@@ -40,7 +40,7 @@ import math
 import numpy as np
 from numba import njit
 
-from tsnr_cli.disturbances import accel_from_phasors, rotate_phasors, start_phasors
+from tsnr_cli.model.disturbances import accel_from_phasors, rotate_phasors, start_phasors
 from tsnr_cli.kernel_cache import drop_if_stale
 from tsnr_cli.kernel_helpers import copy_into
 

@@ -10,7 +10,7 @@ import numpy as np
 from tsnr_cli.report.figures import _net_frames, _sample_index, draw_net, net_view
 from tsnr_cli.report.runs import ReportError, run_name
 from tsnr_cli.report.style import RC, agent_colour
-from tsnr_cli.store import load_result
+from tsnr_cli.io.results import load_result
 
 
 def frame_indices(n_stored: int, max_frames: int) -> np.ndarray:

@@ -26,7 +26,7 @@ from tsnr_cli.report.runs import (
 )
 from tsnr_cli.report.style import PNG_DPI, drawing_into, run_colour, styled
 from tsnr_cli.report.tables import Table, differences_table, metric_tables
-from tsnr_cli.store import Result, load_result
+from tsnr_cli.io.results import Result, load_result
 
 Built = list[tuple[str, str, object]]  # (key suffix, title suffix, Figure)
 

@@ -23,7 +23,7 @@ from tsnr_cli.report.style import (
     AXIS_COLOURS, AXIS_NAMES, BOUND_COLOUR, SAFE_BAND_COLOUR, WINDOW_COLOUR, agent_colour, grid_shape,
     new_figure, positive, run_colour, set_log, width_in, with_style,
 )
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 AXIS_LABELS_3D = ("x (radial) [m]", "y (along-track) [m]", "z (cross-track) [m]")
 PATH_COLOURS = {"relaxed": "#E69F00", "auxiliary": BOUND_COLOUR}

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from tsnr_cli.errors import TsnrError
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 
 class ReportError(TsnrError, ValueError):

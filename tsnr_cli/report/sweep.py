@@ -150,7 +150,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
 
     from tsnr_cli import __version__
     from tsnr_cli.report.document import _png
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     sweep_dir = Path(sweep_dir)
     runs, axes = load_sweep(sweep_dir)

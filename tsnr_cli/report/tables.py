@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 from tsnr_cli.analysis.metrics import summary
-from tsnr_cli.store import Result
+from tsnr_cli.io.results import Result
 
 
 @dataclass(frozen=True)

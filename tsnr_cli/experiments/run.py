@@ -56,10 +56,10 @@ def spec_attrs(spec: RunSpec) -> dict:
 def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
     """Run one experiment into ``path``; whatever happens, the file keeps every flushed step.
 
-    The file's :class:`~tsnr_cli.store.ResultLock` is held from the existence check to the
+    The file's :class:`~tsnr_cli.io.results.ResultLock` is held from the existence check to the
     close, so a second writer aimed at it is refused at once.
     """
-    from tsnr_cli.store import ResultLock
+    from tsnr_cli.io.results import ResultLock
 
     path = Path(path)
     with ResultLock(path):
@@ -69,8 +69,8 @@ def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Pa
 
 
 def result_layout(sc, static: dict) -> dict:
-    """The run-axis datasets of a scenario's file (:func:`tsnr_cli.result_schema.run_layout`)."""
-    from tsnr_cli.result_schema import run_layout
+    """The run-axis datasets of a scenario's file (:func:`tsnr_cli.io.schema.run_layout`)."""
+    from tsnr_cli.io.schema import run_layout
 
     cfg = sc.cfg
     dims = {"K": sc.n_steps, "M": cfg.n_agents, "N": sc.horizon, "P": len(sc.pairs),
@@ -85,8 +85,8 @@ def result_layout(sc, static: dict) -> dict:
 def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
     from tsnr_cli import __version__
     from tsnr_cli.errors import ResultWriteError
-    from tsnr_cli.simulate import build_scenario, run_loop, static_records
-    from tsnr_cli.store import RunWriter, provenance
+    from tsnr_cli.sim.loop import build_scenario, run_loop, static_records
+    from tsnr_cli.io.results import RunWriter, provenance
 
     sc = build_scenario(spec.config)
     cfg = spec.config

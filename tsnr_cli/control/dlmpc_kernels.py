@@ -34,8 +34,8 @@ import math
 import numpy as np
 from numba import njit
 
-from tsnr_cli.controllers import conic_ipm
-from tsnr_cli.controllers.base import model_step, rollout_into
+from tsnr_cli.control import conic_ipm
+from tsnr_cli.control.base import model_step, rollout_into
 from tsnr_cli.kernel_cache import drop_if_stale
 from tsnr_cli.kernel_helpers import copy_into
 

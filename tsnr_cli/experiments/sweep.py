@@ -58,7 +58,7 @@ def _cell(value) -> str:
 def write_index(specs, outcomes: list, out_dir: Path) -> Path:
     """One CSV row per run: its axes (asked), status, headline metrics and file (pandas / spreadsheet)."""
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     axes = list(dict.fromkeys(k for s in specs for k in s.overrides))
     path = Path(out_dir) / INDEX_FILE

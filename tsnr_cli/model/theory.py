@@ -878,7 +878,7 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
 def lyapunov_weights(cfg, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Q_e, Q_chi): as given, or designed for Theorem 1 (``controller.lyapunov_weights``)."""
     from tsnr_cli.config.schema import as_matrix
-    from tsnr_cli.observer import observer_matrices
+    from tsnr_cli.model.observer import observer_matrices
 
     c = cfg.controller
     if c.design("lyapunov_weights") == "given":
@@ -894,10 +894,10 @@ def compensated(cfg) -> bool:
 
 def theorem1_results(cfg) -> list:
     """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
-    from tsnr_cli.disturbances import design_bound
-    from tsnr_cli.dynamics import discretise
+    from tsnr_cli.model.disturbances import design_bound
+    from tsnr_cli.model.dynamics import discretise
 
-    from tsnr_cli.observer import observer_matrices
+    from tsnr_cli.model.observer import observer_matrices
 
     a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
     res = theorem1(a, b, cfg.controller.gain(), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
@@ -907,7 +907,7 @@ def theorem1_results(cfg) -> list:
 
 def saturation_level_set(cfg, rho: float):
     """The auxiliary law's unsaturated level set of V along this run's reference (``tsnr check``)."""
-    from tsnr_cli.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
+    from tsnr_cli.model.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
 
     sim = cfg.simulation
     a, b = discretise(sim.orbit_rate_radps, sim.dt_s)
@@ -919,7 +919,7 @@ def saturation_level_set(cfg, rho: float):
     k = cfg.controller.gain()
     chi_gain = np.hstack([k, np.zeros((3, 6))])
     if compensated(cfg):
-        from tsnr_cli.observer import observer_matrices
+        from tsnr_cli.model.observer import observer_matrices
 
         obs = observer_matrices(cfg, a)
         chi_gain = chi_gain + compensation_gain(a, b, *obs) @ np.hstack([obs[3], obs[2]])

@@ -2,7 +2,7 @@
 
 Written from the SPEC 7 formulas directly (prediction by recursion, cost term by term,
 contraction from ``e(k)``, ``uhat`` and ``u_n(k)``), independently of the condensed
-matrices of :mod:`~tsnr_cli.controllers.dlmpc_kernels`; it shares with the fast back-ends
+matrices of :mod:`~tsnr_cli.control.dlmpc_kernels`; it shares with the fast back-ends
 only the choice of half-space normals and the scalings. Decision variables are the
 scaled inputs ``v = U / u_max`` (3N), ``t >= ||Mt dv||`` and the slack ``sigma``; the three
 problem modes differ only in bounds, so one solver object serves them all.
@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from tsnr_cli.controllers import dlmpc_kernels as kern
+from tsnr_cli.control import dlmpc_kernels as kern
 
 
 class IpoptBackend:
-    """Reference solver for one :class:`~tsnr_cli.controllers.dlmpc.DLMPCController`."""
+    """Reference solver for one :class:`~tsnr_cli.control.dlmpc.DLMPCController`."""
 
     def __init__(self, ctl):
         import casadi as ca

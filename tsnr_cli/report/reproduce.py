@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from tsnr_cli.reproduce import DOCUMENT_FIGURES
+from tsnr_cli.experiments.reproduce import DOCUMENT_FIGURES
 
 
 def _sweep_runs(study):
     from tsnr_cli.analysis.metrics import summary
     from tsnr_cli.report.sweep import SweepRun
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     runs, steps = [], {}
     for spec, path in zip(study.specs, study.paths):
@@ -53,7 +53,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     runs finished (``tsnr reproduce`` with ``--jobs`` > 1); the summary is computed here
     meanwhile. Without, the documents are drawn here one after the other, each sharing
     its figures among the CPUs. ``changes`` and ``notes``: what
-    :func:`tsnr_cli.reproduce.compare_with_baseline` found. ``beside``: ``(variant, paper's
+    :func:`tsnr_cli.experiments.reproduce.compare_with_baseline` found. ``beside``: ``(variant, paper's
     verdicts)`` when ``verdicts`` judge another variant as the proposed method.
     """
     out = Path(out)
@@ -77,7 +77,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     from tsnr_cli import __version__
     from tsnr_cli.analysis.diagnosis import diagnose
     from tsnr_cli.report.document import _png
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
     from tsnr_cli.report.sweep import axis_figure
 
     failed = [v for v in verdicts if not v.reproduced]

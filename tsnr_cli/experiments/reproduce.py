@@ -161,7 +161,7 @@ def run_studies(studies: list[Study], launcher, force: bool, log=print,
 
 
 def load_runs(studies: list[Study]) -> list:
-    from tsnr_cli.store import load_result
+    from tsnr_cli.io.results import load_result
 
     return [load_result(p) for st in studies for p in st.paths]
 

@@ -1,6 +1,6 @@
 """HDF5 result files: crash-consistent writing, one writer per file, and reading back.
 
-The layout is declared in :mod:`tsnr_cli.result_schema`. Why the writer survives SIGKILL:
+The layout is declared in :mod:`tsnr_cli.io.schema`. Why the writer survives SIGKILL:
 HDF5 keeps its structure (object headers, B-trees, heaps, the superblock's end of file) in
 metadata that it rewrites as datasets grow, and a process killed while that metadata is
 half written leaves a file that no longer opens ("bad object header version number": what
@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError, ResultWriteError
-from tsnr_cli.result_schema import (
+from tsnr_cli.io.schema import (
     BY_PATH, DATASETS, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names, run_length,
 )
 
@@ -159,7 +159,7 @@ class RunWriter:
     """Write a run into a file laid out in full at creation (see the module docstring).
 
     ``layout``: ``{path: (full shape, dtype)}`` of the run-axis datasets
-    (:func:`tsnr_cli.result_schema.run_layout`); ``static``: datasets written once.
+    (:func:`tsnr_cli.io.schema.run_layout`); ``static``: datasets written once.
     Records are buffered and written every ``flush_interval_s`` of wall time (checked at
     each append) and at :meth:`close`.
     """
@@ -237,7 +237,7 @@ class RunWriter:
                     continue
                 ds = self._datasets.get(key)
                 if ds is None:
-                    raise KeyError(f"dataset {key!r} is not declared in tsnr_cli.result_schema (or not for this run)")
+                    raise KeyError(f"dataset {key!r} is not declared in tsnr_cli.io.schema (or not for this run)")
                 arr = np.asarray(values)
                 if ds.dtype.kind == "S":
                     arr = _fixed_width(arr, ds.dtype.itemsize)
@@ -387,7 +387,7 @@ class Result:
 
     def to_xarray(self):
         """The run as an ``xarray.Dataset`` with named dimensions (time, step, agent,
-        component, ...: :func:`tsnr_cli.result_schema.dimension_names`), units and meanings
+        component, ...: :func:`tsnr_cli.io.schema.dimension_names`), units and meanings
         as variable attributes, the provenance as dataset attributes. Needs the optional
         ``xarray`` extra (``pip install 'tsnr[xarray]'``)."""
         try:

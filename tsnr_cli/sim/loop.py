@@ -14,14 +14,14 @@ from typing import Callable
 
 import numpy as np
 
-from tsnr_cli.communication import neighbour_pairs, neighbours_of
+from tsnr_cli.model.communication import neighbour_pairs, neighbours_of
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
-from tsnr_cli.controllers.base import AuxiliaryController, auxiliary_input
-from tsnr_cli.disturbances import Disturbance, build_disturbance, design_bound
-from tsnr_cli.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
+from tsnr_cli.control.base import AuxiliaryController, auxiliary_input
+from tsnr_cli.model.disturbances import Disturbance, build_disturbance, design_bound
+from tsnr_cli.model.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
-from tsnr_cli.observer import Observer, observer_matrices
-from tsnr_cli.theory import compensated, compensation_gain, lyapunov_weights
+from tsnr_cli.model.observer import Observer, observer_matrices
+from tsnr_cli.model.theory import compensated, compensation_gain, lyapunov_weights
 
 
 def build_plant(cfg: ExperimentConfig, disturbance: Disturbance, x0: np.ndarray):
@@ -49,7 +49,7 @@ def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
     if t == "none":
         return np.zeros((m, m))
     if t == "theorem1":
-        from tsnr_cli.theory import theorem1_results
+        from tsnr_cli.model.theory import theorem1_results
 
         rho_i = np.array([r.rho for r in theorem1_results(cfg)])
         return rho_i[:, None] + rho_i[None, :]
@@ -58,7 +58,7 @@ def tightening(cfg: ExperimentConfig, a, b) -> np.ndarray:
 
 def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
     """The per-agent problem's settings from a validated config (SPEC 7, 8; README dlmpc-certified)."""
-    from tsnr_cli.controllers.dlmpc import MPCSettings
+    from tsnr_cli.control.dlmpc import MPCSettings
 
     c, s = cfg.controller, cfg.safety
     embedding, contraction, _ = c.resolved_flags()
@@ -83,9 +83,9 @@ def build_controllers(cfg: ExperimentConfig, a, b, rho, q_e):
     k_gain = c.gain()
     if c.variant == "auxiliary":
         return [AuxiliaryController(a, b, k_gain, c.u_max_mps2, embedding) for _ in range(cfg.n_agents)]
-    from tsnr_cli.controllers.dlmpc import DLMPCController
+    from tsnr_cli.control.dlmpc import DLMPCController
 
-    from tsnr_cli.theory import observer_estimate_map
+    from tsnr_cli.model.theory import observer_estimate_map
 
     settings = mpc_settings(cfg, q_e)
     zeta_map = observer_estimate_map(a, b, *observer_matrices(cfg, a))
@@ -146,7 +146,7 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
     embedding, _, aux_state = cfg.controller.resolved_flags()
     mailbox = None
     if cfg.controller.variant != "auxiliary":
-        from tsnr_cli.communication import Mailbox
+        from tsnr_cli.model.communication import Mailbox
 
         drop_seed = int(np.random.SeedSequence([sim.seed, 1]).generate_state(1)[0])
         links = np.asarray(cfg.topology.adjacency, dtype=bool)[1:, 1:]

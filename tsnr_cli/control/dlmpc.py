@@ -2,7 +2,7 @@
 
 One :class:`DLMPCController` per agent is built once; :meth:`DLMPCController.compute`
 solves the agent's problem at one step and returns a verified
-:class:`~tsnr_cli.controllers.base.StepSolution`.
+:class:`~tsnr_cli.control.base.StepSolution`.
 
 Problem (SPEC 7) in the inputs ``u~(0..N-1|k)``: the SPEC cost, the input box, the
 distance band to every neighbour's assumed trajectory, and the contraction
@@ -16,7 +16,7 @@ distance band to every neighbour's assumed trajectory, and the contraction
   slightly conservative, and it is exact when the warm start is on the line to the optimum.
 * ``f_l`` is convex with ``f_l(uhat) = 0``; its norm term makes uhat a cone tip. When
   the contraction and the box leave uhat as the only admissible first input (an empty
-  interior, detected exactly in :func:`~tsnr_cli.controllers.dlmpc_kernels.prepare`) the
+  interior, detected exactly in :func:`~tsnr_cli.control.dlmpc_kernels.prepare`) the
   problem is solved with ``u~(0) = uhat`` fixed instead (SPEC 7 "treat that case
   explicitly").
 
@@ -24,7 +24,7 @@ Back-ends (``MPCSettings.solver``):
 
 ``ipm`` (default)
     A compiled dense interior-point method for the second-order cone form
-    (:mod:`~tsnr_cli.controllers.conic_ipm`), assembled by compiled code from matrices
+    (:mod:`~tsnr_cli.control.conic_ipm`), assembled by compiled code from matrices
     precomputed at construction. It first solves the relaxed problem, whose exact L1
     penalty makes its solution the hard problem's whenever the slack comes out zero; only
     otherwise does it also try the hard problem, so a feasible step costs one solve.
@@ -55,8 +55,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tsnr_cli.controllers import conic_ipm, dlmpc_kernels as kern
-from tsnr_cli.controllers.base import StepSolution, auxiliary_rollout
+from tsnr_cli.control import conic_ipm, dlmpc_kernels as kern
+from tsnr_cli.control.base import StepSolution, auxiliary_rollout
 from tsnr_cli.errors import ConfigError
 
 CONTRACTIONS = ("worst_case", "nominal", "off")
@@ -259,7 +259,7 @@ class DLMPCController:
         (n_nb, 6) ``d_i - d_j`` with zero velocity part [m].
     zeta_map : ndarray, optional
         (6, 6) applied to zeta before it enters the problem when the embedding is held over
-        the horizon (:func:`~tsnr_cli.theory.observer_estimate_map`: exact in steady state);
+        the horizon (:func:`~tsnr_cli.model.theory.observer_estimate_map`: exact in steady state);
         identity when not given.
     """
 
@@ -293,7 +293,7 @@ class DLMPCController:
         self._prev_u = None
         self._last_raw = None
         if s.solver == "ipopt":
-            from tsnr_cli.controllers.dlmpc_ipopt import IpoptBackend
+            from tsnr_cli.control.dlmpc_ipopt import IpoptBackend
 
             self._ipopt = IpoptBackend(self)
         else:
@@ -419,7 +419,7 @@ class DLMPCController:
         StepSolution
             ``path`` ``optimal`` (hard problem solved and verified), ``relaxed`` (contraction
             softened, safety and box verified) or ``auxiliary`` (the candidate of
-            :func:`~tsnr_cli.controllers.base.auxiliary_rollout`).
+            :func:`~tsnr_cli.control.base.auxiliary_rollout`).
         """
         t0 = time.perf_counter()
         if self.zeta_map is not None:

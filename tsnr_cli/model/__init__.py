@@ -1,0 +1,1 @@
+"""Domain models: Hill dynamics and references, disturbances, the observer, communication, the theory checks."""

@@ -1,0 +1,1 @@
+"""Scenario building and the synchronous multi-agent loop (no I/O)."""
