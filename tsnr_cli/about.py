@@ -38,11 +38,12 @@ def version_text() -> str:
     from tsnr_cli.kernel_compile import FIRST_COMPILE_S, cache_status
 
     commit = source_commit()
-    cached, total, where = cache_status()
-    if cached == total:
+    missing, total, where = cache_status()
+    if not missing:
         kernels = f"compiled kernels: cached for this install ({total} of {total}, {where})"
     else:
-        kernels = (f"compiled kernels: {cached} of {total} cached ({where}); the first run compiles the rest "
-                   f"(usually {FIRST_COMPILE_S[0]}-{FIRST_COMPILE_S[1]} s, once), or run `tsnr warmup` now")
+        kernels = (f"compiled kernels: {total - len(missing)} of {total} cached ({where}); not cached: "
+                   f"{', '.join(missing)}; the first run that needs them compiles them once (a net run usually "
+                   f"{FIRST_COMPILE_S[0]}-{FIRST_COMPILE_S[1]} s), or `tsnr warmup` now")
     return "\n".join([f"tsnr {__version__}", f"git commit: {commit or 'unknown (not built from a git checkout)'}",
                       kernels])

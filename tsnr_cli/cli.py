@@ -138,8 +138,7 @@ class _progress:
         # the first step loads (on a fresh install: compiles) the numba kernels
         from tsnr_cli.kernel_compile import cache_status, first_compile_hint
 
-        cached, total, _ = cache_status()
-        doing = "loading kernels" if cached == total else first_compile_hint()
+        doing = first_compile_hint() if cache_status()[0] else "loading kernels"
         self.task = self.bar.add_task(f"{self.spec.name}: {doing}", total=None, sim_t=0.0, rate=0.0)
         import time
 
@@ -183,8 +182,8 @@ def warmup():
     start = time.perf_counter()
     typer.echo("compiling tsnr's kernels with numba (once per install; two processes)...", err=True)
     warm_up(lambda name: typer.echo(f"  {name}: ready after {time.perf_counter() - start:.1f} s", err=True))
-    cached, total, where = cache_status()
-    typer.echo(f"{cached} of {total} kernels cached in {where}")
+    missing, total, where = cache_status()
+    typer.echo(f"{total - len(missing)} of {total} kernels cached in {where}")
 
 
 @app.command()

@@ -163,11 +163,11 @@ def first_compile_hint() -> str:
             "`tsnr warmup` does it ahead)")
 
 
-def cache_status() -> tuple[int, int, str | None]:
-    """(kernels cached, kernels declared, cache directory) for this install."""
+def cache_status() -> tuple[list[str], int, str | None]:
+    """(the declared kernels not cached, how many are declared, a cache directory)."""
     names = list(signatures())
     cache = getattr(dispatcher(names[0]), "_cache", None)
-    return sum(is_cached(n) for n in names), len(names), getattr(cache, "_cache_path", None)
+    return [n for n in names if not is_cached(n)], len(names), getattr(cache, "_cache_path", None)
 
 
 def main(names) -> None:

@@ -68,6 +68,7 @@ def test_version_reports_an_empty_cache(tmp_path):
     assert lines[1].startswith("git commit: ")
     total = len(kernel_compile.signatures())
     assert lines[2].startswith(f"compiled kernels: 0 of {total} cached") and "tsnr warmup" in lines[2]
+    assert all(name in lines[2] for name in kernel_compile.signatures())
 
 
 def test_version_names_the_checkouts_commit(cli):
