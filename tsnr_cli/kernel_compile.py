@@ -151,9 +151,9 @@ def warm_up(report=None) -> None:
                 report(name)
 
 
-#: wall time of the first compile of a net run's kernels, measured in a fresh install
-#: (benchmarks/bench_first_run.py); it grows with the host's load
-FIRST_COMPILE_S = (20, 40)
+#: wall time of the first compile of a net run's kernels: 62-80 s measured after a fresh
+#: install on a busy host (benchmarks/bench_first_run.py, README "Speed"); less when quiet
+FIRST_COMPILE_S = (30, 80)
 
 
 def first_compile_hint() -> str:
