@@ -16,6 +16,7 @@ Run from the repository root: ``python benchmarks/bench_launcher.py [--repeats N
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import subprocess
@@ -29,9 +30,12 @@ TSNR = [sys.executable, "-m", "tsnr_cli.cli"]
 SWEEP = REPO / "configs/sweeps/seeds_f1.yaml"
 
 
-def timed(args, cwd) -> float:
+def timed(args, cwd, store=None) -> float:
+    """Wall time of a fresh process; ``store``: its own empty run store (TSNR_STORE), so that
+    a sweep computes its runs instead of copying them from an earlier one's."""
+    env = {**os.environ, "TSNR_STORE": str(store)} if store is not None else None
     start = time.perf_counter()
-    subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     return time.perf_counter() - start
 
 
@@ -63,7 +67,8 @@ def main() -> None:
     specs = load_study(SWEEP)
     work = Path(tempfile.mkdtemp(prefix="tsnr-bench-launcher-"))
     try:
-        timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", "2", "--out", str(work / "warmup")], work)  # kernels cached
+        timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", "2", "--out", str(work / "warmup")], work,
+              work / "store-warmup")  # kernels cached
         configs = []
         for n, spec in enumerate(specs):
             path = work / f"run-{n}.yaml"
@@ -79,7 +84,7 @@ def main() -> None:
         for r in range(args.repeats):
             for jobs, times in ((1, j1), (2, j2)):
                 times.append(timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", str(jobs),
-                                           "--out", str(work / f"sweep-{jobs}-{r}")], work))
+                                           "--out", str(work / f"sweep-{jobs}-{r}")], work, work / f"store-{jobs}-{r}"))
         m1, m2 = statistics.median(j1), statistics.median(j2)
         print(f"tsnr sweep --jobs 1 (median of {args.repeats})        {m1:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j1)}")
         print(f"tsnr sweep --jobs 2 (median of {args.repeats})        {m2:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j2)}")

@@ -476,7 +476,7 @@ def reproduce(
 
             def on_study_done(st):
                 if id(st) in figure_studies:
-                    started.append(launcher.submit(figure_document, figure_task(st, out, pdf, jobs)))
+                    started.append(launcher.submit(figure_document, figure_task(st, out, pdf)))
 
         from tsnr_cli.experiments.cache import RunStore
 

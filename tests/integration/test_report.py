@@ -8,7 +8,6 @@ chromium and poppler-utils) and are skipped with that reason when they are absen
 
 from __future__ import annotations
 
-import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -161,16 +160,3 @@ def test_figure_registry_names_paper_figures():
     papers = {spec.key: spec.paper for spec in FIGURES}
     assert papers["trajectories"] == "figs 3, 14" and papers["net-snapshots"] == "fig 4"
     assert papers["centre-error"].startswith("fig 5") and papers["gamma-sensitivity"] == "fig 10"
-
-
-def test_one_process_and_several_give_the_same_document(stored, tmp_path):
-    one = render_report([stored["net"]], tmp_path / "one.html", pdf=True, workers=1)
-    two = render_report([stored["net"]], tmp_path / "two.html", pdf=True, workers=2)
-    assert one["figures"] == two["figures"] and one["pages"] == two["pages"]
-    assert one["skipped"] == two["skipped"]
-    if PDFTOTEXT is not None:
-        def text(pdf):
-            res = subprocess.run([PDFTOTEXT, "-layout", str(pdf), "-"], check=True, capture_output=True, text=True)
-            return re.sub(r"\d{4}-\d\d-\d\dT[\d:+]+", "<generated>", res.stdout)  # the time of writing
-
-        assert text(one["pdf"]) == text(two["pdf"])

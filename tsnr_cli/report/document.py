@@ -431,7 +431,7 @@ class _Pdf:
 
 @dataclass
 class _Job:
-    """What drawing the figures of a document needs (shared with forked workers)."""
+    """What drawing the figures of a document needs."""
 
     results: list[Result]
     labels: list[str]
@@ -441,54 +441,6 @@ class _Job:
     tables: list[Table]
     provs: list
     plan: list[FigureSpec]
-
-
-class _Unforeseen(Exception):
-    """A figure build gave other figures than the parallel plan counted on."""
-
-
-#: Rough drawing cost of a figure (layout, raster and PDF page), to share them out.
-_COST = {"trajectories": 0.6, "net-snapshots": 1.0, "estimation-error": 1.6, "inputs": 1.2,
-         "disturbance-estimate": 1.3, "formation-error": 1.0, "tracking-error": 1.0, "gamma-sensitivity": 1.0,
-         "net-tension": 0.8, "solver": 0.6, "safety": 0.6, "centre-error": 0.5, "lyapunov": 0.4}
-
-
-def _n_workers(workers: int | None, plan: list) -> int:
-    import multiprocessing as mp
-    import os
-
-    if workers is None:
-        try:
-            workers = min(2, len(os.sched_getaffinity(0)))
-        except AttributeError:  # not Linux
-            workers = min(2, os.cpu_count() or 1)
-    if "fork" not in mp.get_all_start_methods():
-        return 1
-    return max(1, min(int(workers), len(plan)))
-
-
-def _units(job: _Job) -> list[tuple]:
-    """(spec, caption, run index or None, first figure number, count, cost) per unit of work.
-
-    The net snapshots are one figure per run with net data, each its own unit; every other
-    spec gives one figure.
-    """
-    units, number = [], 1
-    n = len(job.results)
-    for spec in job.plan:
-        caption = spec.caption + _coverage_note(spec, job.results, job.labels)
-        if spec.key == "net-snapshots":
-            for k, res in enumerate(job.results):
-                if _has_net(res):
-                    units.append((spec, caption, k, number, 1, _COST[spec.key]))
-                    number += 1
-            continue
-        cost = _COST.get(spec.key, 1.0)
-        if spec.key in ("trajectories", "inputs"):
-            cost *= 0.5 + 0.5 * n
-        units.append((spec, caption, None, number, 1, cost))
-        number += 1
-    return units
 
 
 def _build_unit(job: _Job, spec: FigureSpec, run: int | None) -> Built:
@@ -527,7 +479,7 @@ def _draw(job: _Job, pdf_doc, spec: FigureSpec, caption: str, run: int | None, n
     return out
 
 
-def _render_sequential(job: _Job, pdf_path: Path | None):
+def _render(job: _Job, pdf_path: Path | None):
     """Everything in this process, into one PDF; a failing build is skipped and said so."""
     pdf_doc = _Pdf(pdf_path, job.title) if pdf_path is not None else None
     rendered: list[RenderedFigure] = []
@@ -554,119 +506,6 @@ def _render_sequential(job: _Job, pdf_path: Path | None):
     return rendered, skipped, pdf_doc.pages if pdf_doc is not None else None
 
 
-def _draw_units(job: _Job, units: list[tuple], pdf_doc, head_pages: int) -> list[RenderedFigure]:
-    """Draw ``units`` (into ``pdf_doc``); :class:`_Unforeseen` when a build differs from the plan."""
-    out: list[RenderedFigure] = []
-    for spec, caption, run, number, count, _ in units:
-        got = _draw(job, pdf_doc, spec, caption, run, number, head_pages)
-        if isinstance(got, ResultFileError) or len(got) != count:
-            raise _Unforeseen(spec.key)
-        out.extend(got)
-    return out
-
-
-def _child(conn, job: _Job, units, part, head_pages) -> None:
-    pdf_doc = _Pdf(part, job.title) if part is not None else None
-    try:
-        rendered = _draw_units(job, units, pdf_doc, head_pages)
-        if pdf_doc is not None:
-            pdf_doc.close()
-        conn.send(("ok", rendered))
-    except _Unforeseen as exc:
-        conn.send(("unforeseen", str(exc)))
-    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
-
-
-def _render_parallel(job: _Job, pdf_path: Path | None, n_workers: int):
-    """Share the figures among ``n_workers`` processes (this one and forked children).
-
-    Figure numbers and PDF page numbers are fixed beforehand, so each process draws its
-    figures into its own PDF part, and the parts are joined page by page. Returns None
-    when a figure build gave something the plan did not foresee (the caller then draws
-    everything in one process, which skips such a figure and says why).
-    """
-    import multiprocessing as mp
-    import tempfile
-
-    from tsnr_cli.report.pdfmerge import merge_pdfs
-
-    units = _units(job)
-    n_figures = sum(u[4] for u in units)
-    bins: list[list[tuple]] = [[] for _ in range(n_workers)]
-    # this process also draws the title, tables and provenance pages of a PDF
-    load = [0.8 if pdf_path is not None else 0.0] + [0.0] * (n_workers - 1)
-    for u in sorted(units, key=lambda u: -u[5]):
-        k = load.index(min(load))
-        bins[k].append(u)
-        load[k] += u[5]
-    for b in bins:
-        b.sort(key=lambda u: u[3])
-    ctx = mp.get_context("fork")
-    with tempfile.TemporaryDirectory(prefix="tsnr-report-") as tmp:
-        # this process writes its figures, then the title, tables and provenance pages, into
-        # part 0 (every part embeds its fonts on close, which takes a while)
-        parts = [Path(tmp) / f"part{k}.pdf" for k in range(n_workers)] if pdf_path is not None else [None] * n_workers
-        own = _Pdf(parts[0], job.title) if pdf_path is not None else None
-        head_pages = 1 + len(own.table_groups(job.tables)) if own is not None else 0
-        children = []
-        for k in range(1, n_workers):
-            if not bins[k]:
-                continue
-            recv, send = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_child, args=(send, job, bins[k], parts[k], head_pages), daemon=True)
-            proc.start()
-            send.close()
-            children.append((proc, recv))
-        rendered: list[RenderedFigure] = []
-        failure = None
-        try:
-            try:
-                rendered.extend(_draw_units(job, bins[0], own, head_pages))
-            except _Unforeseen as exc:
-                failure = ("unforeseen", str(exc))
-            if own is not None and failure is None:
-                own.pages = 0
-                own.title_page(job.title, list(zip(job.labels, job.results)), job.generated, [s.title for s in job.plan])
-                own.tables_pages(job.tables)
-                own.pages = head_pages + n_figures
-                own.provenance_pages(job.provs)
-            for proc, recv in children:
-                try:
-                    status, payload = recv.recv()
-                except EOFError:
-                    status, payload = "error", f"figure worker {proc.pid} ended without a result"
-                if status == "ok":
-                    rendered.extend(payload)
-                elif failure is None:
-                    failure = (status, payload)
-        finally:
-            if own is not None:
-                own.close()
-            for proc, recv in children:
-                recv.close()
-                proc.join()
-        if failure is not None:
-            if failure[0] == "unforeseen":
-                return None
-            raise RuntimeError(f"drawing the report figures failed in a worker: {failure[1]}")
-        rendered.sort(key=lambda f: f.number)
-        n_pages = None
-        if pdf_path is not None:
-            where = {}
-            for k, b in enumerate(bins):
-                for i, u in enumerate(b):
-                    where[u[3]] = (parts[k], i)
-            mine = len(bins[0])  # part 0: my figure pages, then the head, then the provenance
-            tail = own.pages - head_pages - n_figures
-            order = ([(parts[0], mine + i) for i in range(head_pages)] + [where[n] for n in range(1, n_figures + 1)]
-                     + [(parts[0], mine + head_pages + i) for i in range(tail)])
-            n_pages = merge_pdfs(order, pdf_path)
-        return rendered, [], n_pages
-
-
 # --------------------------------------------------------------------------- entry point
 
 
@@ -677,7 +516,7 @@ def _load(paths: Sequence[Path | str]) -> list[Result]:
 
 
 def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,
-                  baseline: str | None = None, window: float = 0.3, workers: int | None = None,
+                  baseline: str | None = None, window: float = 0.3,
                   figures: Sequence[str] | None = None) -> dict:
     """Write a report of stored runs: a self-contained HTML file and optionally a PDF.
 
@@ -702,10 +541,6 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
     window : float
         Steady-state window of the tables: the last ``window`` fraction of each run
         (0 < window <= 1).
-    workers : int, optional
-        Processes that draw the figures (forked; the PDF parts are joined page by page).
-        Default: the CPUs this process may use, at most 2; 1 draws everything here
-        (callers that already render several documents side by side pass 1).
     figures : sequence of str, optional
         Keys of :data:`FIGURES` to draw (default all); the others are listed under "Not
         shown", with a pointer to the full report.
@@ -765,13 +600,9 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
 
     pdf_path = out_html.with_suffix(".pdf") if pdf else None
     job = _Job(results, labels, window, title, generated, tables, provs, plan)
-    n_workers = _n_workers(workers, plan)
-    outcome = None
-    if n_workers > 1:
-        outcome = _render_parallel(job, pdf_path, n_workers)
-    if outcome is None:  # one process, or a figure the parallel plan did not foresee
-        outcome = _render_sequential(job, pdf_path)
-    rendered, more_skipped, n_pages = outcome
+    # drawn in this process, one figure after the other: sharing them among forked workers
+    # saved 0.7 % of `tsnr reproduce --pdf` (benchmark of 2026-12-16), not worth its machinery
+    rendered, more_skipped, n_pages = _render(job, pdf_path)
     skipped.extend(more_skipped)
 
     html = _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs)

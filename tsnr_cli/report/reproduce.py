@@ -33,16 +33,15 @@ def _sweep_runs(study):
 def figure_document(args):
     from tsnr_cli.report import render_report
 
-    paths, target, pdf, title, workers, figures = args
-    render_report(paths, target, pdf=pdf, title=title, workers=workers, figures=figures)
+    paths, target, pdf, title, figures = args
+    render_report(paths, target, pdf=pdf, title=title, figures=figures)
     return target
 
 
-def figure_task(study, out: Path, pdf: bool, jobs: int) -> tuple:
+def figure_task(study, out: Path, pdf: bool) -> tuple:
     """What :func:`figure_document` needs to draw one study's document into ``out``."""
     return (list(study.paths), Path(out) / f"{study.config.stem}.html", pdf,
-            study.specs[0].config.description or study.config.stem, 1 if jobs > 1 else None,
-            DOCUMENT_FIGURES.get(study.config.name))
+            study.specs[0].config.description or study.config.stem, DOCUMENT_FIGURES.get(study.config.name))
 
 
 def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1,
@@ -61,7 +60,7 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
     fig_docs = {spec.name: f"{st.config.stem}.html" for st in studies for spec in st.specs}
     if started is None:
         for st in studies:
-            figure_document(figure_task(st, out, pdf, jobs))
+            figure_document(figure_task(st, out, pdf))
     html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, out, beside)
     for f in started or ():
         f.result()
