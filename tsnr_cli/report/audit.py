@@ -56,7 +56,12 @@ def scan_figure(scan: dict, base, metric_name: str):
     if numeric:
         ax.axvline(base, color="#0b5cad", lw=1.2, alpha=0.6)
         if _is_log(values):
+            from matplotlib.ticker import NullFormatter
+
             ax.set_xscale("log")
+            # ticks at the scanned values: matplotlib's minor labels overlapped on short spans
+            ax.set_xticks(values, [f"{v:g}" for v in values])
+            ax.xaxis.set_minor_formatter(NullFormatter())
     else:
         ax.set_xticks(xs, [str(v) for v in values])
     ax.set_xlabel(scan["axis"])
