@@ -109,3 +109,19 @@ def test_rotated_phasors_stay_on_the_exact_profile_over_a_control_step(kind, rng
         worst = max(worst, float(np.max(np.abs(got - d.continuous(t0 + s * h, vel)))))
     assert worst < 1e-14          # measured 4e-16 (f3) and 1.2e-15 (f2) m/s^2 on ~1e-2
     assert np.allclose(re**2 + im**2, 1.0, atol=1e-13)
+
+
+def test_the_input_bound_warning_compares_each_axis():
+    """f3 at 1.2x is 0.012 m/s^2 per axis, within u_max = 0.02 (its 2-norm bound, 0.0208, is
+    not); at 2.5x it is 0.025 and no input in the box can reject it everywhere."""
+    from tsnr_cli.config.checks import scenario_warnings
+    from tsnr_cli.config.schema import ExperimentConfig
+    from tsnr_cli.model.disturbances import axis_bound
+
+    def warned(scale):
+        return scenario_warnings(ExperimentConfig(disturbance={"kind": "f3", "f3": {"scale": scale}}))
+
+    assert axis_bound(DisturbanceConfig(kind="sum", components=["f1", "f2"]), 4) == pytest.approx(0.013)
+    assert warned(1.2) == [] and warned(1.0) == []
+    (field, msg), = warned(2.5)
+    assert field == "disturbance.kind" and "per axis |f| <= 0.025 m/s^2 exceeds" in msg

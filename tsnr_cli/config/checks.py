@@ -6,7 +6,7 @@ import numpy as np
 
 from tsnr_cli.model.communication import neighbour_pairs
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
-from tsnr_cli.model.disturbances import sup_bound
+from tsnr_cli.model.disturbances import axis_bound
 from tsnr_cli.model.observer import observer_matrices
 from tsnr_cli.model.theory import theorem1_results
 
@@ -132,10 +132,11 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
 def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
     """Valid but doubtful choices as (dotted field, message): the run goes on."""
     out = []
-    bound = sup_bound(cfg.disturbance, cfg.n_agents)
+    # per axis: the input box bounds each component, so that is what a disturbance must fit
+    bound = axis_bound(cfg.disturbance, cfg.n_agents)
     u_max = cfg.controller.u_max_mps2
     if bound > u_max:
-        out.append(("disturbance.kind", f"the disturbance's own bound ||f||_2 <= {bound:.4g} m/s^2 exceeds the input "
-                    f"bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
+        out.append(("disturbance.kind", f"the disturbance's own bound per axis |f| <= {bound:.4g} m/s^2 exceeds the "
+                    f"input bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
                     "(the run goes on)"))
     return out

@@ -225,6 +225,23 @@ def sup_bound(cfg, n_agents: int) -> float:
     return total
 
 
+def axis_bound(cfg, n_agents: int) -> float:
+    """A bound on every component |f_i,x|, |f_i,y|, |f_i,z| of a ``DisturbanceConfig``: the
+    sum over its active kinds of each one's (f1 ``a``, f2 ``0.008``, f3 ``clip``, times
+    their scales; a constant its largest component). Compared with the per-axis input bound."""
+    total = 0.0
+    for kind in cfg.active_kinds():
+        if kind == "f1":
+            total += cfg.f1.amplitude_mps2
+        elif kind == "f2":
+            total += cfg.f2.scale * F2_AXIS_BOUND
+        elif kind == "f3":
+            total += cfg.f3.scale * cfg.f3.clip_mps2
+        elif kind == "constant":
+            total += float(np.abs(np.asarray(cfg.constant.value_mps2, dtype=float)).max())
+    return total
+
+
 def design_bound(cfg, n_agents: int) -> float:
     """The controller's fbar: ``fbar_mps2``, or with ``auto`` the scenario's own :func:`sup_bound`."""
     return sup_bound(cfg, n_agents) if cfg.fbar_mps2 == "auto" else float(cfg.fbar_mps2)
