@@ -12,9 +12,11 @@ PACKAGE = Path(__file__).resolve().parent
 BUILD_COMMIT_FILE = "BUILD_COMMIT"
 
 
-def source_commit() -> str | None:
-    """The git commit tsnr runs from: of the checkout for a source (editable) install, else
-    the one recorded when the package was built; None when neither is known."""
+def git_commit() -> tuple[str, bool, str] | None:
+    """(commit, local changes, where from) of the code tsnr runs: the checkout's HEAD for a
+    source (editable) install, else the commit recorded when the package was built; None
+    when neither is known. (A wheel installed inside some other repository's tree reports
+    its recorded commit, not that repository's.)"""
     root = PACKAGE.parent
     try:
         top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True,
@@ -24,13 +26,22 @@ def source_commit() -> str | None:
                                   timeout=5).stdout.strip()
             dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
                                    capture_output=True, text=True, timeout=5).stdout.strip()
-            return f"{head} (checkout {root}{', with local changes' if dirty else ''})"
+            return head, bool(dirty), f"checkout {root}"
     except (OSError, subprocess.SubprocessError):
         pass  # no git: fall back to the recorded commit
     recorded = PACKAGE / BUILD_COMMIT_FILE
     if recorded.is_file():
-        return f"{recorded.read_text().strip()} (recorded at build time)"
+        return recorded.read_text().strip(), False, "recorded at build time"
     return None
+
+
+def source_commit() -> str | None:
+    """:func:`git_commit` as ``tsnr --version`` prints it."""
+    found = git_commit()
+    if found is None:
+        return None
+    head, dirty, where = found
+    return f"{head} ({where}{', with local changes' if dirty else ''})"
 
 
 def version_text() -> str:

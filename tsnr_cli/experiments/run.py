@@ -169,8 +169,6 @@ def worker_init(parent_pid: int) -> None:
     import sys
     import threading
 
-    global _IN_POOL_WORKER
-    _IN_POOL_WORKER = True
     if sys.platform.startswith("linux"):
         import ctypes
 

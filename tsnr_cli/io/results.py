@@ -535,7 +535,6 @@ def _provenance() -> dict:
     # once per process: the code a process runs is the code it imported, whatever happens to
     # the installed files or the checkout later (and it cost 50 ms of every run's start)
     import platform
-    import subprocess
     from importlib import metadata
 
     versions = {"python": platform.python_version()}
@@ -544,16 +543,9 @@ def _provenance() -> dict:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             pass
-    commit = ""
-    try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        if out.returncode == 0:
-            commit = out.stdout.strip()
-            dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-                                   capture_output=True, text=True, timeout=5)
-            if dirty.stdout.strip():
-                commit += "-dirty"
-    except (OSError, subprocess.SubprocessError):
-        pass
+    from tsnr_cli.about import git_commit
+
+    # the same lookup as `tsnr --version`: a non-editable install records its build commit
+    found = git_commit()
+    commit = "" if found is None else found[0] + ("-dirty" if found[1] else "")
     return {"versions": json.dumps(versions), "git_commit": commit, "host": platform.node()}
