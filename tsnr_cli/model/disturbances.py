@@ -45,7 +45,12 @@ _F3_TERMS = [
 ]
 
 
-@njit(cache=True)
+# Every kernel called by other kernels is inlined ("always"): numba compiles a function
+# that is called, not inlined, once per process, with the fastmath options of whichever
+# caller it compiled for first (numba issue 7168). Called by the net kernels (fastmath
+# "contract") and by continuous_accel (none), these two made a net kernel's rounding depend
+# on which kernel a process compiled first: a chaotic f3 net run ended up to 0.08 m elsewhere.
+@njit(cache=True, inline="always")
 def phasors_at(t, terms, re, im):
     """Write ``cos`` and ``sin`` of every term's argument ``omega t + i phase`` at time ``t``
     into ``re``, ``im`` (flat, entry ``(i - 1) * n_terms + r`` for agent ``i``, 1-based in the
@@ -58,7 +63,7 @@ def phasors_at(t, terms, re, im):
             im[i * nt + r] = math.sin(arg)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def start_phasors(t0, h, terms, comps, m):
     """The phasor plan of ``m`` agents at ``t0``, which :func:`rotate_phasors` advances by
     sub-steps ``h`` and :func:`accel_from_phasors` evaluates.
