@@ -561,7 +561,18 @@ def audit(
         typer.echo(au.format_summary(doc))
 
 
+#: BLAS thread pools tsnr keeps to one thread (unless the user set them): its matrices are
+#: small (at most the net's ~90 bodies) and it runs experiments in parallel as processes. A
+#: second OpenBLAS thread only spun, adding about 20 % to the CPU time of a run without
+#: shortening it (benchmarks/bench_launcher.py), and took the core of the other worker.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def main() -> None:  # pragma: no cover - the console script and ``python -m tsnr_cli.cli``
+    import os
+
+    for name in BLAS_THREAD_VARIABLES:  # before numpy is imported; inherited by workers
+        os.environ.setdefault(name, "1")
     try:
         app()
     finally:
