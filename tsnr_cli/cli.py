@@ -380,13 +380,14 @@ def sweep(
 ):
     """Run a sweep (resumable: complete runs of the same config are reused) and write its index.csv."""
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.experiments.sweep import run_sweep, write_index
+    from tsnr_cli.experiments.sweep import index_entry, run_sweep, write_index
 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
     _warn(specs)
     out = out or Path("results") / "sweeps" / sweep_file.stem
     counts = {"complete": 0, "reused": 0, "failed": 0}
     failures = []
+    entries = {}  # index rows read as runs finish: with --jobs > 1 while the workers compute
     bar = None
     if not quiet:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -400,6 +401,7 @@ def sweep(
         counts["failed" if oc.error else oc.status] += 1
         if oc.error:
             failures.append(oc)
+        entries[oc.path] = index_entry(oc)
         if bar is not None:
             bar.update(task, advance=1, note=f"{counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed")
 
@@ -410,7 +412,7 @@ def sweep(
     finally:
         if bar is not None:
             bar.stop()
-    index = write_index(specs, outcomes, out)
+    index = write_index(specs, outcomes, out, entries)
     typer.echo(f"{len(specs)} runs: {counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed; index {index}")
     for oc in failures:
         typer.echo(f"  failed: {oc.path.name}: {oc.error}", err=True)

@@ -240,11 +240,12 @@ class Plan:
             if on_done:
                 on_done(oc)
 
+        # submitted first: parallel workers compute while this process copies and reports
+        futures = {launcher.submit(run_to_file, (self.specs[n], self.paths[n], True)): n for n in self.computed}
         for n in self.reused:
             done(n, Outcome(self.paths[n], "reused"))
         for n, source in self.copied.items():
             done(n, self._copy(source, n))
-        futures = {launcher.submit(run_to_file, (self.specs[n], self.paths[n], True)): n for n in self.computed}
         for fut in launcher.as_completed(futures):
             n = futures[fut]
             _, err = fut.result()

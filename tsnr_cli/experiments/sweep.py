@@ -55,27 +55,38 @@ def _cell(value) -> str:
     return value if isinstance(value, str) else json.dumps(value)
 
 
-def write_index(specs, outcomes: list, out_dir: Path) -> Path:
-    """One CSV row per run: its axes (asked), status, headline metrics and file (pandas / spreadsheet)."""
+def index_entry(oc) -> tuple[str, dict]:
+    """(status, headline metrics) of one run's outcome, read from its file.
+
+    ``tsnr sweep`` calls it as each run finishes, so that with parallel workers the parent
+    reads the files while the workers compute, not all at the end."""
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.io.results import load_result
 
+    status = oc.status if oc.error is None else f"failed: {oc.error}"
+    if not oc.path.exists():
+        return status, {}
+    try:
+        res = load_result(oc.path, SUMMARY_KEYS)
+        metrics = summary(res)
+        if not res.complete:
+            status = res.attrs.get("status", "incomplete")
+        return status, metrics
+    except TsnrError as exc:
+        return f"unreadable: {exc}", {}
+
+
+def write_index(specs, outcomes: list, out_dir: Path, entries: dict | None = None) -> Path:
+    """One CSV row per run: its axes (asked), status, headline metrics and file (pandas / spreadsheet).
+    ``entries``: :func:`index_entry` of outcomes already read, by file path."""
+    entries = entries or {}
     axes = list(dict.fromkeys(k for s in specs for k in s.overrides))
     path = Path(out_dir) / INDEX_FILE
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["run", "label", *axes, "status", *INDEX_METRICS, "file", "config_hash"])
         for spec, oc in zip(specs, outcomes):
-            metrics = {}
-            status = oc.status if oc.error is None else f"failed: {oc.error}"
-            if oc.path.exists():
-                try:
-                    res = load_result(oc.path, SUMMARY_KEYS)
-                    metrics = summary(res)
-                    if not res.complete:
-                        status = res.attrs.get("status", "incomplete")
-                except TsnrError as exc:
-                    status = f"unreadable: {exc}"
+            status, metrics = entries.get(oc.path) or index_entry(oc)
             w.writerow([spec.name, spec.label, *(_cell(spec.overrides.get(k)) for k in axes), status,
                         *(metrics.get(m, "") for m in INDEX_METRICS), oc.path.name, config_hash(spec)])
     return path
