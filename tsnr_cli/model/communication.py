@@ -100,8 +100,9 @@ class Mailbox:
                 continue
             self._delivered[i][j].append(k)
 
-    def assumed(self, k: int, i: int, j: int) -> np.ndarray:
-        """Assumed trajectory ``x_j^a(k+1..k+N)`` (N, 6) that receiver i uses at step k."""
+    def assumed(self, k: int, i: int, j: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Assumed trajectory ``x_j^a(k+1..k+N)`` (N, 6) that receiver i uses at step k
+        (written into ``out`` when given)."""
         n_h, d = self.horizon, self.delay
         target = k - 1 - d
         s = None
@@ -110,7 +111,8 @@ class Mailbox:
                 if t <= target:
                     s = t
                     break
-        out = np.empty((n_h, 6))
+        if out is None:
+            out = np.empty((n_h, 6))
         if s is None:
             for n in range(n_h):
                 out[n] = self._a_power(k + n + 1) @ self.x0[j]

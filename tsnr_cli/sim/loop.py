@@ -9,6 +9,8 @@ in tests). Plants and controllers plug in through small interfaces:
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 from typing import Callable
 
@@ -164,8 +166,15 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
 def _distances(x: np.ndarray, pairs) -> np.ndarray:
     if not pairs:
         return np.zeros(0)
-    i, j = np.array(pairs).T
+    i, j = _pair_index(tuple(pairs))
     return np.linalg.norm(x[i, :3] - x[j, :3], axis=1)
+
+
+@functools.lru_cache(maxsize=64)
+def _pair_index(pairs: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays of the pairs' first and second agents (built once, read every sample)."""
+    i, j = np.array(pairs).T
+    return i, j
 
 
 def static_records(sc: Scenario) -> dict:
@@ -183,9 +192,11 @@ def static_records(sc: Scenario) -> dict:
     return out
 
 
-def sample_record(sc: Scenario, k: int, x: np.ndarray) -> dict:
-    """Per-sample datasets at sample k (length K+1 in the file)."""
-    x_e, _ = sc.observer.correction(x)
+def sample_record(sc: Scenario, k: int, x: np.ndarray, x_e: np.ndarray | None = None) -> dict:
+    """Per-sample datasets at sample k (length K+1 in the file); ``x_e`` the observer error
+    at that sample when already computed."""
+    if x_e is None:
+        x_e, _ = sc.observer.correction(x)
     return {
         "time": k * sc.cfg.simulation.dt_s,
         "state": x,
@@ -229,13 +240,14 @@ def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
     u_max = sc.cfg.controller.u_max_mps2
     x = sc.x0.copy()
     _warm_up(sc)
-    sink(sample_record(sc, 0, x), False)
+    x_e, zeta = sc.observer.correction(x)
+    sink(sample_record(sc, 0, x, x_e), False)
     record_prediction = sc.cfg.output.record_prediction
     for k in range(sc.n_steps):
         if should_stop is not None and should_stop():
             raise KeyboardInterrupt
         t = k * dt
-        x_e, zeta = sc.observer.correction(x)                       # 2
+        # 2: x_e(k), zeta(k), computed with the sample record of x(k) below
         x_used = sc.observer.x_o if sc.aux_uses_observer else x
         tau_k, u_n_k = sc.tau[k], sc.u_n[k]
         u_ff = u_n_k if sc.aux_compensation is None else u_n_k + zeta @ sc.aux_compensation.T
@@ -258,7 +270,8 @@ def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
         record["disturbance"] = f_applied
         record.update(sc.plant.records())
         x = x_next
-        record.update(sample_record(sc, k + 1, x))
+        x_e, zeta = sc.observer.correction(x)
+        record.update(sample_record(sc, k + 1, x, x_e))
         _require_finite(k, dt, sc.pairs, distance=record["distance"])
         sink(record, True)
         if progress is not None:
@@ -273,9 +286,9 @@ def _require_finite(k: int, dt: float, pairs=(), **quantities: np.ndarray) -> No
     """Stop the run at step ``k`` (0-based) when a quantity is not finite: per spacecraft
     (axis 0), or per neighbour pair for ``distance``."""
     for name, value in quantities.items():
-        bad = ~np.isfinite(value)
-        if not bad.any():
+        if np.isfinite(value).all():
             continue
+        bad = ~np.isfinite(value)
         n = int(np.argwhere(bad)[0][0])
         who = f"pair {pairs[n][0] + 1}-{pairs[n][1] + 1}" if name == "distance" else f"spacecraft {n + 1}"
         kept = f"{k} step{'s' if k != 1 else ''}"
@@ -288,7 +301,10 @@ def _neighbour_traj(sc: Scenario, k: int, i: int) -> np.ndarray:
     nb = sc.neighbours[i]
     if not nb or sc.mailbox is None:
         return np.zeros((0, sc.horizon, 6))
-    return np.stack([sc.mailbox.assumed(k, i, j) for j in nb])
+    out = np.empty((len(nb), sc.horizon, 6))
+    for n, j in enumerate(nb):
+        sc.mailbox.assumed(k, i, j, out=out[n])
+    return out
 
 
 def _warm_up(sc: Scenario) -> None:
