@@ -61,7 +61,7 @@ def _safety_margin(ctl, prob):
     """max t: |U| <= u_max, nrm'(p_n - p_j) >= r_lo + t, ||p_n - p_j|| <= r_hi - t [m]."""
     import clarabel
 
-    a, b, n_h, u_max = ctl.a, ctl.b, ctl.n_h, ctl.u_max
+    a, b, n_h, u_max = ctl.problem.a, ctl.problem.b, ctl.problem.n_h, ctl.problem.u_max
     m = 3 * n_h
     apow = [np.eye(6)]
     for _ in range(n_h):
@@ -75,7 +75,7 @@ def _safety_margin(ctl, prob):
     g_rows = [eye[:m], -eye[:m], eye[m:]]
     h_rows = [np.ones(m), np.ones(m), [100.0]]
     socs_g, socs_h = [], []
-    for jn in range(ctl.n_nb):
+    for jn in range(ctl.problem.n_nb):
         for n in range(n_h):
             pf = (apow[n] @ prob.c)[:3] - prob.nb[jn, n, :3]
             nrm = prob.nrm[jn, n]
@@ -83,12 +83,12 @@ def _safety_margin(ctl, prob):
             row[:m] = -nrm @ gp[n]
             row[m] = 1.0
             g_rows.append(row[None])
-            h_rows.append([nrm @ pf - ctl.r_lo[jn]])
+            h_rows.append([nrm @ pf - ctl.problem.r_lo[jn]])
             g = np.zeros((4, nv))
             g[0, m] = 1.0
             g[1:, :m] = -gp[n]
             socs_g.append(g)
-            socs_h.append(np.concatenate([[ctl.r_hi[jn]], pf]))
+            socs_h.append(np.concatenate([[ctl.problem.r_hi[jn]], pf]))
     n_lin = sum(np.atleast_2d(r).shape[0] for r in g_rows)
     g_all = np.vstack([np.atleast_2d(r) for r in g_rows] + socs_g)
     h_all = np.concatenate([np.ravel(h) for h in h_rows] + socs_h)
@@ -166,6 +166,6 @@ def test_box_certificate_agrees_with_the_solvers_own(n, solver):
     ctl, inst = _controller(n, solver)
     ctl.compute(0, **inst)
     prob = ctl.last_problem
-    assert ctl._solve_conic(kern.MODE_RELAX, prob).status == "relaxed:infeasible-over-box"
-    att = ctl._solve_conic(kern.MODE_RELAX, prob, box_check=False)
+    assert ctl.backend.solve(kern.MODE_RELAX, prob).status == "relaxed:infeasible-over-box"
+    att = ctl.backend.solve(kern.MODE_RELAX, prob, box_check=False)
     assert att.status in ("relaxed:infeasible", "relaxed:primalinfeasible"), att.status

@@ -147,7 +147,7 @@ def test_riccati_terminal_cost_makes_the_first_input_the_lqr_input():
     p_f = solve_discrete_are(A, B, q, r)
     resid = A.T @ p_f @ A - p_f - A.T @ p_f @ B @ np.linalg.solve(r + B.T @ p_f @ B, B.T @ p_f @ A) + q
     assert np.abs(resid).max() <= 1e-9 * np.abs(p_f).max()
-    np.testing.assert_allclose(ctl.p_f, p_f, rtol=1e-12)
+    np.testing.assert_allclose(ctl.problem.p_f, p_f, rtol=1e-12)
     k_lqr = np.linalg.solve(r + B.T @ p_f @ B, B.T @ p_f @ A)
     x = np.array([0.3, -0.2, 0.1, 0.01, 0.02, -0.01])
     zero = np.zeros((7, 6))

@@ -8,8 +8,8 @@ import pytest
 from tsnr_cli.control import dlmpc_kernels as kern
 from tsnr_cli.control.base import auxiliary_input
 from tsnr_cli.control.dlmpc import DLMPCController, MPCSettings
+from tsnr_cli.control.dlmpc_problem import Attempt
 from tsnr_cli.model.dynamics import TRAJECTORY_1, discretise, reference_inputs, reference_states
-from tsnr_cli.errors import ConfigError
 
 # paper set-up, SPEC 2
 W0, T, N = 7.2388e-5, 0.1, 6
@@ -62,7 +62,7 @@ def f_l(ctl, inst, u0):
     eu = A @ e - B @ (u0 - un)
     eh = A @ e - B @ (inst["u_hat"] - un)
     qe = ctl.settings.Q_e
-    return 0.5 * eu @ qe @ eu - 0.5 * eh @ qe @ eh + ctl.fbar_eff * np.linalg.norm(B.T @ qe @ (eu - eh))
+    return 0.5 * eu @ qe @ eu - 0.5 * eh @ qe @ eh + ctl.problem.fbar_eff * np.linalg.norm(B.T @ qe @ (eu - eh))
 
 
 def constraint_violation(ctl, inst, u_seq, x_pred):
@@ -71,15 +71,15 @@ def constraint_violation(ctl, inst, u_seq, x_pred):
     x = inst["x"]
     xn = A @ x + B @ u_seq[0] - (inst["zeta"] if s.embedding else 0.0)
     worst = [np.abs(u_seq).max() - s.u_max]
-    for n in range(ctl.n_h):
+    for n in range(ctl.problem.n_h):
         if n:
             xn = A @ xn + B @ u_seq[n]
         assert np.allclose(xn, x_pred[n], atol=1e-12)
-        for j in range(ctl.n_nb):
+        for j in range(ctl.problem.n_nb):
             dist = np.linalg.norm(xn[:3] - inst["neighbour_traj"][j, n, :3])
-            worst += [ctl.r_lo[j] - dist, dist - ctl.r_hi[j]]
-    if ctl.contraction_on:
-        worst.append(ctl.c_s * f_l(ctl, inst, u_seq[0]) / s.u_max**2 * 1e-3)
+            worst += [ctl.problem.r_lo[j] - dist, dist - ctl.problem.r_hi[j]]
+    if ctl.problem.contraction_on:
+        worst.append(ctl.problem.c_s * f_l(ctl, inst, u_seq[0]) / s.u_max**2 * 1e-3)
     return max(worst)
 
 
@@ -100,7 +100,7 @@ class Independent:
     @staticmethod
     def _build(ctl, fixed):
         s = ctl.settings
-        n_h, n_nb = ctl.n_h, ctl.n_nb
+        n_h, n_nb = ctl.problem.n_h, ctl.problem.n_nb
         op = ca.Opti()
         d = {"op": op, "X": op.variable(6, n_h + 1), "V": op.variable(3, n_h), "t": op.variable(),
              "x": op.parameter(6), "uh": op.parameter(3), "z": op.parameter(6),
@@ -117,24 +117,24 @@ class Independent:
             op.subject_to(X[:, n + 1] == nxt)
             op.subject_to(op.bounded(-1.0, d["V"][:, n], 1.0))
             cost += ca.mtimes([U[:, n].T, s.R, U[:, n]])
-            if ctl.a_i0:
+            if ctl.problem.a_i0:
                 dx = X[:, n + 1] - d["tau"][:, n + 1]
-                cost += ctl.a_i0 * ca.mtimes([dx.T, s.Q, dx])
+                cost += ctl.problem.a_i0 * ca.mtimes([dx.T, s.Q, dx])
             for j in range(n_nb):
-                dx = X[:, n + 1] - d["nb"][j][:, n] - ctl.d_nb[j]
-                cost += ctl.a_nb[j] * ca.mtimes([dx.T, s.P, dx])
+                dx = X[:, n + 1] - d["nb"][j][:, n] - ctl.problem.d_nb[j]
+                cost += ctl.problem.a_nb[j] * ca.mtimes([dx.T, s.P, dx])
                 rel = X[:3, n + 1] - d["nb"][j][:3, n]
-                op.subject_to(ca.dot(d["nrm"][j][:, n], rel) >= ctl.r_lo[j])
-                op.subject_to(ca.dot(rel, rel) <= ctl.r_hi[j] ** 2)
+                op.subject_to(ca.dot(d["nrm"][j][:, n], rel) >= ctl.problem.r_lo[j])
+                op.subject_to(ca.dot(rel, rel) <= ctl.problem.r_hi[j] ** 2)
         if fixed:
             op.subject_to(U[:, 0] == d["uh"])
-        elif ctl.contraction_on:
+        elif ctl.problem.contraction_on:
             e = d["tau"][:, 0] - d["x"]
             eu = ca.mtimes(A, e) - ca.mtimes(B, U[:, 0] - d["un"])
             eh = ca.mtimes(A, e) - ca.mtimes(B, d["uh"] - d["un"])
-            w = ca.mtimes([B.T, s.Q_e, eu - eh]) * ctl.c_s / s.u_max
+            w = ca.mtimes([B.T, s.Q_e, eu - eh]) * ctl.problem.c_s / s.u_max
             fl = 0.5 * ca.mtimes([eu.T, s.Q_e, eu]) - 0.5 * ca.mtimes([eh.T, s.Q_e, eh])
-            op.subject_to(ctl.c_s * fl / s.u_max**2 + ctl.fbar_eff / s.u_max * d["t"] <= 0)
+            op.subject_to(ctl.problem.c_s * fl / s.u_max**2 + ctl.problem.fbar_eff / s.u_max * d["t"] <= 0)
             op.subject_to(d["t"] >= 0)
             op.subject_to(ca.dot(w, w) - d["t"] ** 2 <= 0)
         op.minimize(cost)
@@ -149,17 +149,17 @@ class Independent:
         op.set_value(d["z"], inst["zeta"])
         op.set_value(d["tau"], inst["tau_seq"].T)
         op.set_value(d["un"], inst["u_n_seq"][0])
-        for j in range(ctl.n_nb):
+        for j in range(ctl.problem.n_nb):
             op.set_value(d["nb"][j], inst["neighbour_traj"][j].T)
             op.set_value(d["nrm"][j], nrm[j].T)
-        op.set_initial(d["V"], np.zeros((3, ctl.n_h)))
+        op.set_initial(d["V"], np.zeros((3, ctl.problem.n_h)))
         op.set_initial(d["t"], 1.0)
         try:
             sol = op.solve()
         except RuntimeError:
             return None
-        u = ctl.u_max * np.atleast_2d(sol.value(d["V"])).reshape(3, ctl.n_h).T
-        xp = np.atleast_2d(sol.value(d["X"])).reshape(6, ctl.n_h + 1).T[1:]
+        u = ctl.problem.u_max * np.atleast_2d(sol.value(d["V"])).reshape(3, ctl.problem.n_h).T
+        xp = np.atleast_2d(sol.value(d["X"])).reshape(6, ctl.problem.n_h + 1).T[1:]
         if constraint_violation(ctl, inst, u, xp) > 1e-7:
             return None
         return float(sol.value(op.f)), u
@@ -209,8 +209,8 @@ def _plan(ctl, inst, sol):
     """Recover the input sequence from the broadcast prediction (B has full column rank)."""
     s = ctl.settings
     xs = np.vstack([inst["x"], sol.x_pred])
-    u = np.empty((ctl.n_h, 3))
-    for n in range(ctl.n_h):
+    u = np.empty((ctl.problem.n_h, 3))
+    for n in range(ctl.problem.n_h):
         rhs = xs[n + 1] - A @ xs[n] + (inst["zeta"] if (n == 0 and s.embedding) else 0.0)
         u[n] = np.linalg.lstsq(B, rhs, rcond=None)[0]
     return u
@@ -228,12 +228,8 @@ def test_fields_filled_and_f_l_of_uhat_is_zero(paper_agents):
     assert sol.x_pred.shape == (N, 6) and np.isfinite(sol.objective)
     assert sol.f_l <= 1e-12 and sol.f_l == pytest.approx(f_l(ctl, inst, sol.u), abs=1e-15)
     # f_l(uhat) = 0 by construction, evaluated by the controller's own checker
-    u_seq = np.tile(inst["u_hat"], (N, 1))
-    out = np.empty(6)
-    kern.evaluate_packed(ctl._cpack, ctl._ipack, inst["x"], inst["u_hat"], inst["zeta"], inst["tau_seq"],
-                         inst["u_n_seq"], inst["neighbour_traj"], u_seq, np.empty((N, 6)), out,
-                         np.zeros(2, bool), np.zeros(2, bool))
-    assert abs(out[1]) <= 1e-18
+    plan = Attempt(-1, np.tile(inst["u_hat"], (N, 1)), True, "", 0, 0.0)
+    assert abs(ctl.problem.check(plan, ctl.last_problem).metrics[1]) <= 1e-18
 
 
 def test_corner_case_u0_equals_uhat():
@@ -323,7 +319,7 @@ def test_variants_change_the_problem_as_specified():
         assert np.isnan(off.f_l)
         # nominal drops the fbar term only
         ctl_n = variants["nominal"]
-        assert ctl_n.fbar_eff == 0.0 and f_l(ctl_n, inst, nom.u) <= 1e-12
+        assert ctl_n.problem.fbar_eff == 0.0 and f_l(ctl_n, inst, nom.u) <= 1e-12
         strict += wc.objective > off.objective + 1e-6
         violated_off += f_l(variants["worst_case"], inst, off.u) > 1e-12
         # observer embedding: x~(1|k) = A x + B u - zeta, without it A x + B u
@@ -383,8 +379,53 @@ def test_warm_start_is_previous_plan_shifted(paper_agents):
     np.testing.assert_array_equal(ws[-1], prev[-1])
 
 
-@pytest.mark.parametrize("kw", [{"contraction": "worst"}, {"on_infeasible": "stop"}, {"solver": "osqp"},
-                                {"u_max": 0.0}, {"r_min": 16.0}, {"horizon": 0}, {"R": np.zeros((3, 3))}])
-def test_invalid_settings_refused(kw):
-    with pytest.raises(ConfigError):
-        settings(**kw)
+def test_backend_registry_matches_the_schema():
+    """controller.solver lists exactly the registered back-ends, plus auto."""
+    from typing import get_args
+
+    from tsnr_cli.config.schema import ControllerConfig
+    from tsnr_cli.control.dlmpc_backends import BACKENDS
+
+    names = set(get_args(ControllerConfig.model_fields["solver"].annotation))
+    assert names == set(BACKENDS) | {"auto"}
+
+
+def test_packed_constants_are_unpacked_by_name():
+    """Each named index of dlmpc_kernels is its entry's position in the declaration, so a
+    reordered PACK_FIELDS (or scalars, or ints) fails here instead of mis-unpacking."""
+    for prefix, names in (("BLK_", [f for f, _ in kern.PACK_FIELDS]), ("SC_", kern.PACK_SCALARS),
+                          ("IN_", kern.PACK_INTS)):
+        declared = {k: v for k, v in vars(kern).items() if k.startswith(prefix)}
+        assert declared == {prefix + name.upper(): i for i, name in enumerate(names)}
+    ctl, _ = paper_controller(2)
+    pb, cpack, ipack = ctl.problem, ctl.backend.cpack, ctl.backend.ipack
+    assert ipack[kern.IN_N_H] == pb.n_h and ipack[kern.IN_N_NB] == pb.n_nb
+
+    def block(idx):
+        return cpack[ipack[len(kern.PACK_INTS) + idx]:ipack[len(kern.PACK_INTS) + idx + 1]]
+
+    np.testing.assert_array_equal(block(kern.BLK_GAM), pb.gam.reshape(-1))
+    np.testing.assert_array_equal(block(kern.BLK_BPINV), pb.bpinv.reshape(-1))
+    sc = block(kern.BLK_SCALARS)
+    assert (sc[kern.SC_U_MAX], sc[kern.SC_HS], sc[kern.SC_FBAR_EFF]) == (pb.u_max, pb.hs, pb.fbar_eff)
+
+
+@pytest.mark.parametrize("c_on,forced,relax", [(c, f, r) for c in (0, 1) for f in (0, 1) for r in (0, 1)])
+def test_step_sequence_tries_every_mode_once(c_on, forced, relax):
+    """SPEC 7: without the contraction only the hard problem; the relaxed one only when it
+    may be relaxed; fixed-u0 whenever the contraction is on; no mode twice."""
+    modes = np.empty(kern.MAX_MODES, np.int64)
+    kern.first_modes(bool(c_on), bool(forced), bool(relax), modes)
+    tried = [int(m) for m in modes if m >= 0]
+    assert len(set(tried)) == len(tried) and all(m < 0 for m in modes[len(tried):])
+    if not c_on:
+        assert tried == [kern.MODE_HARD]
+    else:
+        assert (kern.MODE_RELAX in tried) == bool(relax) and kern.MODE_FIXED in tried
+        assert tried[0] == (kern.MODE_FIXED if forced else kern.MODE_RELAX if relax else kern.MODE_HARD)
+    # a feasible answer ends the step; an unsafe relaxed one too; a safe relaxed one is kept
+    for mode in tried:
+        assert kern.decide(mode, True, True) == kern.ACCEPT
+    assert kern.decide(kern.MODE_RELAX, False, False) == kern.STOP
+    assert kern.decide(kern.MODE_RELAX, True, False) == kern.KEEP_RELAXED
+    assert kern.decide(kern.MODE_HARD, True, False) == kern.NEXT

@@ -13,17 +13,19 @@ from __future__ import annotations
 import numpy as np
 
 from tsnr_cli.control import dlmpc_kernels as kern
+from tsnr_cli.control.dlmpc_problem import MODE_NAMES, AgentProblem, Attempt, Backend
 
 
-class IpoptBackend:
-    """Reference solver for one :class:`~tsnr_cli.control.dlmpc.DLMPCController`."""
+class IpoptBackend(Backend):
+    """``ipopt``: the reference solver of one agent's :class:`AgentProblem`."""
 
-    def __init__(self, ctl):
+    def __init__(self, problem: AgentProblem):
         import casadi as ca
 
-        self.ctl = ctl
-        s = ctl.settings
-        n_h, n_nb, u_max = ctl.n_h, ctl.n_nb, ctl.u_max
+        super().__init__(problem)
+        pb = problem
+        s = pb.settings
+        n_h, n_nb, u_max = pb.n_h, pb.n_nb, pb.u_max
         m = 3 * n_h
         w = ca.SX.sym("w", m + 2)
         v, t, sig = w[:m], w[m], w[m + 1]
@@ -34,8 +36,8 @@ class IpoptBackend:
         pun = ca.SX.sym("un0", 3)
         pnb = ca.SX.sym("nb", 6 * n_h * max(n_nb, 1))
         pnrm = ca.SX.sym("nrm", 3 * n_h * max(n_nb, 1))
-        a, b = ca.DM(ctl.a), ca.DM(ctl.b)
-        qw, rw, pw, qe = ca.DM(ctl.q_w), ca.DM(ctl.r_w), ca.DM(ctl.p_w), ca.DM(ctl.qe)
+        a, b = ca.DM(pb.a), ca.DM(pb.b)
+        qw, rw, pw, qe = ca.DM(pb.q_w), ca.DM(pb.r_w), ca.DM(pb.p_w), ca.DM(pb.qe)
 
         def tau(n):
             return ptau[6 * n:6 * n + 6]
@@ -57,25 +59,25 @@ class IpoptBackend:
             if n == 0 and s.embedding:
                 xn = xn - pzeta
             cost += ca.mtimes([u.T, rw, u])
-            if ctl.a_i0 != 0.0:
+            if pb.a_i0 != 0.0:
                 dv = xn - tau(n + 1)
-                cost += ctl.a_i0 * ca.mtimes([dv.T, qw, dv])
+                cost += pb.a_i0 * ca.mtimes([dv.T, qw, dv])
             for j in range(n_nb):
-                dv = xn - nbx(j, n) - ca.DM(ctl.d_nb[j])
-                cost += ctl.a_nb[j] * ca.mtimes([dv.T, pw, dv])
+                dv = xn - nbx(j, n) - ca.DM(pb.d_nb[j])
+                cost += pb.a_nb[j] * ca.mtimes([dv.T, pw, dv])
                 rel = xn[:3] - nbx(j, n)[:3]
-                g_min.append((ca.dot(nrm(j, n), rel) - ctl.r_lo[j]) / ctl.ds)
-                g_max.append((ctl.r_hi[j] ** 2 - ca.dot(rel, rel)) / (2.0 * ctl.r_hi[j] * ctl.ds))
+                g_min.append((ca.dot(nrm(j, n), rel) - pb.r_lo[j]) / pb.ds)
+                g_max.append((pb.r_hi[j] ** 2 - ca.dot(rel, rel)) / (2.0 * pb.r_hi[j] * pb.ds))
         e = tau(0) - px
         eh = ca.mtimes(a, e) - ca.mtimes(b, puh - pun)
-        ghat = -ctl.c_s * ca.mtimes([b.T, qe, eh]) / u_max
+        ghat = -pb.c_s * ca.mtimes([b.T, qe, eh]) / u_max
         dv0 = v[:3] - puh / u_max
-        mt = ca.DM(ctl.mt)
-        fhat = max(ctl.fhat, 0.0)
+        mt = ca.DM(pb.mt)
+        fhat = max(pb.fhat, 0.0)
         g_quad = 0.5 * ca.mtimes([dv0.T, mt, dv0]) + ca.dot(ghat, dv0) + fhat * t - sig
         mdv = ca.mtimes(mt, dv0)
         g_norm = ca.dot(mdv, mdv) - t * t
-        obj = cost / (2.0 * u_max**2 * ctl.hs) + ctl.penalty_hat * sig
+        obj = cost / (2.0 * u_max**2 * pb.hs) + pb.penalty_hat * sig
         g = ca.vertcat(*g_min, *g_max, g_quad, g_norm)
         p = ca.vertcat(px, puh, pzeta, ptau, pun, pnb, pnrm)
         opts = {
@@ -89,11 +91,10 @@ class IpoptBackend:
         self.n_dist = len(g_min)
         self.m = m
 
-    def solve(self, mode: int, prob):
-        """One IPOPT solve of ``mode`` (hard, relaxed or fixed-u0): ``(u_seq, converged,
-        status, iterations, solve time)``, not yet checked against the constraints."""
-        ctl = self.ctl
-        m, u_max, n_nb, n_h = self.m, ctl.u_max, ctl.n_nb, ctl.n_h
+    def solve(self, mode: int, prob) -> Attempt:
+        """One IPOPT solve of ``mode`` (hard, relaxed or fixed-u0), not yet checked."""
+        pb = self.problem
+        m, u_max, n_nb, n_h = self.m, pb.u_max, pb.n_nb, pb.n_h
         vhat = prob.u_hat / u_max
         lbx = np.full(m + 2, -1.0)
         ubx = np.full(m + 2, 1.0)
@@ -103,7 +104,7 @@ class IpoptBackend:
         n_d = self.n_dist
         lbg = np.concatenate([np.zeros(2 * n_d), [-np.inf, -np.inf]])
         ubg = np.concatenate([np.full(2 * n_d, np.inf), [0.0, 0.0]])
-        if mode == kern.MODE_FIXED or not ctl.contraction_on:
+        if mode == kern.MODE_FIXED or not pb.contraction_on:
             ubx[m] = 0.0
             ubg[-2:] = np.inf
         if mode == kern.MODE_FIXED:
@@ -113,7 +114,7 @@ class IpoptBackend:
         if mode == kern.MODE_FIXED:
             x0[:3] = vhat
         if ubx[m] > 0.0:
-            x0[m] = np.linalg.norm(ctl.mt @ (x0[:3] - vhat)) + 1e-6
+            x0[m] = np.linalg.norm(pb.mt @ (x0[:3] - vhat)) + 1e-6
         nb = prob.nb.reshape(-1) if n_nb else np.zeros(6 * n_h)
         nrm = prob.nrm.reshape(-1) if n_nb else np.zeros(3 * n_h)
         p = np.concatenate([prob.x, prob.u_hat, prob.zeta, prob.tau_seq.reshape(-1), prob.u_n_seq[0], nb, nrm])
@@ -125,4 +126,5 @@ class IpoptBackend:
         u_seq = (np.clip(w[:m], -1.0, 1.0) * u_max).reshape(n_h, 3)
         if mode == kern.MODE_FIXED:
             u_seq[0] = prob.u_hat
-        return u_seq, ok, f"ipopt:{ret}", int(st.get("iter_count", 0)), float(st.get("t_wall_total", 0.0))
+        return Attempt(mode, u_seq, ok, f"{MODE_NAMES[mode]}:ipopt:{ret}", int(st.get("iter_count", 0)),
+                       float(st.get("t_wall_total", 0.0)))

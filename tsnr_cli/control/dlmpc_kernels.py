@@ -444,6 +444,9 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
 # step functions above take some thirty each. The driver below takes the constants packed
 # in one float array (offsets in the int array) so that a whole step is one cheap call.
 
+#: the scalars block of the packed array, in order
+PACK_SCALARS = ("a_i0", "u_max", "hs", "c_s", "fhat", "ds", "penalty_hat", "fbar_eff", "tol", "embedding",
+                "embedding_horizon", "input_deviation")
 #: order of the constant blocks in the packed array (name, shape as a function of N, n_nb)
 PACK_FIELDS = (
     ("a", lambda n, j: (6, 6)), ("b", lambda n, j: (6, 3)), ("apow", lambda n, j: (n + 1, 6, 6)),
@@ -454,17 +457,31 @@ PACK_FIELDS = (
     ("d_nb", lambda n, j: (j, 6)), ("r_lo", lambda n, j: (j,)), ("r_hi", lambda n, j: (j,)),
     ("reach", lambda n, j: (n,)), ("p_w", lambda n, j: (6, 6)), ("q_w", lambda n, j: (6, 6)),
     ("r_w", lambda n, j: (3, 3)),
-    ("scalars", lambda n, j: (12,)), ("k_gain", lambda n, j: (3, 6)),
-    ("fz", lambda n, j: (3 * n, 6)), ("term", lambda n, j: (6, 6)), ("gt", lambda n, j: (3 * n, 6)), ("bpinv", lambda n, j: (3, 6)),
+    ("scalars", lambda n, j: (len(PACK_SCALARS),)), ("k_gain", lambda n, j: (3, 6)),
+    ("fz", lambda n, j: (3 * n, 6)), ("term", lambda n, j: (6, 6)), ("gt", lambda n, j: (3 * n, 6)),
+    ("bpinv", lambda n, j: (3, 6)),
 )
-# scalars: a_i0, u_max, hs, c_s, fhat, ds, penalty_hat, fbar_eff, tol, emb, emb_horizon, input_deviation
-# ints: N, n_nb, contraction_on, relax, max_iter, then the start offset of each block
+#: the leading entries of the int array; the start offset of each block follows them
+PACK_INTS = ("n_h", "n_nb", "contraction_on", "relax", "max_iter")
+# Named positions in the declarations above: numba freezes module-level ints as
+# compile-time constants, and tests/unit/test_dlmpc.py checks each name against its
+# declaration, so a reordered declaration cannot be unpacked silently in the old order.
+(BLK_A, BLK_B, BLK_APOW, BLK_GAM, BLK_FC, BLK_GPS, BLK_GQS, BLK_PTIL, BLK_QE, BLK_MT, BLK_LT, BLK_MT_INV,
+ BLK_A_NB, BLK_D_NB, BLK_R_LO, BLK_R_HI, BLK_REACH, BLK_P_W, BLK_Q_W, BLK_R_W, BLK_SCALARS, BLK_K_GAIN,
+ BLK_FZ, BLK_TERM, BLK_GT, BLK_BPINV) = range(len(PACK_FIELDS))
+(SC_A_I0, SC_U_MAX, SC_HS, SC_C_S, SC_FHAT, SC_DS, SC_PENALTY_HAT, SC_FBAR_EFF, SC_TOL, SC_EMBEDDING,
+ SC_EMBEDDING_HORIZON, SC_INPUT_DEVIATION) = range(len(PACK_SCALARS))
+(IN_N_H, IN_N_NB, IN_CONTRACTION_ON, IN_RELAX, IN_MAX_ITER) = range(len(PACK_INTS))
+_N_INTS = len(PACK_INTS)
 
 PATH_OPTIMAL, PATH_RELAXED, PATH_AUXILIARY = 0, 1, 2
 
 
-def pack_constants(blocks: dict, n_h: int, n_nb: int, ints: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Pack named constant arrays (see :data:`PACK_FIELDS`) into one float and one int array."""
+def pack_constants(blocks: dict, scalars: dict, ints: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Pack named constant arrays (:data:`PACK_FIELDS`), scalars (:data:`PACK_SCALARS`) and
+    ints (:data:`PACK_INTS`) into one float and one int array."""
+    n_h, n_nb = ints["n_h"], ints["n_nb"]
+    blocks = dict(blocks, scalars=[scalars[name] for name in PACK_SCALARS])
     offsets, parts, pos = [], [], 0
     for name, shape_fn in PACK_FIELDS:
         arr = np.ascontiguousarray(blocks[name], dtype=float)
@@ -476,61 +493,69 @@ def pack_constants(blocks: dict, n_h: int, n_nb: int, ints: tuple) -> tuple[np.n
         pos += arr.size
     offsets.append(pos)
     cpack = np.concatenate(parts) if parts else np.zeros(0)
-    ipack = np.array(list(ints) + offsets, dtype=np.int64)
+    ipack = np.array([int(ints[name]) for name in PACK_INTS] + offsets, dtype=np.int64)
     return cpack, ipack
 
 
-# inlined: its callers pass literal indices, and as a function of its own numba compiled
-# (and cached) it once per index, 22 times
+# inlined: as a function of its own numba compiled (and cached) it once per block index
 @njit(cache=True, error_model="numpy", inline="always")
 def _blk(cpack, ipack, idx):
-    return cpack[ipack[5 + idx]:ipack[6 + idx]]
+    return cpack[ipack[_N_INTS + idx]:ipack[_N_INTS + 1 + idx]]
+
+
+# ----------------------------------------------------------------------------- step sequence
+# The per-agent step sequence of every back-end (SPEC 7): which modes are tried in which
+# order, and what each verified attempt decides. fast_step (the compiled ipm step) and
+# DLMPCController's loop over a back-end's solve() both run these two functions.
+
+#: at most this many modes are tried in one step
+MAX_MODES = 3
+#: what a verified attempt decides: try the next mode, accept it as the optimum, keep it
+#: as the relaxed answer while the next modes are tried, or stop (nothing else can help)
+NEXT, ACCEPT, KEEP_RELAXED, STOP = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy")
-def _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt, a_nb, d_nb, r_lo,
-             r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq, u_n_seq, nb, u_ws, c, q_hat, ghat, xf,
-             nrm, u_ref, drift, term, work_u, work_x, metrics, fl_min, fl_max):
-    """Assemble, solve and check one mode; returns (converged, iterations, status code)."""
-    a_i0, u_max, hs, c_s, fhat, ds, pen, fbar_eff, tol = (sc[0], sc[1], sc[2], sc[3], sc[4], sc[5],
-                                                         sc[6], sc[7], sc[8])
-    m = 3 * n_h
-    nfull = m + 2
-    p_out = np.zeros((nfull, nfull))
-    q_out = np.zeros(nfull)
-    lb = np.zeros(nfull)
-    ub = np.zeros(nfull)
-    hlb = np.zeros(nfull, np.bool_)
-    hub = np.zeros(nfull, np.bool_)
-    x0 = np.zeros(nfull)
-    gl = np.zeros((max(n_nb * n_h, 1), nfull))
-    hl = np.zeros(max(n_nb * n_h, 1))
-    gc = np.zeros((4 * n_nb * n_h + 9, nfull))
-    hc = np.zeros(4 * n_nb * n_h + 9)
-    dims = np.zeros(n_nb * n_h + 2, np.int64)
-    n, ml, mc, nc, box_infeasible = assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt,
-                                             fhat, pen, c_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws, p_out,
-                                             q_out, lb, ub, hlb, hub, gl, hl, gc, hc, dims, x0)
-    if box_infeasible:
-        return False, 0, conic_ipm.BOX_INFEASIBLE
-    xs = np.zeros(n)
-    info = np.zeros(3)
-    code, iters = conic_ipm.solve(np.ascontiguousarray(p_out[:n, :n]), q_out[:n], lb[:n], ub[:n],
-                                  hlb[:n], hub[:n], np.ascontiguousarray(gl[:ml, :n]), hl[:ml],
-                                  np.ascontiguousarray(gc[:mc, :n]), hc[:mc], dims[:nc], x0[:n], tol,
-                                  max_iter, xs, info)
-    ok = code == conic_ipm.CONVERGED or code == conic_ipm.ALMOST
-    start = 3 if mode == MODE_FIXED else 0
-    for i in range(3):
-        work_u[0, i] = u_hat[i]
-    for col in range(start, m):
-        v = xs[col - start]
-        v = min(1.0, max(-1.0, v))
-        work_u[col // 3, col % 3] = v * u_max
-    evaluate(work_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo,
-             r_hi, qe, c_s, fbar_eff, c_on, x, u_hat, u_n_seq[0], u_ref, drift, term, work_x, fl_min,
-             fl_max, metrics)
-    return ok, iters, code
+def first_modes(contraction_on, forced, relax, modes):
+    """Fill ``modes`` (:data:`MAX_MODES`,) with the modes to try, in order, -1 after the last.
+
+    Relaxed first when the contraction may be relaxed: by the exactness of its L1 penalty
+    its solution is the hard problem's whenever the slack comes out zero, so a feasible
+    step costs one solve. Fixed-u0 first when the contraction and the box leave uhat as the
+    only first input (``forced``), and after a failed hard solve otherwise (SPEC 7, the
+    tip of the cone).
+    """
+    for i in range(MAX_MODES):
+        modes[i] = -1
+    if not contraction_on:
+        modes[0] = MODE_HARD
+    elif forced:
+        modes[0] = MODE_FIXED
+        if relax:
+            modes[1] = MODE_RELAX
+    elif relax:
+        modes[0] = MODE_RELAX
+        modes[1] = MODE_HARD
+        modes[2] = MODE_FIXED
+    else:
+        modes[0] = MODE_HARD
+        modes[1] = MODE_FIXED
+
+
+@njit(cache=True, error_model="numpy")
+def decide(mode, safe, feasible):
+    """What a solved and checked attempt of ``mode`` decides (:data:`NEXT` ...).
+
+    ``safe``: converged, box and distances met; ``feasible``: that and the contraction.
+    A feasible relaxed attempt has zero slack and is the hard optimum. A relaxed attempt
+    that is not safe means that safety itself is infeasible (or the solve failed), which
+    no other mode can mend; a safe one is the answer unless a later mode is feasible.
+    """
+    if feasible:
+        return ACCEPT
+    if mode == MODE_RELAX:
+        return KEEP_RELAXED if safe else STOP
+    return NEXT
 
 
 @njit(cache=True, error_model="numpy")
@@ -565,48 +590,50 @@ def check_tolerances(metrics, u_max, tol_box, tol_dist, tol_con):
 @njit(cache=True, error_model="numpy", nogil=True)
 def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, out_u, out_x,
               out_metrics, out_min, out_max, log):
-    """One step of the relaxed-first sequence of the ``ipm`` back-end, in one compiled call.
+    """One step of the ``ipm`` back-end (the sequence of :func:`first_modes` and
+    :func:`decide`, each mode assembled, solved and checked) in one compiled call.
 
     ``log`` (8,) receives the modes tried and their solver codes as pairs
     ``mode * 10 + code`` (-1 unused); returns ``(path, iterations, forced)``. On
     ``PATH_AUXILIARY`` the outputs hold the auxiliary candidate (SPEC 7's fallback), checked.
     """
-    n_h = ipack[0]
-    n_nb = ipack[1]
-    c_on = ipack[2] != 0
-    relax = ipack[3] != 0
-    max_iter = ipack[4]
-    a = _blk(cpack, ipack, 0).reshape(6, 6)
-    b = _blk(cpack, ipack, 1).reshape(6, 3)
-    apow = _blk(cpack, ipack, 2).reshape(n_h + 1, 6, 6)
-    gam = _blk(cpack, ipack, 3).reshape(n_h, 6, 3 * n_h)
-    fc = _blk(cpack, ipack, 4).reshape(3 * n_h, 6)
-    gps = _blk(cpack, ipack, 5).reshape(3 * n_h, 6 * n_h)
-    gqs = _blk(cpack, ipack, 6).reshape(3 * n_h, 6 * n_h)
-    ptil = _blk(cpack, ipack, 7).reshape(3 * n_h, 3 * n_h)
-    qe = _blk(cpack, ipack, 8).reshape(6, 6)
-    mt = _blk(cpack, ipack, 9).reshape(3, 3)
-    lt = _blk(cpack, ipack, 10).reshape(3, 3)
-    mt_inv = _blk(cpack, ipack, 11).reshape(3, 3)
-    a_nb = _blk(cpack, ipack, 12)
-    d_nb = _blk(cpack, ipack, 13).reshape(n_nb, 6)
-    r_lo = _blk(cpack, ipack, 14)
-    r_hi = _blk(cpack, ipack, 15)
-    reach = _blk(cpack, ipack, 16)
-    p_w = _blk(cpack, ipack, 17).reshape(6, 6)
-    q_w = _blk(cpack, ipack, 18).reshape(6, 6)
-    r_w = _blk(cpack, ipack, 19).reshape(3, 3)
-    sc = _blk(cpack, ipack, 20)
-    a_i0, u_max, hs, c_s, fhat = sc[0], sc[1], sc[2], sc[3], sc[4]
-    emb = sc[9] != 0.0
-    k_gain = _blk(cpack, ipack, 21).reshape(3, 6)
-    fz = _blk(cpack, ipack, 22).reshape(3 * n_h, 6)
-    term = _blk(cpack, ipack, 23).reshape(6, 6)
-    gt = _blk(cpack, ipack, 24).reshape(3 * n_h, 6)
+    n_h = ipack[IN_N_H]
+    n_nb = ipack[IN_N_NB]
+    c_on = ipack[IN_CONTRACTION_ON] != 0
+    relax = ipack[IN_RELAX] != 0
+    max_iter = ipack[IN_MAX_ITER]
+    a = _blk(cpack, ipack, BLK_A).reshape(6, 6)
+    b = _blk(cpack, ipack, BLK_B).reshape(6, 3)
+    apow = _blk(cpack, ipack, BLK_APOW).reshape(n_h + 1, 6, 6)
+    gam = _blk(cpack, ipack, BLK_GAM).reshape(n_h, 6, 3 * n_h)
+    fc = _blk(cpack, ipack, BLK_FC).reshape(3 * n_h, 6)
+    gps = _blk(cpack, ipack, BLK_GPS).reshape(3 * n_h, 6 * n_h)
+    gqs = _blk(cpack, ipack, BLK_GQS).reshape(3 * n_h, 6 * n_h)
+    ptil = _blk(cpack, ipack, BLK_PTIL).reshape(3 * n_h, 3 * n_h)
+    qe = _blk(cpack, ipack, BLK_QE).reshape(6, 6)
+    mt = _blk(cpack, ipack, BLK_MT).reshape(3, 3)
+    lt = _blk(cpack, ipack, BLK_LT).reshape(3, 3)
+    mt_inv = _blk(cpack, ipack, BLK_MT_INV).reshape(3, 3)
+    a_nb = _blk(cpack, ipack, BLK_A_NB)
+    d_nb = _blk(cpack, ipack, BLK_D_NB).reshape(n_nb, 6)
+    r_lo = _blk(cpack, ipack, BLK_R_LO)
+    r_hi = _blk(cpack, ipack, BLK_R_HI)
+    reach = _blk(cpack, ipack, BLK_REACH)
+    p_w = _blk(cpack, ipack, BLK_P_W).reshape(6, 6)
+    q_w = _blk(cpack, ipack, BLK_Q_W).reshape(6, 6)
+    r_w = _blk(cpack, ipack, BLK_R_W).reshape(3, 3)
+    sc = _blk(cpack, ipack, BLK_SCALARS)
+    a_i0, u_max, hs, c_s, fhat = sc[SC_A_I0], sc[SC_U_MAX], sc[SC_HS], sc[SC_C_S], sc[SC_FHAT]
+    ds, pen, fbar_eff, tol = sc[SC_DS], sc[SC_PENALTY_HAT], sc[SC_FBAR_EFF], sc[SC_TOL]
+    emb = sc[SC_EMBEDDING] != 0.0
+    k_gain = _blk(cpack, ipack, BLK_K_GAIN).reshape(3, 6)
+    fz = _blk(cpack, ipack, BLK_FZ).reshape(3 * n_h, 6)
+    term = _blk(cpack, ipack, BLK_TERM).reshape(6, 6)
+    gt = _blk(cpack, ipack, BLK_GT).reshape(3 * n_h, 6)
     u_ref = np.empty((n_h, 3))
     drift = np.empty(6)
-    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 25).reshape(3, 6), u_ref,
-                    drift)
+    step_references(sc[SC_EMBEDDING_HORIZON] != 0.0, sc[SC_INPUT_DEVIATION] != 0.0, zeta, u_n_seq,
+                    _blk(cpack, ipack, BLK_BPINV).reshape(3, 6), u_ref, drift)
     c = np.empty(6)
     q_hat = np.empty(3 * n_h)
     ghat = np.empty(3)
@@ -626,42 +653,61 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
     keep_min = np.zeros(n_nb, np.bool_)
     keep_max = np.zeros(n_nb, np.bool_)
     have_relaxed = False
-    seq = np.full(4, -1, np.int64)
-    if not c_on:
-        seq[0] = MODE_HARD
-    elif forced:
-        seq[0] = MODE_FIXED
-        if relax:
-            seq[1] = MODE_RELAX
-    elif relax:
-        seq[0] = MODE_RELAX
-        seq[1] = MODE_HARD
-        seq[2] = MODE_FIXED
-    else:
-        seq[0] = MODE_HARD
-        seq[1] = MODE_FIXED
-    for step in range(4):
-        mode = seq[step]
+    modes = np.empty(MAX_MODES, np.int64)
+    first_modes(c_on, forced, relax, modes)
+    m = 3 * n_h
+    nfull = m + 2
+    for step in range(MAX_MODES):
+        mode = modes[step]
         if mode < 0:
             break
-        ok, iters, code = _attempt(mode, n_h, n_nb, c_on, max_iter, a, b, apow, gam, ptil, qe, mt, lt,
-                                   a_nb, d_nb, r_lo, r_hi, reach, p_w, q_w, r_w, sc, x, u_hat, tau_seq,
-                                   u_n_seq, nb, u_ws, c, q_hat, ghat, xf, nrm, u_ref, drift, term, out_u,
-                                   out_x, out_metrics, out_min, out_max)
+        # one attempt: assemble the mode's cone program, solve it, check the plan
+        p_out = np.zeros((nfull, nfull))
+        q_out = np.zeros(nfull)
+        lb = np.zeros(nfull)
+        ub = np.zeros(nfull)
+        hlb = np.zeros(nfull, np.bool_)
+        hub = np.zeros(nfull, np.bool_)
+        x0 = np.zeros(nfull)
+        gl = np.zeros((max(n_nb * n_h, 1), nfull))
+        hl = np.zeros(max(n_nb * n_h, 1))
+        gc = np.zeros((4 * n_nb * n_h + 9, nfull))
+        hc = np.zeros(4 * n_nb * n_h + 9)
+        dims = np.zeros(n_nb * n_h + 2, np.int64)
+        n, ml, mc, nc, box_infeasible = assemble(mode, n_h, ptil, gam, ds, u_max, r_lo, r_hi, reach, mt, lt,
+                                                 fhat, pen, c_on, u_hat, q_hat, ghat, xf, nb, nrm, u_ws,
+                                                 p_out, q_out, lb, ub, hlb, hub, gl, hl, gc, hc, dims, x0)
+        ok = False
+        iters = 0
+        code = conic_ipm.BOX_INFEASIBLE
+        if not box_infeasible:
+            xs = np.zeros(n)
+            info = np.zeros(3)
+            code, iters = conic_ipm.solve(np.ascontiguousarray(p_out[:n, :n]), q_out[:n], lb[:n], ub[:n],
+                                          hlb[:n], hub[:n], np.ascontiguousarray(gl[:ml, :n]), hl[:ml],
+                                          np.ascontiguousarray(gc[:mc, :n]), hc[:mc], dims[:nc], x0[:n], tol,
+                                          max_iter, xs, info)
+            # an almost-converged stop is used: the check on the true constraints decides
+            ok = code == conic_ipm.CONVERGED or code == conic_ipm.ALMOST
+            start = 3 if mode == MODE_FIXED else 0
+            for i in range(3):
+                out_u[0, i] = u_hat[i]
+            for col in range(start, m):
+                out_u[col // 3, col % 3] = min(1.0, max(-1.0, xs[col - start])) * u_max
+            evaluate(out_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo,
+                     r_hi, qe, c_s, fbar_eff, c_on, x, u_hat, u_n_seq[0], u_ref, drift, term, out_x, out_min,
+                     out_max, out_metrics)
         total += iters
         if n_log < log.shape[0]:
             log[n_log] = mode * 10 + code
             n_log += 1
         safe, feas = check_tolerances(out_metrics, u_max, tols[0], tols[1], tols[2])
-        if ok and feas:
-            # a relaxed solve with zero slack is the hard optimum (exact L1 penalty)
+        verdict = decide(mode, ok and safe, ok and feas)
+        if verdict == ACCEPT:
             return PATH_OPTIMAL, total, forced
-        if mode == MODE_RELAX:
-            if not (ok and safe):
-                # safety itself is infeasible (or the solve failed): nothing else can help
-                break
-            if forced:
-                return PATH_RELAXED, total, forced
+        if verdict == STOP:
+            break
+        if verdict == KEEP_RELAXED:
             have_relaxed = True
             copy_into(keep_u, out_u)
             copy_into(keep_x, out_x)
@@ -677,42 +723,9 @@ def fast_step(cpack, ipack, tols, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_ws, ou
         return PATH_RELAXED, total, forced
     rollout_into(a, b, k_gain, u_max, x, u_hat, zeta, tau_seq, u_n_seq, emb, drift, out_u, out_x)
     evaluate(out_u, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq, nb, u_max, r_lo, r_hi,
-             qe, c_s, sc[7], c_on, x, u_hat, u_n_seq[0], u_ref, drift, term, out_x, out_min, out_max,
+             qe, c_s, fbar_eff, c_on, x, u_hat, u_n_seq[0], u_ref, drift, term, out_x, out_min, out_max,
              out_metrics)
     return PATH_AUXILIARY, total, forced
-
-
-@njit(cache=True, error_model="numpy")
-def evaluate_packed(cpack, ipack, x, u_hat, zeta, tau_seq, u_n_seq, nb, u_seq, out_x, out_metrics,
-                    out_min, out_max):
-    """:func:`evaluate` of a given plan with the packed constants (auxiliary candidate)."""
-    n_h = ipack[0]
-    n_nb = ipack[1]
-    c_on = ipack[2] != 0
-    a = _blk(cpack, ipack, 0).reshape(6, 6)
-    b = _blk(cpack, ipack, 1).reshape(6, 3)
-    apow = _blk(cpack, ipack, 2).reshape(n_h + 1, 6, 6)
-    gam = _blk(cpack, ipack, 3).reshape(n_h, 6, 3 * n_h)
-    qe = _blk(cpack, ipack, 8).reshape(6, 6)
-    a_nb = _blk(cpack, ipack, 12)
-    d_nb = _blk(cpack, ipack, 13).reshape(n_nb, 6)
-    r_lo = _blk(cpack, ipack, 14)
-    r_hi = _blk(cpack, ipack, 15)
-    p_w = _blk(cpack, ipack, 17).reshape(6, 6)
-    q_w = _blk(cpack, ipack, 18).reshape(6, 6)
-    r_w = _blk(cpack, ipack, 19).reshape(3, 3)
-    sc = _blk(cpack, ipack, 20)
-    emb = sc[9] != 0.0
-    u_ref = np.empty((n_h, 3))
-    drift = np.empty(6)
-    step_references(sc[10] != 0.0, sc[11] != 0.0, zeta, u_n_seq, _blk(cpack, ipack, 25).reshape(3, 6), u_ref,
-                    drift)
-    c = a @ x
-    if emb:
-        c = c - zeta
-    evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, sc[0], a_nb, d_nb, tau_seq, nb, sc[1], r_lo,
-             r_hi, qe, sc[3], sc[7], c_on, x, u_hat, u_n_seq[0], u_ref, drift,
-             _blk(cpack, ipack, 23).reshape(6, 6), out_x, out_min, out_max, out_metrics)
 
 
 # numba keys its cache on this file alone; kernels here may use the other kernel modules
