@@ -46,6 +46,16 @@ def test_a_discrete_run_compiles_none_of_the_net_kernels(configs_dir):
     assert out.strip() == "False"
     sc = build_scenario(load_experiment(configs_dir / "f3.yaml", SHORT + ["simulation.plant=discrete"]))
     assert _helper_kernels(sc) == ["conic_ipm.solve"]
+    sc = build_scenario(load_experiment(configs_dir / "f3.yaml", SHORT + ["simulation.plant=discrete",
+                                                                           "controller.solver=clarabel"]))
+    assert _helper_kernels(sc) == []
+
+
+def test_backends_name_declared_kernels():
+    from tsnr_cli.control.dlmpc_backends import BACKENDS
+
+    for cls in BACKENDS.values():
+        assert set(cls.compiled_kernels) <= set(kernel_compile.signatures()), cls
 
 
 def test_the_helper_fills_the_cache_and_the_run_loads_from_it(tmp_path):

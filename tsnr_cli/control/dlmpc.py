@@ -28,10 +28,11 @@ hard problem, then ``u~(0) = uhat`` fixed; fixed first when that input is forced
 back-ends (:data:`~tsnr_cli.control.dlmpc_backends.BACKENDS`: ``ipm``, ``clarabel``,
 ``ipopt``) only solve one mode at a time; ``ipm`` runs the sequence compiled.
 
-Whatever the back-end, the returned plan is re-evaluated here on the true (non-convex)
+Whatever the back-end, the returned plan is re-evaluated on the true (non-convex)
 constraints and only called ``optimal`` when it meets all of them within
-:data:`VERIFY_TOL`; a relaxed plan must meet the safety and box constraints; otherwise the
-agent falls back to the auxiliary candidate. A step never raises for infeasibility.
+:data:`~tsnr_cli.control.dlmpc_problem.VERIFY_TOL`; a relaxed plan must meet the safety
+and box constraints; otherwise the agent falls back to the auxiliary candidate. A step
+never raises for infeasibility.
 """
 
 from __future__ import annotations
@@ -43,9 +44,9 @@ import numpy as np
 from tsnr_cli.control import dlmpc_kernels as kern
 from tsnr_cli.control.base import StepSolution, auxiliary_rollout
 from tsnr_cli.control.dlmpc_backends import BACKENDS
-from tsnr_cli.control.dlmpc_problem import VERIFY_TOL, AgentProblem, Attempt, MPCSettings, StepProblem
+from tsnr_cli.control.dlmpc_problem import AgentProblem, Attempt, MPCSettings, StepProblem
 
-__all__ = ["DLMPCController", "MPCSettings", "VERIFY_TOL", "AgentProblem", "StepProblem"]
+__all__ = ["DLMPCController", "MPCSettings"]
 
 
 class DLMPCController:

@@ -105,6 +105,8 @@ class ClarabelBackend(ConicBackend):
 class IpmBackend(ConicBackend):
     """``ipm``: the compiled interior-point method, a whole step in one compiled call."""
 
+    compiled_kernels = ("dlmpc_kernels.fast_step", "conic_ipm.solve")
+
     def __init__(self, problem: AgentProblem):
         super().__init__(problem)
         pb, s = problem, problem.settings

@@ -10,6 +10,8 @@ problem modes differ only in bounds, so one solver object serves them all.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from tsnr_cli.control import dlmpc_kernels as kern
@@ -23,7 +25,7 @@ class IpoptBackend(Backend):
         import casadi as ca
 
         super().__init__(problem)
-        pb = problem
+        pb = self.problem
         s = pb.settings
         n_h, n_nb, u_max = pb.n_h, pb.n_nb, pb.u_max
         m = 3 * n_h
@@ -118,7 +120,10 @@ class IpoptBackend(Backend):
         nb = prob.nb.reshape(-1) if n_nb else np.zeros(6 * n_h)
         nrm = prob.nrm.reshape(-1) if n_nb else np.zeros(3 * n_h)
         p = np.concatenate([prob.x, prob.u_hat, prob.zeta, prob.tau_seq.reshape(-1), prob.u_n_seq[0], nb, nrm])
+        t1 = time.perf_counter()
         sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        # timed here: CasADi's stats carry no total time with print_time off (it was 0 s)
+        t_solve = time.perf_counter() - t1
         st = self.solver.stats()
         ret = st.get("return_status", "unknown")
         ok = bool(st.get("success", False)) or ret == "Solved_To_Acceptable_Level"
@@ -126,5 +131,4 @@ class IpoptBackend(Backend):
         u_seq = (np.clip(w[:m], -1.0, 1.0) * u_max).reshape(n_h, 3)
         if mode == kern.MODE_FIXED:
             u_seq[0] = prob.u_hat
-        return Attempt(mode, u_seq, ok, f"{MODE_NAMES[mode]}:ipopt:{ret}", int(st.get("iter_count", 0)),
-                       float(st.get("t_wall_total", 0.0)))
+        return Attempt(mode, u_seq, ok, f"{MODE_NAMES[mode]}:ipopt:{ret}", int(st.get("iter_count", 0)), t_solve)

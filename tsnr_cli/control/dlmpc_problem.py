@@ -314,6 +314,9 @@ class Backend(ABC):
     of back-ends is :data:`tsnr_cli.control.dlmpc_backends.BACKENDS`.
     """
 
+    #: the numba kernels (:func:`tsnr_cli.kernel_compile.signatures` names) a step calls
+    compiled_kernels: tuple[str, ...] = ()
+
     def __init__(self, problem: AgentProblem):
         self.problem = problem
 

@@ -214,9 +214,10 @@ def run_loop(sc: Scenario, sink: Callable[[dict, bool], None], progress: Callabl
 
 def _helper_kernels(sc: Scenario) -> list[str]:
     """The kernels of :data:`~tsnr_cli.kernel_compile.HELPER_KERNELS` this run calls."""
-    names = []
-    if getattr(getattr(sc.controllers[0], "settings", None), "solver", None) == "ipm":
-        names.append("conic_ipm.solve")
+    from tsnr_cli.kernel_compile import HELPER_KERNELS
+
+    backend = getattr(sc.controllers[0], "backend", None)
+    names = [n for n in getattr(backend, "compiled_kernels", ()) if n in HELPER_KERNELS]
     if sc.cfg.simulation.plant == "net":
         if sc.plant.system.grid is not None and not sc.plant.generic_kernel:
             names.append("net_kernel.advance_grid")
