@@ -8,7 +8,7 @@ from pathlib import Path
 from tsnr_cli import __version__
 
 PACKAGE = Path(__file__).resolve().parent
-#: written into the built package by ``setup.py`` (a wheel has no git history)
+#: written into the built package by ``build_hook.py`` (a wheel has no git history)
 BUILD_COMMIT_FILE = "BUILD_COMMIT"
 
 
