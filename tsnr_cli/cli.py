@@ -174,7 +174,8 @@ def _print_headline(path: Path) -> None:
 
 @app.command()
 def warmup():
-    """Compile the numerical kernels now (optional; otherwise the first run does it, once)."""
+    """Compile the numerical kernels now (optional: `pip install .` brings them compiled; after
+    an editable install the first run does it otherwise, once)."""
     import time
 
     from tsnr_cli.kernel_compile import cache_status, warm_up

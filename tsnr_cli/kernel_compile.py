@@ -1,8 +1,10 @@
 """Compile tsnr's numba kernels on a fresh install: part of them in a second process.
 
 numba compiles a kernel on its first call and caches the result in files next to the
-sources, where any later process loads it. On a fresh install the first ``tsnr run`` of
-the net plant spends most of its time there, on one core. :class:`BackgroundCompile`
+sources, where any later process loads it. ``pip install .`` runs :func:`warm_up` while it
+builds the wheel (:mod:`tsnr_cli.build_hook`), so a plain install brings the cache along;
+an editable install, another CPU or numba version, or a read-only site-packages leave the
+first ``tsnr run`` of the net plant to compile, which is most of its time, on one core. :class:`BackgroundCompile`
 hands the kernels of :data:`HELPER_KERNELS` that the run will need and that are not yet
 cached to a second process (``python -m tsnr_cli.kernel_compile NAME ...``) while the run
 compiles the controller's own kernels; a run about to compile one of those kernels itself
