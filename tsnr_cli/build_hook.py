@@ -16,7 +16,6 @@ other machines. A failed compile leaves the build working, with a warning.
 
 from __future__ import annotations
 
-import logging
 import os
 import subprocess
 import sys
@@ -42,16 +41,20 @@ class BuildPy(build_py):
         if getattr(self, "editable_mode", False):
             return
         if os.environ.get(OPT_OUT, "1").strip() == "0":
-            self.announce(f"tsnr: {OPT_OUT}=0, the wheel holds no compiled kernels", level=logging.INFO)
+            _say(f"{OPT_OUT}=0, the wheel holds no compiled kernels")
             return
         start = time.perf_counter()
         problem = compile_kernels(Path(self.build_lib))
         if problem:
-            self.warn(f"tsnr: compiling the numba kernels into the build failed ({problem}); "
-                      "they compile on first use instead")
+            _say(f"warning: compiling the numba kernels into the build failed ({problem}); "
+                 "they compile on first use instead")
         else:
-            self.announce(f"tsnr: numba kernels compiled into the build in {time.perf_counter() - start:.0f} s",
-                          level=logging.INFO)
+            _say(f"numba kernels compiled into the build in {time.perf_counter() - start:.0f} s")
+
+
+def _say(line: str) -> None:
+    # stderr, not setuptools' log: its levels changed between versions (pip shows it with -v)
+    print(f"tsnr build: {line}", file=sys.stderr, flush=True)
 
 
 def record_commit(package: Path) -> None:

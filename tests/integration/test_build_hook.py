@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 from tsnr_cli import build_hook
+from tsnr_cli import about
 from tsnr_cli.about import PACKAGE
 from tsnr_cli.kernel_compile import signatures
 
@@ -43,3 +44,27 @@ def test_a_failed_compile_is_reported_not_raised(tmp_path):
     build_lib = _package_copy(tmp_path)
     (build_lib / "tsnr_cli" / "kernel_compile.py").write_text("raise RuntimeError('no compiler today')\n")
     assert build_hook.compile_kernels(build_lib) == "RuntimeError: no compiler today"
+
+
+def _build_py_run(tmp_path, monkeypatch, editable):
+    """Run the hook as setuptools does on a package-less distribution; which build_libs it compiled."""
+    from setuptools.dist import Distribution
+
+    compiled = []
+    monkeypatch.setattr(build_hook, "compile_kernels", lambda build_lib: compiled.append(build_lib))
+    cmd = build_hook.BuildPy(Distribution({"name": "tsnr", "packages": []}))
+    cmd.initialize_options()
+    cmd.build_lib = str(tmp_path)
+    cmd.finalize_options()
+    cmd.editable_mode = editable  # what setuptools' editable_wheel sets on build_py
+    cmd.run()
+    return compiled
+
+
+def test_a_wheel_build_compiles_but_an_editable_build_or_the_opt_out_does_not(tmp_path, monkeypatch):
+    monkeypatch.delenv(build_hook.OPT_OUT, raising=False)
+    assert _build_py_run(tmp_path, monkeypatch, editable=False) == [tmp_path]
+    assert (tmp_path / "tsnr_cli" / "BUILD_COMMIT").read_text().strip() == about.git_commit()[0]
+    assert _build_py_run(tmp_path, monkeypatch, editable=True) == []
+    monkeypatch.setenv(build_hook.OPT_OUT, "0")
+    assert _build_py_run(tmp_path, monkeypatch, editable=False) == []
