@@ -34,6 +34,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class BuildPy(build_py):
+    """``build_py``, then the commit and (unless editable or opted out) the compiled kernels."""
+
     def run(self):
         super().run()
         package = Path(self.build_lib) / "tsnr_cli"
