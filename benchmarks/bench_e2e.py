@@ -13,6 +13,7 @@ Run from the repository root: ``python benchmarks/bench_e2e.py [--repeats N] [--
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import subprocess
@@ -36,9 +37,12 @@ monte_carlo:
 """
 
 
-def timed(args, cwd) -> float:
+def timed(args, cwd, store=None) -> float:
+    """Wall time of a fresh process; ``store``: its own empty run store (TSNR_STORE), so that
+    a sweep or reproduce computes its runs instead of copying an earlier invocation's."""
+    env = {**os.environ, "TSNR_STORE": str(store)} if store is not None else None
     start = time.perf_counter()
-    subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     return time.perf_counter() - start
 
 
@@ -66,15 +70,18 @@ def main() -> None:
             times = []
             for r in range(max(1, args.repeats // 2)):
                 out = work / f"sweep-{jobs}-{r}"
-                times.append(timed(TSNR + ["sweep", str(sweep), "--jobs", str(jobs), "--out", str(out), "-q"], work))
+                times.append(timed(TSNR + ["sweep", str(sweep), "--jobs", str(jobs), "--out", str(out), "-q"], work,
+                                   work / f"store-sweep-{jobs}-{r}"))
             per_jobs[jobs] = report(f"tsnr sweep, 8 runs of 20 s on the net, --jobs {jobs}", times)
         print(f"{'sweep speed-up --jobs 2 / --jobs 1':48s} {per_jobs[1] / per_jobs[2]:.2f}x")
         if args.reproduce:
             for extra, label in ((["--no-report"], "tsnr reproduce --jobs 2 --no-report"), ([], "tsnr reproduce --jobs 2")):
                 out = work / f"paper-{len(extra)}"
                 cmd = TSNR + ["reproduce", "--jobs", "2", "--out", str(out), "--configs", str(REPO / "configs/paper"), *extra]
+                env = {**os.environ, "TSNR_STORE": str(work / f"store-paper-{len(extra)}")}
                 start = time.perf_counter()
-                subprocess.run(cmd, cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                # not check=True: reproduce exits 1 when a verdict differs from the recorded ones
+                subprocess.run(cmd, cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
                 report(label, [time.perf_counter() - start])
     finally:
         shutil.rmtree(work, ignore_errors=True)
