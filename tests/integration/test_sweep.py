@@ -1,6 +1,7 @@
 """Sweeps: local pool and Dask LocalCluster agree, resume skips finished runs, dispersions are applied."""
 
 import csv
+import os
 import signal
 import subprocess
 import sys
@@ -105,11 +106,8 @@ def test_resume_after_kill_reruns_only_what_is_missing(sweep_file, tmp_path):
     path = sweep_file(duration=20.0)
     out = tmp_path / "resume"
     cmd = [sys.executable, "-m", "tsnr_cli.cli", "sweep", str(path), "--out", str(out), "-q"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    done = []
-    while time.time() < deadline and len(done) < 2:
-        time.sleep(0.2)
+
+    def complete_files():
         done = []
         for f in out.glob("*.h5") if out.exists() else []:
             try:
@@ -118,8 +116,17 @@ def test_resume_after_kill_reruns_only_what_is_missing(sweep_file, tmp_path):
                         done.append(f)
             except OSError:
                 pass
+        return done
+
+    # a run store of its own: copying runs an earlier test stored would finish the sweep at once
+    env = {**os.environ, "TSNR_STORE": str(tmp_path / "store")}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(complete_files()) < 2:
+        time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
+    done = complete_files()  # counted again: a run may have completed between the poll and the kill
     assert 2 <= len(done) < 8, "the sweep should have been killed midway"
     mtimes = {f: f.stat().st_mtime_ns for f in done}
     specs = load_study(path)
