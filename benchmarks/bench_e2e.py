@@ -17,13 +17,11 @@ import os
 import shutil
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-TSNR = [sys.executable, "-m", "tsnr_cli.cli"]
+from bench_launcher import REPO, TSNR, timed  # this directory is on sys.path when run as a script
 
 SWEEP = """\
 extends: {base}
@@ -35,15 +33,6 @@ monte_carlo:
   draws:
     formation.initial_positions_m.3.0: {{uniform: [0.0, 1.0]}}
 """
-
-
-def timed(args, cwd, store=None) -> float:
-    """Wall time of a fresh process; ``store``: its own empty run store (TSNR_STORE), so that
-    a sweep or reproduce computes its runs instead of copying an earlier invocation's."""
-    env = {**os.environ, "TSNR_STORE": str(store)} if store is not None else None
-    start = time.perf_counter()
-    subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    return time.perf_counter() - start
 
 
 def report(name: str, times: list[float]) -> float:
