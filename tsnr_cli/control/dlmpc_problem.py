@@ -193,7 +193,7 @@ class AgentProblem:
         # is the one place that sees each pair's own rho (theorem1 gives rho_i + rho_j)
         if np.any(self.r_lo >= self.r_hi):
             raise ConfigError("the tightened safe set [r_min + rho, r_max - rho] is empty for some neighbour")
-        self.n_h = n_h = int(s.horizon)
+        self.n_h = int(s.horizon)
         self.u_max = float(s.u_max)
         self.q_w = np.ascontiguousarray(s.Q, dtype=float)
         self.r_w = np.ascontiguousarray(s.R, dtype=float)

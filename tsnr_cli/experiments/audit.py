@@ -115,7 +115,7 @@ def load_audit(path: str | Path) -> AuditFile:
         if spec.get("provenance") not in PROVENANCES:
             raise fail(key + ("provenance",), f"must be one of {', '.join(PROVENANCES)} (got {spec.get('provenance')!r})")
         if name in sets:
-            raise fail(key, f"is also in set; an axis moves a field that set would fix")
+            raise fail(key, "is also in set; an axis moves a field that set would fix")
         axes[name] = Axis(name, list(values), spec["provenance"], where(*key), spec.get("base"))
     maps = []
     for i, m in enumerate(data.get("maps") or []):
