@@ -153,15 +153,16 @@ def warm_up(report=None) -> None:
                 report(name)
 
 
-#: wall time of the first compile of a net run's kernels: 62-80 s measured after a fresh
-#: install on a busy host (benchmarks/bench_first_run.py, README "Speed"); less when quiet
+#: wall time of the first compile of a net run's kernels where the install did not bring
+#: them (editable installs, another numba or CPU): 28-37 s on a quiet host, 62-80 s on a busy
+#: one (benchmarks/bench_first_run.py, README "Speed")
 FIRST_COMPILE_S = (30, 80)
 
 
 def first_compile_hint() -> str:
     """What a run says while it compiles the kernels."""
     lo, hi = FIRST_COMPILE_S
-    return (f"compiling numba kernels (first run after installing: usually {lo}-{hi} s, once; "
+    return (f"compiling numba kernels (once for this install: usually {lo}-{hi} s; "
             "`tsnr warmup` does it ahead)")
 
 
