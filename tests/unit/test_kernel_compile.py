@@ -30,6 +30,12 @@ def test_each_kernel_has_exactly_its_declared_signature_after_runs(configs_dir):
     # a kernel whose arguments changed type would be compiled twice on a fresh install: once
     # by the helper (or `tsnr warmup`) for the stale declaration, once by the run
     out = _python(_runs(configs_dir, [], ["simulation.plant=discrete"]) + (
+        # the ipm back-end's one-mode path from Python (its Clarabel-fallback rerun) as well
+        f"sc = build_scenario(load_experiment({str(configs_dir / 'f3.yaml')!r}, {SHORT!r}))\n"
+        "ctl = sc.controllers[3]\n"
+        "raw = ctl._inputs(sc.x0[3], sc.u_n[0, 3], sc.observer.correction(sc.x0)[1][3], sc.tau[:7, 3], "
+        "sc.u_n[:6, 3], sc.mailbox.assumed(0, 3, 2)[None])\n"
+        "ctl.backend.solve(2, ctl.problem.derive(*raw))\n"  # fixed u0: fewer variables, strided slices
         "from tsnr_cli import kernel_compile as kc\n"
         "for name, sig in kc.signatures().items():\n"
         "    d = kc.dispatcher(name)\n"

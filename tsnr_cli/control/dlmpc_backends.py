@@ -77,8 +77,11 @@ class ConicBackend(Backend):
         if box_infeasible and box_check:
             return Attempt(mode, pb.auxiliary(prob)[0], False,
                            f"{MODE_NAMES[mode]}:{conic_ipm.STATUS_NAMES[conic_ipm.BOX_INFEASIBLE]}", 0, 0.0)
-        args = (self._p[:n, :n], self._q[:n], self._lb[:n], self._ub[:n], self._hlb[:n], self._hub[:n],
-                self._gl[:ml, :n], self._hl[:ml], self._gc[:mc, :n], self._hc[:mc], self._dims[:nc])
+        # contiguous copies of the matrices, as the compiled step passes them: a strided slice
+        # made numba compile (about 11 s) and cache a second specialisation of the solver
+        args = (np.ascontiguousarray(self._p[:n, :n]), self._q[:n], self._lb[:n], self._ub[:n], self._hlb[:n],
+                self._hub[:n], np.ascontiguousarray(self._gl[:ml, :n]), self._hl[:ml],
+                np.ascontiguousarray(self._gc[:mc, :n]), self._hc[:mc], self._dims[:nc])
         xs, ok, status, iters, t_solve = self.solve_program(args, self._x0[:n], pb.settings.max_iter)
         u_seq = np.empty((pb.n_h, 3))
         flat = u_seq.reshape(-1)
