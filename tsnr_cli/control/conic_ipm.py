@@ -226,6 +226,21 @@ def _nt_scaling(s, z, off, dim, w_out, winv_out, lam):
 
 
 @njit(cache=True, error_model="numpy")
+def _v_v_plus(v, off, dim, x, rho, mid, out):
+    """``mid = V x + rho`` and ``out = V mid`` on one cone block (``V`` its rows of ``v``)."""
+    for i in range(dim):
+        acc = 0.0
+        for p in range(dim):
+            acc += v[off + i, p] * x[off + p]
+        mid[off + i] = acc + rho[off + i]
+    for i in range(dim):
+        acc = 0.0
+        for p in range(dim):
+            acc += v[off + i, p] * mid[off + p]
+        out[off + i] = acc
+
+
+@njit(cache=True, error_model="numpy")
 def _soc_inv_prod(lam, r, off, dim, out):
     """Solve lam o x = r for x in one cone block (o the Jordan product of the SOC)."""
     l0 = lam[off]
@@ -602,16 +617,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                 rs_c[off] += sig * mu
                 _soc_inv_prod(lam_c, rs_c, off, dim, rho_c)
                 # V^2 rc + V rho = V (V rc + rho)
-                for i in range(dim):
-                    acc = 0.0
-                    for p in range(dim):
-                        acc += wimat[off + i, p] * rc[off + p]
-                    tmp2_c[off + i] = acc + rho_c[off + i]
-                for i in range(dim):
-                    acc = 0.0
-                    for p in range(dim):
-                        acc += wimat[off + i, p] * tmp2_c[off + p]
-                    tmp_c[off + i] = acc
+                _v_v_plus(wimat, off, dim, rc, rho_c, tmp2_c, tmp_c)
                 for i in range(dim):
                     coef = tmp_c[off + i]
                     for jj in range(ncc[c]):
@@ -655,16 +661,7 @@ def solve(P, q, lb, ub, has_lb, has_ub, Gl, hl, Gc, hc, cone_dims, x0, tol, max_
                 for i in range(dim):
                     tmp_c[off + i] = gcdx[off + i] + rc[off + i]
                 # dz = V (V (G dx + rc) + rho)
-                for i in range(dim):
-                    acc = 0.0
-                    for p in range(dim):
-                        acc += wimat[off + i, p] * tmp_c[off + p]
-                    tmp2_c[off + i] = acc + rho_c[off + i]
-                for i in range(dim):
-                    acc = 0.0
-                    for p in range(dim):
-                        acc += wimat[off + i, p] * tmp2_c[off + p]
-                    dzc[off + i] = acc
+                _v_v_plus(wimat, off, dim, tmp_c, rho_c, tmp2_c, dzc)
                 # dz~ = W dz = V (G dx + rc) + rho ; ds~ = rho - dz~ ; ds = W ds~
                 for i in range(dim):
                     dzt_c[off + i] = tmp2_c[off + i]
