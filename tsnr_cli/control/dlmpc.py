@@ -158,10 +158,7 @@ class DLMPCController:
                 pb.a, pb.b, pb.k_gain, pb.u_max, x, u_hat, zeta, tau_seq, u_n_seq,
                 pb.settings.embedding, pb.settings.embedding_horizon)[0])
         # the previous plan shifted by one step, its last input held
-        u_ws = np.empty_like(self._prev_u)
-        u_ws[:-1] = self._prev_u[1:]
-        u_ws[-1] = self._prev_u[-1]
-        return u_ws
+        return np.concatenate((self._prev_u[1:], self._prev_u[-1:]))
 
     @property
     def last_problem(self) -> StepProblem | None:

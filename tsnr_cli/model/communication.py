@@ -118,11 +118,12 @@ class Mailbox:
                 out[n] = self._a_power(k + n + 1) @ self.x0[j]
             return out
         pred = self._sent[j][s]
-        # x_j^a(k+n+1) = x~_j*(k+n+1-s | s): entry k+n-s of the broadcast array
-        for n in range(n_h):
-            idx = k + n + 1 - s
-            if idx <= n_h:
-                out[n] = pred[idx - 1]
-            else:
-                out[n] = self._a_power(idx - n_h) @ pred[n_h - 1]
+        # x_j^a(k+n+1) = x~_j*(k+n+1-s | s): entry k+n-s of the broadcast array while it
+        # lasts (one slice: with no delay and no drop, the whole trajectory), then its last
+        # entry propagated
+        start = k - s
+        kept = max(0, min(n_h, n_h - start))
+        out[:kept] = pred[start:start + kept]
+        for n in range(kept, n_h):
+            out[n] = self._a_power(start + n + 1 - n_h) @ pred[n_h - 1]
         return out

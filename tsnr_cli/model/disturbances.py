@@ -184,9 +184,10 @@ class Disturbance:
         """Part held over control step k: call exactly once per step, in order (draws f1)."""
         f = self.constant.copy()
         if self.random_amplitude > 0.0:
+            # one draw of (M, 3) takes the generator's numbers in the order of M draws of 3,
+            # agent by agent (SPEC 4), so the values are the same
             a = self.random_amplitude
-            for i in range(self.n_agents):
-                f[i] += self._rng.uniform(-a, a, 3)
+            f += self._rng.uniform(-a, a, (self.n_agents, 3))
         return f
 
     def continuous(self, t: float, vel: np.ndarray) -> np.ndarray:

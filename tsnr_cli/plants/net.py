@@ -234,10 +234,11 @@ class LumpedSystem:
 
     def kinetic_energy(self, bodies: np.ndarray | slice = slice(None)) -> float:
         """Kinetic energy [J] of the free bodies selected (relative to the Hill frame)."""
-        m = self.mass[bodies]
+        m, v = self.mass[bodies], self.vel[bodies]
         free = np.isfinite(m)
-        v2 = np.sum(self.vel[bodies][free] ** 2, axis=1)
-        return 0.5 * float(np.sum(m[free] * v2))
+        if not free.all():  # pinned bodies (infinite mass) do not count
+            m, v = m[free], v[free]
+        return 0.5 * float(np.sum(m * np.sum(v ** 2, axis=1)))
 
     def momentum(self) -> np.ndarray:
         """Total linear momentum of the free bodies [kg m/s]."""
@@ -584,7 +585,7 @@ class NetPlant:
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float).reshape(m, 3)
         f_held = np.asarray(f_held, dtype=float).reshape(m, 3)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(f_held))):
+        if not (np.isfinite(x).all() and np.isfinite(u).all() and np.isfinite(f_held).all()):
             raise SimulationError(f"net plant, step {k} (t = {t:g} s): non-finite spacecraft state, input or disturbance")
         saved_pos, saved_vel = sys_.pos.copy(), sys_.vel.copy()
         sys_.pos[:m] = x[:, :3]
@@ -592,7 +593,7 @@ class NetPlant:
         ext = u + f_held
         tension_avg, cont_avg = sys_.advance(t, self.substep_s, self.nsub, ext, self.disturbance,
                                              generic=self.generic_kernel)
-        if not (np.all(np.isfinite(sys_.pos)) and np.all(np.isfinite(sys_.vel))):
+        if not (np.isfinite(sys_.pos).all() and np.isfinite(sys_.vel).all()):
             sys_.pos[:], sys_.vel[:] = saved_pos, saved_vel
             raise SimulationError(
                 f"net plant: the state became non-finite between t = {t:g} s and {t + self.dt:g} s "
@@ -604,7 +605,7 @@ class NetPlant:
         # transmitted force at the attachment, see the module docstring
         force = scale * (tension_avg - share * (ext + cont_avg))
         f_applied = f_held + cont_avg + force / self.layout.spacecraft_mass
-        x_next = np.hstack([sys_.pos[:m], sys_.vel[:m]])
+        x_next = np.concatenate((sys_.pos[:m], sys_.vel[:m]), axis=1)
 
         tension, strain = sys_.element_state()
         rec = {

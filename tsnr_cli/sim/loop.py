@@ -129,6 +129,14 @@ class Scenario:
     embedding: bool
     aux_compensation: np.ndarray | None = None  # F (3, 6): uhat also gets + F zeta (README dlmpc-certified)
 
+    @functools.cached_property
+    def neighbour_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Receiver and neighbour of every link, receivers in order, each one's neighbours
+        in the order of ``neighbours`` (the order of a controller's per-neighbour flags)."""
+        rows = np.array([i for i, nb in enumerate(self.neighbours) for _ in nb], dtype=np.intp)
+        cols = np.array([j for nb in self.neighbours for j in nb], dtype=np.intp)
+        return rows, cols
+
 
 def build_scenario(cfg: ExperimentConfig) -> Scenario:
     sim = cfg.simulation
@@ -167,7 +175,8 @@ def _distances(x: np.ndarray, pairs) -> np.ndarray:
     if not pairs:
         return np.zeros(0)
     i, j = _pair_index(tuple(pairs))
-    return np.linalg.norm(x[i, :3] - x[j, :3], axis=1)
+    d = x[i, :3] - x[j, :3]
+    return np.sqrt(np.add.reduce(d * d, axis=1))  # what np.linalg.norm(d, axis=1) computes, without its checks
 
 
 @functools.lru_cache(maxsize=64)
@@ -262,7 +271,7 @@ def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
         if sc.mailbox is not None:                                   # 6
             for i in range(m):
                 sc.mailbox.broadcast(k, i, sols[i].x_pred)
-        chi = np.hstack([x_e, psi_k])
+        chi = np.concatenate((x_e, psi_k), axis=1)
         e = tau_k - x
         lyapunov = 0.5 * np.einsum("ij,jk,ik->i", chi, sc.q_chi, chi) + 0.5 * np.einsum("ij,jk,ik->i", e, sc.q_e, e)
         record = _step_record(sc, u, u_hat, zeta, lyapunov, sols, record_prediction)
@@ -329,11 +338,12 @@ def _step_record(sc: Scenario, u, u_hat, zeta, lyapunov, sols, record_prediction
     m = len(sols)
     active_min = np.zeros((m, m), dtype=bool)
     active_max = np.zeros((m, m), dtype=bool)
-    for i, sol in enumerate(sols):
-        nb = sc.neighbours[i]
-        if nb and sol.active_min.size:
-            active_min[i, nb] = sol.active_min
-            active_max[i, nb] = sol.active_max
+    rows, cols = sc.neighbour_index
+    if any(s.active_min.size for s in sols):  # the DLMPC flags every neighbour, the auxiliary law none
+        active_min[rows, cols] = np.concatenate([s.active_min for s in sols])
+        active_max[rows, cols] = np.concatenate([s.active_max for s in sols])
+    # the float fields in one array: one conversion per step instead of five
+    nums = np.array([(s.solve_time_s, s.wall_time_s, s.objective, s.f_l, s.violation) for s in sols])
     rec = {
         "input": u,
         "input_aux": u_hat,
@@ -343,14 +353,14 @@ def _step_record(sc: Scenario, u, u_hat, zeta, lyapunov, sols, record_prediction
         "solver/status": [s.status for s in sols],
         "solver/fallback": np.array([s.path != "optimal" for s in sols]),
         "solver/iterations": np.array([s.iterations for s in sols], dtype=np.int32),
-        "solver/solve_time_s": np.array([s.solve_time_s for s in sols]),
-        "solver/wall_time_s": np.array([s.wall_time_s for s in sols]),
-        "solver/objective": np.array([s.objective for s in sols]),
-        "solver/f_l": np.array([s.f_l for s in sols]),
-        "solver/violation": np.array([s.violation for s in sols]),
+        "solver/solve_time_s": nums[:, 0],
+        "solver/wall_time_s": nums[:, 1],
+        "solver/objective": nums[:, 2],
+        "solver/f_l": nums[:, 3],
+        "solver/violation": nums[:, 4],
         "solver/active_min": active_min,
         "solver/active_max": active_max,
     }
     if record_prediction:
-        rec["prediction"] = np.stack([s.x_pred for s in sols])
+        rec["prediction"] = np.array([s.x_pred for s in sols])
     return rec
