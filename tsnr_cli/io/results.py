@@ -64,17 +64,19 @@ def _describe(ds, key: str) -> None:
             ds.dims[axis].label = name
 
 
-def _attach_scales(f) -> None:
-    """``time`` (and ``net/node_time``) as HDF5 dimension scales of every dataset that runs
-    along them: the time axis of each sample is then the samples' times in netCDF readers."""
+def _attach_scales(f, paths) -> None:
+    """``time`` (and ``net/node_time``) as HDF5 dimension scales of every dataset of ``paths``
+    that runs along them: the time axis of each sample is then the samples' times in netCDF
+    readers."""
     for scale_path, axis in (("time", "time"), ("net/node_time", "node_record")):
-        if scale_path not in f:
+        if scale_path not in paths:
             continue
         scale = f[scale_path]
         scale.make_scale(axis)
-        for spec in DATASETS:
-            if spec.path != scale_path and spec.path in f and dimension_names(spec)[:1] == (axis,):
-                f[spec.path].dims[0].attach_scale(scale)
+        for path in paths:
+            spec = BY_PATH.get(path)
+            if path != scale_path and spec is not None and dimension_names(spec)[:1] == (axis,):
+                f[path].dims[0].attach_scale(scale)
 
 
 def _fixed_width(arr: np.ndarray, width: int) -> np.ndarray:
@@ -155,6 +157,71 @@ def has_live_writer(path: str | Path) -> bool:
         os.close(fd)
 
 
+#: up to this size a file is laid out once per process, in memory, and its image written per
+#: run (a few images are kept); a larger one, of a long run, is laid out in place
+IMAGE_MAX_BYTES = 32 << 20
+
+
+def _lay_out(f, layout: dict, static: dict) -> None:
+    """Create every dataset of a run in ``f``, with its description and dimension scales.
+
+    ``layout``: the run-axis datasets, contiguous and allocated in full, zeros written (see
+    the module docstring); ``static``: ``{path: (shape, dtype)}`` of the datasets written
+    once, zeros until the run's values replace them."""
+    import h5py
+
+    for key, value in {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": False,
+                       "steps_done": 0}.items():
+        f.attrs[key] = value
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
+    for key, (shape, dtype) in {**layout, STEPS_DONE: ((), "int64")}.items():
+        _describe(f.create_dataset(key, shape=shape, dtype=dtype, dcpl=dcpl, fill_time="alloc"), key)
+    f[STEPS_DONE][()] = -1  # until sample 0 is on disk
+    for key, (shape, dtype) in static.items():
+        _describe(f.create_dataset(key, data=np.zeros(shape, dtype)), key)
+    _attach_scales(f, [*layout, *static])
+
+
+@functools.lru_cache(maxsize=4)
+def _image(layout: tuple, static: tuple) -> bytes:
+    """The bytes of a file laid out by :func:`_lay_out` (arguments as item tuples): a sweep's
+    runs share a layout, and writing it costs a millisecond where creating some fifty
+    datasets with h5py costs 20-40 ms."""
+    import h5py
+
+    with h5py.File(f"tsnr-layout-{id(layout)}", "w", driver="core", backing_store=False) as f:
+        _lay_out(f, dict(layout), dict(static))
+        f.flush()
+        return f.id.get_file_image()
+
+
+def _write_rows(dsid, start: int, arr: np.ndarray) -> None:
+    """``arr`` into entries ``start ..`` of a dataset (h5py's low-level API: a slice
+    assignment costs several times more in selection objects)."""
+    from h5py import h5s
+
+    fspace = dsid.get_space()
+    fspace.select_hyperslab((start,) + (0,) * (arr.ndim - 1), arr.shape)
+    dsid.write(h5s.create_simple(arr.shape), fspace, arr, mtype=_memory_type(arr.dtype))
+
+
+def _write_all(dsid, arr: np.ndarray) -> None:
+    """``arr`` as the whole of a dataset."""
+    from h5py import h5s
+
+    dsid.write(h5s.ALL, h5s.ALL, arr, mtype=_memory_type(arr.dtype))
+
+
+@functools.cache
+def _memory_type(dtype: np.dtype):
+    """HDF5's type of a numpy dtype, the one h5py would make anew (7-10 us) at every write;
+    HDF5 converts from it to the dataset's type as before."""
+    from h5py import h5t
+
+    return h5t.py_create(dtype)
+
+
 class RunWriter:
     """Write a run into a file laid out in full at creation (see the module docstring).
 
@@ -167,7 +234,6 @@ class RunWriter:
     def __init__(self, path: str | Path, attrs: dict, layout: dict, static: dict, flush_interval_s: float = 0.5):
         import h5py
 
-        self._h5py = h5py
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s
         self._buffers: dict[str, list] = {}
@@ -177,21 +243,31 @@ class RunWriter:
         self.file = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._check_space(layout, static, attrs)
-            self.file = h5py.File(self.path, "w")
+            need = self._check_space(layout, static, attrs)
+            arrays = {key: np.asarray(v, order="C") for key, v in static.items() if not isinstance(v, str)}
+            shapes = {key: (arr.shape, arr.dtype.str) for key, arr in arrays.items()}
+            if need <= IMAGE_MAX_BYTES:
+                with open(self.path, "wb") as fh:
+                    fh.write(_image(tuple(layout.items()), tuple(shapes.items())))
+                self.file = h5py.File(self.path, "r+")
+            else:
+                self.file = h5py.File(self.path, "w")
+                _lay_out(self.file, layout, shapes)
             self._ino = os.fstat(self._fd()).st_ino
-            for key, value in {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": False,
-                               "steps_done": 0, **attrs}.items():
+            for key, value in attrs.items():
                 self.file.attrs[key] = value
-            self._datasets = {key: self._create(key, shape, dtype) for key, (shape, dtype) in layout.items()}
-            self._steps_ds = self._create(STEPS_DONE, (), "int64")
-            self._steps_ds[()] = -1
+            # h5py's low-level API: its Dataset objects cost 0.1 ms each to make
+            def open_ds(key):
+                return h5py.h5d.open(self.file.id, key.encode())
+
             for key, value in static.items():
                 if isinstance(value, str):
                     self.file.attrs[key] = value
-                else:
-                    _describe(self.file.create_dataset(key, data=np.asarray(value)), key)
-            _attach_scales(self.file)
+                elif arrays[key].size:
+                    _write_all(open_ds(key), arrays[key])
+            # what flush needs of each dataset, from the layout rather than asked of h5py each time
+            self._datasets = {key: (open_ds(key), shape, np.dtype(dtype)) for key, (shape, dtype) in layout.items()}
+            self._steps_ds = open_ds(STEPS_DONE)
             self._sync()
         except (OSError, RuntimeError) as exc:
             self._close_quietly()
@@ -201,15 +277,8 @@ class RunWriter:
     def _fd(self) -> int:
         return self.file.id.get_vfd_handle()
 
-    def _create(self, key, shape, dtype):
-        h5py = self._h5py
-        dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
-        dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
-        ds = self.file.create_dataset(key, shape=shape, dtype=dtype, dcpl=dcpl, fill_time="alloc")
-        _describe(ds, key)
-        return ds
-
-    def _check_space(self, layout, static, attrs) -> None:
+    def _check_space(self, layout, static, attrs) -> int:
+        """The bytes the run's file needs; refuse a file system without them."""
         need = 1 << 20  # HDF5 metadata, attributes, headroom
         for shape, dtype in layout.values():
             need += int(np.prod(shape)) * np.dtype(dtype).itemsize
@@ -219,6 +288,7 @@ class RunWriter:
         if free < need:
             raise ResultWriteError(f"{self.path}: not enough space on the file system: the run needs about "
                                    f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB are free")
+        return need
 
     def append(self, record: dict, step: bool = True) -> None:
         """Buffer one record; ``step`` counts it as a completed control step."""
@@ -235,24 +305,24 @@ class RunWriter:
             for key, values in self._buffers.items():
                 if not values:
                     continue
-                ds = self._datasets.get(key)
-                if ds is None:
+                if key not in self._datasets:
                     raise KeyError(f"dataset {key!r} is not declared in tsnr_cli.io.schema (or not for this run)")
+                dsid, shape, dtype = self._datasets[key]
                 arr = np.asarray(values)
-                if ds.dtype.kind == "S":
-                    arr = _fixed_width(arr, ds.dtype.itemsize)
+                if dtype.kind == "S":
+                    arr = _fixed_width(arr, dtype.itemsize)
                 n = self._written.get(key, 0)
-                if arr.shape[1:] != ds.shape[1:] or n + arr.shape[0] > ds.shape[0]:
+                if arr.shape[1:] != shape[1:] or n + arr.shape[0] > shape[0]:
                     raise ValueError(f"dataset {key!r}: entries of shape {arr.shape[1:]} at {n}..{n + arr.shape[0]} "
-                                     f"do not fit its declared shape {ds.shape}")
-                ds[n:n + arr.shape[0]] = arr
+                                     f"do not fit its declared shape {shape}")
+                _write_rows(dsid, n, arr)
                 self._written[key] = n + arr.shape[0]
                 values.clear()
             if self._steps_buffered or (self.steps_done < 0 and self._written):
                 self._sync()
                 self.steps_done = max(self.steps_done, 0) + self._steps_buffered
                 self._steps_buffered = 0
-                self._steps_ds[()] = self.steps_done
+                _write_all(self._steps_ds, np.array(self.steps_done, dtype=np.int64))
             self.file.flush()
         except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError when a flush fails
             raise write_error(self.path, exc, kept=max(self.steps_done, 0)) from None
