@@ -85,7 +85,9 @@ def _fixed_width(arr: np.ndarray, width: int) -> np.ndarray:
         raw = str(text).encode()
         return raw if len(raw) <= width else raw[: width - 3].decode(errors="ignore").encode() + b"..."
 
-    return np.array([cut(t) for t in arr.ravel()], dtype=f"S{width}").reshape(arr.shape)
+    # each distinct text once: a run's statuses are a handful, repeated for every agent and step
+    texts, where = np.unique(arr.astype(str), return_inverse=True)
+    return np.array([cut(t) for t in texts], dtype=f"S{width}")[where].reshape(arr.shape)
 
 
 class ResultLock:
