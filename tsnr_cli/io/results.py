@@ -49,6 +49,48 @@ def write_error(path, exc: Exception, what: str = "cannot write the result file"
     return ResultWriteError(f"{path}: {what} ({cause}){tail}")
 
 
+def _set_attr(obj, key: str, value) -> None:
+    """``obj.attrs[key] = value``, stored as h5py stores it (a str as variable-length UTF-8,
+    a bool as h5py's enum, a number as its numpy type); a scalar through h5py's low-level
+    API, a quarter of h5py's cost (100 us each, some 130 per file)."""
+    import h5py
+    from h5py import h5a, h5s
+
+    if isinstance(value, str):
+        data = np.array(value, dtype=h5py.string_dtype())
+    else:
+        data = np.asarray(value)
+        if data.ndim or data.dtype.kind not in "biuf":
+            obj.attrs[key] = value  # arrays and the rest: h5py's general path
+            return
+    name = key.encode()
+    file_type, memory_type = _attr_types(data.dtype)
+    attr = None
+    if h5a.exists(obj.id, name):
+        attr = h5a.open(obj.id, name)
+        # the same type and shape (status, complete at the end): a new value in place, a
+        # tenth of the cost of deleting it from the object header and creating it again
+        if attr.get_type() != file_type or attr.get_space().get_simple_extent_type() != h5s.SCALAR:
+            attr.close()
+            h5a.delete(obj.id, name)
+            attr = None
+    if attr is None:
+        attr = h5a.create(obj.id, name, file_type, h5s.create(h5s.SCALAR))
+    try:
+        attr.write(data, mtype=memory_type)
+    finally:
+        attr.close()
+
+
+@functools.cache
+def _attr_types(dtype: np.dtype):
+    """The file and memory types h5py makes for an attribute of ``dtype`` (the object dtype
+    comes here only as h5py's variable-length string)."""
+    from h5py import h5t
+
+    return h5t.py_create(dtype, logical=True), h5t.py_create(dtype)
+
+
 def _describe(ds, key: str) -> None:
     """Units, meaning and axis labels of a dataset from the schema, so that generic HDF5 and
     netCDF tools show them (h5py's dimension-label API)."""
@@ -56,8 +98,8 @@ def _describe(ds, key: str) -> None:
     if spec is None:
         return
     if spec.unit:
-        ds.attrs["units"] = spec.unit
-    ds.attrs["long_name"] = spec.meaning
+        _set_attr(ds, "units", spec.unit)
+    _set_attr(ds, "long_name", spec.meaning)
     names = dimension_names(spec)
     if len(names) == ds.ndim:
         for axis, name in enumerate(names):
@@ -174,7 +216,7 @@ def _lay_out(f, layout: dict, static: dict) -> None:
 
     for key, value in {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": False,
                        "steps_done": 0}.items():
-        f.attrs[key] = value
+        _set_attr(f, key, value)
     dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
     dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
     for key, (shape, dtype) in {**layout, STEPS_DONE: ((), "int64")}.items():
@@ -257,14 +299,14 @@ class RunWriter:
                 _lay_out(self.file, layout, shapes)
             self._ino = os.fstat(self._fd()).st_ino
             for key, value in attrs.items():
-                self.file.attrs[key] = value
+                _set_attr(self.file, key, value)
             # h5py's low-level API: its Dataset objects cost 0.1 ms each to make
             def open_ds(key):
                 return h5py.h5d.open(self.file.id, key.encode())
 
             for key, value in static.items():
                 if isinstance(value, str):
-                    self.file.attrs[key] = value
+                    _set_attr(self.file, key, value)
                 elif arrays[key].size:
                     _write_all(open_ds(key), arrays[key])
             # what flush needs of each dataset, from the layout rather than asked of h5py each time
@@ -350,7 +392,7 @@ class RunWriter:
         try:
             self.flush()
             for key, value in {**attrs, "steps_done": max(self.steps_done, 0)}.items():
-                self.file.attrs[key] = value
+                _set_attr(self.file, key, value)
             self._sync()
             self.file.close()
         except (OSError, RuntimeError) as exc:
@@ -366,7 +408,7 @@ class RunWriter:
             return
         try:
             for key, value in attrs.items():
-                self.file.attrs[key] = value
+                _set_attr(self.file, key, value)
         except (OSError, RuntimeError):
             pass
         self._close_quietly()
