@@ -12,11 +12,14 @@ counting a step is a raw write too; it is written after the steps it counts are 
 fsync'ed, so it never counts a step that is not on disk. SWMR was not chosen: h5py issue
 1807 reports SWMR files that open after a crash only once their consistency flag is cleared.
 Writing zeros at creation also claims the disk space up front, so a full disk is found
-before the loop.
+before the loop. A process lays out each layout once, in memory, and writes that image for
+every run with it (the runs of a sweep share one): the same file, written in about 2 ms
+where creating its datasets one by one takes 25-35 ms.
 """
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import os
@@ -202,8 +205,9 @@ def has_live_writer(path: str | Path) -> bool:
 
 
 #: up to this size a file is laid out once per process, in memory, and its image written per
-#: run (a few images are kept); a larger one, of a long run, is laid out in place
-IMAGE_MAX_BYTES = 32 << 20
+#: run (the last 4 images are kept: 64 MB at most); a larger one is laid out in place, its run
+#: long enough that the 20-40 ms do not matter
+IMAGE_MAX_BYTES = 16 << 20
 
 
 def _lay_out(f, layout: dict, static: dict) -> None:
@@ -280,7 +284,7 @@ class RunWriter:
 
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s
-        self._buffers: dict[str, list] = {}
+        self._buffers: dict[str, list] = collections.defaultdict(list)  # no list made per value
         self._written: dict[str, int] = {}
         self._steps_buffered = 0
         self.steps_done = -1  # until sample 0 is on disk
@@ -336,8 +340,9 @@ class RunWriter:
 
     def append(self, record: dict, step: bool = True) -> None:
         """Buffer one record; ``step`` counts it as a completed control step."""
+        buffers = self._buffers
         for key, value in record.items():
-            self._buffers.setdefault(key, []).append(value)
+            buffers[key].append(value)
         self._steps_buffered += int(step)
         if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
