@@ -234,14 +234,28 @@ def _lay_out(f, layout: dict, static: dict) -> None:
 @functools.lru_cache(maxsize=4)
 def _image(layout: tuple, static: tuple) -> bytes:
     """The bytes of a file laid out by :func:`_lay_out` (arguments as item tuples): a sweep's
-    runs share a layout, and writing it costs a millisecond where creating some fifty
-    datasets with h5py costs 20-40 ms."""
+    runs share a layout, and copying it costs about 2 ms where creating some fifty datasets
+    with h5py costs 20-40 ms."""
     import h5py
 
     with h5py.File(f"tsnr-layout-{id(layout)}", "w", driver="core", backing_store=False) as f:
         _lay_out(f, dict(layout), dict(static))
         f.flush()
         return f.id.get_file_image()
+
+
+def _fill(f, attrs: dict, static: dict, arrays: dict) -> None:
+    """A run's attributes and static values (``arrays``: the non-text ones as arrays) into the
+    file :func:`_lay_out` made."""
+    import h5py
+
+    for key, value in attrs.items():
+        _set_attr(f, key, value)
+    for key, value in static.items():
+        if isinstance(value, str):
+            _set_attr(f, key, value)
+        elif arrays[key].size:
+            _write_all(h5py.h5d.open(f.id, key.encode()), arrays[key])
 
 
 def _write_rows(dsid, start: int, arr: np.ndarray) -> None:
@@ -295,24 +309,27 @@ class RunWriter:
             arrays = {key: np.asarray(v, order="C") for key, v in static.items() if not isinstance(v, str)}
             shapes = {key: (arr.shape, arr.dtype.str) for key, arr in arrays.items()}
             if need <= IMAGE_MAX_BYTES:
+                # the run's attributes and static values go into the image in memory, so that a
+                # reader never finds the file laid out but not yet the run's (no status ...)
+                image = h5py.h5f.open_file_image(_image(tuple(layout.items()), tuple(shapes.items())),
+                                                 h5py.h5f.FILE_IMAGE_OPEN_RW)
+                with h5py.File(image) as f:
+                    _fill(f, attrs, static, arrays)
+                    f.flush()
+                    image = f.id.get_file_image()
                 with open(self.path, "wb") as fh:
-                    fh.write(_image(tuple(layout.items()), tuple(shapes.items())))
+                    fh.write(image)
                 self.file = h5py.File(self.path, "r+")
             else:
                 self.file = h5py.File(self.path, "w")
                 _lay_out(self.file, layout, shapes)
+                _fill(self.file, attrs, static, arrays)
             self._ino = os.fstat(self._fd()).st_ino
-            for key, value in attrs.items():
-                _set_attr(self.file, key, value)
+
             # h5py's low-level API: its Dataset objects cost 0.1 ms each to make
             def open_ds(key):
                 return h5py.h5d.open(self.file.id, key.encode())
 
-            for key, value in static.items():
-                if isinstance(value, str):
-                    _set_attr(self.file, key, value)
-                elif arrays[key].size:
-                    _write_all(open_ds(key), arrays[key])
             # what flush needs of each dataset, from the layout rather than asked of h5py each time
             self._datasets = {key: (open_ds(key), shape, np.dtype(dtype)) for key, (shape, dtype) in layout.items()}
             self._steps_ds = open_ds(STEPS_DONE)
