@@ -218,8 +218,10 @@ def _lay_out(f, layout: dict, static: dict) -> None:
     once, zeros until the run's values replace them."""
     import h5py
 
+    # the root attributes a reader relies on (schema.ATTRIBUTES): the file says it is a run
+    # being written from the start, whatever comes later
     for key, value in {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": False,
-                       "steps_done": 0}.items():
+                       "status": "running", "steps_done": 0}.items():
         _set_attr(f, key, value)
     dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
     dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
@@ -309,22 +311,17 @@ class RunWriter:
             arrays = {key: np.asarray(v, order="C") for key, v in static.items() if not isinstance(v, str)}
             shapes = {key: (arr.shape, arr.dtype.str) for key, arr in arrays.items()}
             if need <= IMAGE_MAX_BYTES:
-                # the run's attributes and static values go into the image in memory, so that a
-                # reader never finds the file laid out but not yet the run's (no status ...)
-                image = h5py.h5f.open_file_image(_image(tuple(layout.items()), tuple(shapes.items())),
-                                                 h5py.h5f.FILE_IMAGE_OPEN_RW)
-                with h5py.File(image) as f:
-                    _fill(f, attrs, static, arrays)
-                    f.flush()
-                    image = f.id.get_file_image()
+                # a reader that opens it before _fill finds what it would find a moment later:
+                # a run that is running and has no sample yet (the layout holds the attributes
+                # readers rely on); filling the image in memory instead costs 6 ms in copies
                 with open(self.path, "wb") as fh:
-                    fh.write(image)
+                    fh.write(_image(tuple(layout.items()), tuple(shapes.items())))
                 self.file = h5py.File(self.path, "r+")
             else:
                 self.file = h5py.File(self.path, "w")
                 _lay_out(self.file, layout, shapes)
-                _fill(self.file, attrs, static, arrays)
             self._ino = os.fstat(self._fd()).st_ino
+            _fill(self.file, attrs, static, arrays)
 
             # h5py's low-level API: its Dataset objects cost 0.1 ms each to make
             def open_ds(key):
