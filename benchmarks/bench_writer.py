@@ -9,8 +9,8 @@ layout, static datasets, every record); then, in this process and alternating:
   real run of about 0.8 s makes), this code against ``--base``'s ``io/results.py``;
 * ``--e2e N``: ``execute()`` of the sweep's first N runs in this warm process, with this
   ``RunWriter`` and with the base's, alternating (the rest of the code is this checkout's,
-  so the difference is the writer's alone), and the time from ``execute()`` to the first
-  record (a warm run's start, target <= 50 ms).
+  so the difference is the writer's alone): the run, the time spent in the writer, and the
+  time from ``execute()`` to the first record (a warm run's start, target <= 50 ms).
 
 Medians over ``--repeats``. Run from the repository root:
 ``python benchmarks/bench_writer.py [--base REV] [--repeats 41] [--e2e 20]``
@@ -118,34 +118,47 @@ def main() -> None:
                                     for part in ("init", "append+flush", "close", "total")))
 
     if opts.e2e:
-        first = {v: [] for v in writers}
-        real_append = {v: cls.append for v, cls in writers.items()}
-        run_times = {v: [] for v in writers}
+        e2e = {v: {"run": [], "writer": [], "first record": []} for v in writers}
         for i, spec in enumerate(specs[: opts.e2e + 1]):
             for v, cls in writers.items():  # alternating, on the same run
-                mark = []
-
-                def append(self, record, step=True, _v=v):
-                    if not mark:
-                        mark.append(time.perf_counter())
-                    real_append[_v](self, record, step)
-
-                cls.append = append
-                results.RunWriter = cls
-                t0 = time.perf_counter()
+                acc = {"writer": 0.0}
+                results.RunWriter = timed(cls, acc)
+                acc["t0"] = time.perf_counter()
                 try:
                     execute(spec, work / f"e2e-{v}.h5", force=True)
                 finally:
                     results.RunWriter = writers["this"]
-                    cls.append = real_append[v]
                 if i:  # the first run warms this process
-                    run_times[v].append(time.perf_counter() - t0)
-                    first[v].append(mark[0] - t0)
+                    e2e[v]["run"].append(time.perf_counter() - acc["t0"])
+                    e2e[v]["writer"].append(acc["writer"])
+                    e2e[v]["first record"].append(acc["first record"])
         print(f"execute() in a warm process, median of {opts.e2e} runs of {SWEEP.name} (ms):")
         for v in writers:
-            print(f"  {v:<5}  run {1e3 * statistics.median(run_times[v]):7.1f}"
-                  f"  start to first record {1e3 * statistics.median(first[v]):6.1f}")
+            print(f"  {v:<5}" + "".join(f"  {part} {1e3 * statistics.median(t):7.1f}" for part, t in e2e[v].items()))
 
+
+def timed(cls, acc: dict):
+    """``cls`` adding the time spent in it to ``acc["writer"]`` and noting when the first record
+    came (from ``acc["t0"]``: a warm run's start)."""
+
+    class Timed(cls):
+        def __init__(self, *args, **kwargs):
+            t = time.perf_counter()
+            super().__init__(*args, **kwargs)
+            acc["writer"] += time.perf_counter() - t
+
+        def append(self, record, step=True):
+            t = time.perf_counter()
+            acc.setdefault("first record", t - acc["t0"])
+            super().append(record, step)
+            acc["writer"] += time.perf_counter() - t
+
+        def close(self, **attrs):
+            t = time.perf_counter()
+            super().close(**attrs)
+            acc["writer"] += time.perf_counter() - t
+
+    return Timed
 
 if __name__ == "__main__":
     sys.path.insert(0, str(REPO))
