@@ -22,6 +22,7 @@ from __future__ import annotations
 import collections
 import functools
 import json
+import math
 import os
 import re
 import shutil
@@ -307,8 +308,8 @@ class RunWriter:
         self.file = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            need = self._check_space(layout, static, attrs)
             arrays = {key: np.asarray(v, order="C") for key, v in static.items() if not isinstance(v, str)}
+            need = self._check_space(layout, arrays, attrs)
             shapes = {key: (arr.shape, arr.dtype.str) for key, arr in arrays.items()}
             if need <= IMAGE_MAX_BYTES:
                 # a reader that opens it before _fill finds what it would find a moment later:
@@ -339,12 +340,13 @@ class RunWriter:
     def _fd(self) -> int:
         return self.file.id.get_vfd_handle()
 
-    def _check_space(self, layout, static, attrs) -> int:
-        """The bytes the run's file needs; refuse a file system without them."""
+    def _check_space(self, layout, arrays, attrs) -> int:
+        """The bytes the run's file needs (``arrays``: the static datasets); refuse a file
+        system without them."""
         need = 1 << 20  # HDF5 metadata, attributes, headroom
         for shape, dtype in layout.values():
-            need += int(np.prod(shape)) * np.dtype(dtype).itemsize
-        need += sum(np.asarray(v).nbytes for v in static.values() if not isinstance(v, str))
+            need += int(math.prod(shape)) * np.dtype(dtype).itemsize
+        need += sum(arr.nbytes for arr in arrays.values())
         need += sum(len(str(v)) for v in attrs.values())
         free = shutil.disk_usage(self.path.parent).free
         if free < need:
