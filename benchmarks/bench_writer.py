@@ -35,12 +35,13 @@ def base_writer(rev: str):
     """``io/results.py`` at ``rev``, imported as a module of its own."""
     src = subprocess.run(["git", "show", f"{rev}:tsnr_cli/io/results.py"], cwd=REPO, check=True,
                          capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp(prefix="tsnr-bench-")) / "base_results.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location("base_results", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # its dataclasses look themselves up there
-    spec.loader.exec_module(mod)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "base_results.py"
+        path.write_text(src)
+        spec = importlib.util.spec_from_file_location("base_results", path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod  # its dataclasses look themselves up there
+        spec.loader.exec_module(mod)
     return mod
 
 
@@ -88,7 +89,8 @@ def replay(cls, path: Path, run: dict) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", default="HEAD", help="git revision whose writer to compare with")
+    ap.add_argument("--base", default="HEAD", help="git revision whose writer to compare with (default: the last "
+                    "commit, against the working tree's changes)")
     ap.add_argument("--repeats", type=int, default=41)
     ap.add_argument("--e2e", type=int, default=0, metavar="N", help="also time execute() of N runs of the sweep")
     ap.add_argument("--dir", type=Path, help="where to write (default: a temporary directory)")
@@ -96,12 +98,19 @@ def main() -> None:
 
     import tsnr_cli.io.results as results
     from tsnr_cli.config.loading import load_study
-    from tsnr_cli.experiments.run import execute
 
     writers = {"base": base_writer(opts.base).RunWriter, "this": results.RunWriter}
     specs = load_study(SWEEP)
-    work = Path(opts.dir or tempfile.mkdtemp(prefix="tsnr-bench-"))
-    work.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="tsnr-bench-") as tmp:
+        work = opts.dir or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        measure(opts, writers, specs, work)
+
+
+def measure(opts, writers: dict, specs: list, work: Path) -> None:
+    import tsnr_cli.io.results as results
+    from tsnr_cli.experiments.run import execute
+
     run = capture(specs[0], work / "capture.h5")
     print(f"run {specs[0].name}: {len(run['layout'])} run-axis datasets, {len(run['static'])} static, "
           f"{len(run['records'])} records; base = {opts.base}")
