@@ -6,7 +6,9 @@ in one run of this script, so that the host's speed cancels in the ratios:
     written to a file of its own: the same physics);
   * ``tsnr sweep`` of the same 40 runs with ``--jobs 1`` and with ``--jobs 2`` (fresh
     output directories: nothing reused), alternated over ``--repeats``;
-  * in a warm process, the time from the start of a run to the end of its first step.
+  * in a warm process, the time from the start of a run to the end of its first step;
+  * the compiled kernels alone (replayed from recorded calls): the floor of a run's cost,
+    and the ratio a sweep with no other per-run cost at all would reach.
 
 Targets (issue 14): sweep --jobs 1 <= 0.3 x the 40 fresh processes; --jobs 2 >= 1.7x
 faster than --jobs 1; a warm run's start <= 50 ms.
@@ -58,6 +60,52 @@ def warm_start_ms(specs, work: Path) -> list[float]:
     return out
 
 
+def kernel_ms(specs, work: Path) -> float:
+    """Median time per run of the compiled kernels alone (the net plant's ``advance_grid``
+    and the DLMPC step ``fast_step``), replayed from the calls of real runs of ``specs``:
+    the floor of a run's cost, with no loop, records or file around the kernels."""
+    import numpy as np
+
+    from tsnr_cli.control import dlmpc_backends
+    from tsnr_cli.experiments.run import execute
+    from tsnr_cli.plants import net
+
+    class Recorder:
+        """Stands in for a kernel module: records the arguments of each call of ``name``."""
+
+        def __init__(self, module, name, calls):
+            self._module, self._name, self._calls = module, name, calls
+
+        def __getattr__(self, attr):
+            fn = getattr(self._module, attr)
+            if attr != self._name:
+                return fn
+
+            def record(*args):
+                self._calls.append((fn, [a.copy() if isinstance(a, np.ndarray) else a for a in args]))
+                return fn(*args)
+            return record
+
+    per_run = []
+    for spec in specs:
+        calls = []
+        saved = net.net_kernel, dlmpc_backends.kern
+        net.net_kernel = Recorder(saved[0], "advance_grid", calls)
+        dlmpc_backends.kern = Recorder(saved[1], "fast_step", calls)
+        try:
+            execute(spec, work / "kernels.h5", force=True)
+        finally:
+            net.net_kernel, dlmpc_backends.kern = saved
+        total = 0.0
+        for fn, args in calls:
+            fresh = [a.copy() if isinstance(a, np.ndarray) else a for a in args]  # the kernels write in place
+            start = time.perf_counter()
+            fn(*fresh)
+            total += time.perf_counter() - start
+        per_run.append(total * 1e3)
+    return statistics.median(per_run)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=2)
@@ -90,6 +138,10 @@ def main() -> None:
         print(f"tsnr sweep --jobs 2 (median of {args.repeats})        {m2:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j2)}")
         print(f"ratio sweep --jobs 1 / fresh processes    {m1 / fresh:8.3f}   (target <= 0.3)")
         print(f"speed-up --jobs 2 over --jobs 1           {m1 / m2:8.3f}x  (target >= 1.7)")
+        k_ms = kernel_ms(specs[:5], work)
+        start_ms = (fresh - m1) / len(specs) * 1e3  # what a fresh process adds to each run
+        print(f"compiled kernels alone, per run (replayed) {k_ms:8.1f} ms: a sweep paying nothing but the kernels"
+              f" would take {k_ms / (start_ms + k_ms):.3f}x the fresh processes")
         ms = warm_start_ms(specs[:10], work)
         print(f"warm run, start to end of first step      median {statistics.median(ms):.1f} ms, max {max(ms):.1f} ms"
               " (target <= 50 ms)")

@@ -412,6 +412,9 @@ class RunWriter:
             return
         try:
             self.flush()
+            # the last steps_done on disk before complete says so: in one fsync with it, a
+            # power cut could keep complete and lose the count
+            self._sync()
             for key, value in {**attrs, "steps_done": max(self.steps_done, 0)}.items():
                 _set_attr(self.file, key, value)
             self._sync()
