@@ -99,6 +99,7 @@ class Launcher:
     def __init__(self, jobs: int = 1, scheduler: str | None = None, cluster: str | None = None):
         self.jobs, self.scheduler, self.cluster = max(1, int(jobs)), scheduler, cluster
         self._pool = self._client = self._local = None
+        self._futures = []  # of the local pool: all done means its workers are idle
 
     @property
     def parallel(self) -> bool:
@@ -122,9 +123,11 @@ class Launcher:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if self._pool is not None:
-            if exc_type is not None and not isinstance(self._pool, _InProcess):
+            idle = all(f.done() for f in self._futures)
+            if (exc_type is not None or idle) and not isinstance(self._pool, _InProcess):
                 # leaving by an error or Ctrl-C: stop the workers (SIGTERM: a run in progress
-                # closes its file marked interrupted) instead of waiting for their runs
+                # closes its file marked interrupted) instead of waiting for their runs; every
+                # call done: stop them rather than wait for the interpreters' exit (0.5 s)
                 for proc in list((self._pool._processes or {}).values()):
                     if proc.is_alive():
                         proc.terminate()
@@ -139,7 +142,10 @@ class Launcher:
         """Start ``fn(*args)``; a future with ``.result()``."""
         if self._client is not None:
             return self._client.submit(fn, *args, pure=False)
-        return self._pool.submit(fn, *args)
+        future = self._pool.submit(fn, *args)
+        if not isinstance(self._pool, _InProcess):
+            self._futures.append(future)
+        return future
 
     def as_completed(self, futures):
         """The futures in the order they finish; leaving early (an error, Ctrl-C) cancels
