@@ -276,3 +276,12 @@ def test_towed_line_carries_mass_behind_times_acceleration():
     expected = behind * acc * tug / (tug + mass[1:].sum())
     np.testing.assert_allclose(tension, expected, rtol=1e-6, atol=3e-8)
     assert tension.sum() > 10 * 3e-8 * len(tension)
+
+
+def test_kinetic_energy_counts_free_bodies_only():
+    # 1/2 sum m |v|^2 over the free bodies; a pinned body (infinite mass) moving adds nothing
+    vel = np.array([[3.0, 0.0, 4.0], [1.0, 2.0, 2.0], [0.5, 0.0, 0.0]])
+    s = LumpedSystem(pos=np.zeros((3, 3)), vel=vel, mass=[2.0, np.inf, 4.0], ea=[0], eb=[2], l0=[1.0], k=[1.0],
+                     c=[0.0], act_idx=[0], act_scale=[1.0])
+    assert s.kinetic_energy() == pytest.approx(0.5 * (2.0 * 25.0 + 4.0 * 0.25), rel=1e-15)
+    assert s.kinetic_energy(slice(1, None)) == pytest.approx(0.5 * 4.0 * 0.25, rel=1e-15)

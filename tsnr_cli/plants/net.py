@@ -238,7 +238,10 @@ class LumpedSystem:
         free = np.isfinite(m)
         if not free.all():  # pinned bodies (infinite mass) do not count
             m, v = m[free], v[free]
-        return 0.5 * float(np.sum(m * np.sum(v ** 2, axis=1)))
+        sq = v * v
+        # each body's three squares added in the order np.sum(axis=1) adds them (the same
+        # bits), without its per-row cost: 1 % of a net run
+        return 0.5 * float(np.sum(m * (sq[:, 0] + sq[:, 1] + sq[:, 2])))
 
     def momentum(self) -> np.ndarray:
         """Total linear momentum of the free bodies [kg m/s]."""
