@@ -340,3 +340,31 @@ def test_absurd_disturbance_stops_with_one_line_and_keeps_the_steps_before(confi
     code, text, err = cli("show", out)
     assert code == 0 and "the run failed; its 1 stored steps hold values too large for metrics" in text
     assert "inf" not in text
+
+
+def test_a_file_laid_out_in_place_equals_one_written_from_the_layout_image(configs_dir, tmp_path, monkeypatch):
+    # files above IMAGE_MAX_BYTES (long runs) are laid out in place; readers must not tell
+    from tsnr_cli.io import results
+
+    spec = load_study(configs_dir / "f2.yaml", ["simulation.duration_s=2"])[0]
+    execute(spec, tmp_path / "image.h5")
+    monkeypatch.setattr(results, "IMAGE_MAX_BYTES", 0)
+    execute(spec, tmp_path / "in_place.h5")
+    skip = {"started", "finished", "wall_time_s", "solver/solve_time_s", "solver/wall_time_s"}
+    with h5py.File(tmp_path / "image.h5") as fa, h5py.File(tmp_path / "in_place.h5") as fb:
+        assert {k: v for k, v in fa.attrs.items() if k not in skip}.keys() == fb.attrs.keys() - skip
+        for key in fa.attrs.keys() - skip:
+            assert np.array_equal(fa.attrs[key], fb.attrs[key]), key
+        names = {}
+        for f in (fa, fb):
+            found = names.setdefault(f.filename, [])
+            f.visititems(lambda k, o: found.append(k) if isinstance(o, h5py.Dataset) else None)
+        image, in_place = names.values()
+        assert image and sorted(image) == sorted(in_place)
+        for key in image:
+            a, b = fa[key], fb[key]
+            assert dict(a.attrs).keys() == dict(b.attrs).keys(), key
+            assert [d.label for d in a.dims] == [d.label for d in b.dims], key
+            assert [len(d) for d in a.dims] == [len(d) for d in b.dims], key
+            if key not in skip:
+                assert a.dtype == b.dtype and np.array_equal(a[()], b[()]), key

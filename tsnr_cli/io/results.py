@@ -36,7 +36,7 @@ import numpy as np
 
 from tsnr_cli.errors import ResultFileError, ResultWriteError
 from tsnr_cli.io.schema import (
-    BY_PATH, DATASETS, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names, run_length,
+    BY_PATH, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names, run_length,
 )
 
 if TYPE_CHECKING:
@@ -247,18 +247,24 @@ def _image(layout: tuple, static: tuple) -> bytes:
         return f.id.get_file_image()
 
 
+def _open_dataset(f, key: str):
+    """Dataset ``key`` of ``f`` through h5py's low-level API (its Dataset objects cost 0.1 ms
+    each to make)."""
+    from h5py import h5d
+
+    return h5d.open(f.id, key.encode())
+
+
 def _fill(f, attrs: dict, static: dict, arrays: dict) -> None:
     """A run's attributes and static values (``arrays``: the non-text ones as arrays) into the
     file :func:`_lay_out` made."""
-    import h5py
-
     for key, value in attrs.items():
         _set_attr(f, key, value)
     for key, value in static.items():
         if isinstance(value, str):
             _set_attr(f, key, value)
         elif arrays[key].size:
-            _write_all(h5py.h5d.open(f.id, key.encode()), arrays[key])
+            _write_all(_open_dataset(f, key), arrays[key])
 
 
 def _write_rows(dsid, start: int, arr: np.ndarray) -> None:
@@ -323,14 +329,10 @@ class RunWriter:
                 _lay_out(self.file, layout, shapes)
             self._ino = os.fstat(self._fd()).st_ino
             _fill(self.file, attrs, static, arrays)
-
-            # h5py's low-level API: its Dataset objects cost 0.1 ms each to make
-            def open_ds(key):
-                return h5py.h5d.open(self.file.id, key.encode())
-
             # what flush needs of each dataset, from the layout rather than asked of h5py each time
-            self._datasets = {key: (open_ds(key), shape, np.dtype(dtype)) for key, (shape, dtype) in layout.items()}
-            self._steps_ds = open_ds(STEPS_DONE)
+            self._datasets = {key: (_open_dataset(self.file, key), shape, np.dtype(dtype))
+                              for key, (shape, dtype) in layout.items()}
+            self._steps_ds = _open_dataset(self.file, STEPS_DONE)
             self._sync()
         except (OSError, RuntimeError) as exc:
             self._close_quietly()
