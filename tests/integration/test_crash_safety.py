@@ -24,9 +24,11 @@ from tsnr_cli.io.results import load_result
 
 AUX = ["controller.variant=auxiliary", "output.record_prediction=false", "simulation.plant=discrete"]
 # net-plant runs store node states every 3 steps (node_sample datasets)
-# (overrides, kill points as fractions of the run); -1: at sample 0
+# (overrides, kill points as fractions of the run); -1: at sample 0. The runs last a few
+# seconds, so that the kill lands before the end: a 60 s net run (0.85 s) once finished
+# between the poll that saw its mid-run flush and the kill
 CASES = {"discrete": (["simulation.duration_s=1200"], (-1, 0.2, 0.5)),
-         "net": (["simulation.plant=net", "simulation.duration_s=60", "net.record_every=3"], (0.4,))}
+         "net": (["simulation.plant=net", "simulation.duration_s=240", "net.record_every=3"], (0.4,))}
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
