@@ -4,6 +4,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -96,7 +97,17 @@ def test_show_reports_metrics_and_rejects_foreign_files(configs_dir, tmp_path, c
     assert code == 0 and "complete" in out and "centre error" in out and "fuel" in out
     (tmp_path / "foreign.h5").write_bytes(b"not an hdf5 file")
     code, _, err = cli("show", tmp_path / "foreign.h5")
-    assert code == 2 and "cannot read the result file" in err and "Traceback" not in err
+    assert code == 2 and "foreign.h5: not an HDF5 file" in err and "Traceback" not in err
+    # a config where a result belongs gets the command that writes one
+    code, _, err = cli("show", configs_dir / "f3.yaml")
+    assert code == 2 and err.count("\n") == 1 and "f3.yaml: a config, not a result file; `tsnr run " in err
+    code, _, err = cli("show", tmp_path)
+    assert code == 2 and "a directory, not a result file" in err
+    # damaged HDF5 (the signature kept, the rest cut off) says so
+    damaged = tmp_path / "damaged.h5"
+    damaged.write_bytes(Path(res.path).read_bytes()[:2048])
+    code, _, err = cli("show", damaged)
+    assert code == 2 and "cannot read the result file" in err and "damaged or still being written" in err
     with h5py.File(tmp_path / "other.h5", "w") as f:
         f["x"] = 1
     code, _, err = cli("show", tmp_path / "other.h5")

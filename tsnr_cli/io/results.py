@@ -588,6 +588,8 @@ def load_result(path: str | Path, keys=None) -> Result:
     import h5py
 
     try:
+        if path.stat().st_size > 0 and not h5py.is_hdf5(path):  # an empty file may be one being created
+            raise ResultFileError(_not_hdf5(path))
         with h5py.File(path, "r", locking=False) as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
             if attrs.get("format") != FORMAT_NAME:
@@ -635,6 +637,17 @@ def load_result(path: str | Path, keys=None) -> Result:
     data.pop(STEPS_DONE, None)
     attrs["steps_done"] = steps
     return Result(path, attrs, data)
+
+
+def _not_hdf5(path: Path) -> str:
+    """The one-line refusal of a file with no HDF5 signature: most often a config given where
+    a result belongs (``tsnr show configs/f3.yaml``), which then gets the command it meant."""
+    if path.is_dir():
+        return f"{path}: a directory, not a result file; give one of its .h5 files (`tsnr report DIR` reads a sweep's)"
+    if path.suffix.lower() in (".yaml", ".yml"):
+        return (f"{path}: a config, not a result file; `tsnr run {path}` writes its result "
+                f"(results/NAME.h5, e.g. results/f3.h5), which this command reads")
+    return f"{path}: not an HDF5 file, so no tsnr result (`tsnr run CONFIG` writes them, e.g. results/f3.h5)"
 
 
 #: the status a reader reports for a file whose writer died while running
