@@ -11,6 +11,7 @@ The same validation, messages and result files as the command line: a bad config
 from __future__ import annotations
 
 import dataclasses
+import sys
 import weakref
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -65,7 +66,18 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
     else:  # built or changed in Python: model_copy does not validate, so check it as a file
         cfg = validate(RawConfig(cfg.model_dump(mode="json")), "<python>", name=cfg.name or "run")
         spec = _Spec(cfg.name, "", {}, cfg, "<python>", {})
+    _say_if_compiling()
     return execute(spec, Path(out_path), force)
+
+
+def _say_if_compiling() -> None:
+    """Say on stderr that the run is about to compile the numba kernels, as ``tsnr run``'s
+    progress bar does; otherwise a notebook waits 20-80 s without a word (an editable
+    install, or a script started in the repository root, which imports the checkout)."""
+    from tsnr_cli.kernel_compile import cache_status, first_compile_hint
+
+    if cache_status()[0]:
+        print(f"tsnr: {first_compile_hint()}", file=sys.stderr, flush=True)
 
 
 def open_result(path: str | Path) -> Result:

@@ -43,6 +43,18 @@ def test_a_config_changed_in_python_records_its_resolved_config(configs_dir, tmp
     assert not (tmp_path / "bad.h5").exists()
 
 
+def test_a_run_about_to_compile_the_kernels_says_so(configs_dir, tmp_path, monkeypatch, capsys):
+    import tsnr_cli.kernel_compile as kc
+
+    cfg = load_config(configs_dir / "f3.yaml", SHORT)
+    monkeypatch.setattr(kc, "cache_status", lambda: ([], 6, None))
+    run(cfg, tmp_path / "cached.h5")
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(kc, "cache_status", lambda: (["net_kernel.advance_grid"], 6, None))
+    run(cfg, tmp_path / "fresh.h5")
+    assert capsys.readouterr().err == f"tsnr: {kc.first_compile_hint()}\n"
+
+
 def test_api_errors_are_the_cli_messages(configs_dir):
     with pytest.raises(ConfigError, match=r"controller\.horizn: unknown key; did you mean 'horizon'\?"):
         load_config(configs_dir / "f3.yaml", {"controller.horizn": 3})
