@@ -2,6 +2,7 @@
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -179,6 +180,24 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
     median_line = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "median"][0]
     expect = [np.median([r.metrics["centre_rms_m"] for r in runs if r.axes["disturbance.kind"] == k]) for k in ("f1", "f2")]
     assert np.allclose(median_line.get_ydata(), expect)
-    assert (tmp_path / "sweep.pdf").stat().st_size > 1000
+    # the worst-runs table: the worst stored run first, its numbers from its own metrics
+    worst = max(runs, key=lambda r: r.metrics["centre_rms_m"])
+    table = html[html.index('data-table="worst"'):]
+
+    def row_at(r):
+        return table.index(f">{r.row.get('label') or r.row['run']}</a>")
+
+    assert row_at(worst) < min(row_at(r) for r in runs if r is not worst)
+    assert f"{worst.metrics['centre_rms_m']:.4g}" in table and "disturbance.<wbr>f1.<wbr>amplitude_mps2" in table
+    pdf = tmp_path / "sweep.pdf"
+    if shutil.which("pdftotext"):  # the PDF carries the summary and the table before the figures
+        pages = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], check=True, capture_output=True,
+                               text=True).stdout.split("\f")[:-1]
+        assert len(pages) == 2 + html.count("data-figure=")
+        assert "8 (8 completed, 0 failed or incomplete)" in pages[0] and "page 1" in pages[0]
+        assert "Worst runs" in pages[1] and (worst.row.get("label") or worst.row["run"]) in pages[1]
+        assert "Metrics against disturbance.kind" in pages[2] and "Solver time" in pages[-1]
+    else:
+        assert pdf.stat().st_size > 1000
     code, _, err = cli("report", tmp_path, "-o", tmp_path / "x.html")
     assert code == 2 and "no index.csv" in err

@@ -267,6 +267,22 @@ class _Pdf:
                 fig.text(0.60, 0.665 - 0.022 * n, item, fontsize=9.5, va="top")
             self.save(fig)
 
+    def summary_page(self, title: str, intro: str, items: list[tuple[str, str]]) -> None:
+        """A first page of a title, one line about the document and ``(term, value)`` rows."""
+        from matplotlib.figure import Figure
+
+        with styled():
+            fig = Figure(figsize=self.A4_LANDSCAPE)
+            fig.text(0.06, 0.86, title, fontsize=22, weight="bold", va="top")
+            fig.text(0.06, 0.79, "\n".join(textwrap.wrap(intro, 130)), fontsize=11, va="top")
+            y = 0.69
+            for term, value in items:
+                lines = textwrap.wrap(value, 90) or ["-"]
+                fig.text(0.06, y, term, fontsize=10, va="top", color="0.35")
+                fig.text(0.36, y, "\n".join(lines), fontsize=10, va="top")
+                y -= 0.034 * len(lines) + 0.012
+            self.save(fig)
+
     def table_groups(self, tables: list[Table]) -> list[list[Table]]:
         """The tables of each tables page (known before anything is drawn)."""
         budget = 0.86  # page height fraction available for tables

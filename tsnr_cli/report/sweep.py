@@ -176,9 +176,13 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
         figures.append({"key": f"axis-{len(figures)}", "title": f"Metrics against {axis}", "fig": fig})
     figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms)})
     ok = [r for r in runs if r.ok]
-    violating = [r for r in ok if r.metrics["violation_samples"] > 0]
-    with_fallback = [r for r in ok if r.metrics["fallback_count"] > 0]
     worst = sorted(ok, key=lambda r: -np.nan_to_num(r.metrics["centre_rms_m"], nan=np.inf))[:8]
+    generated = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    title = title or f"tsnr sweep: {sweep_dir.name}"
+    solver = ({"n": times_ms.size, "median": float(np.median(times_ms)), "p95": float(np.percentile(times_ms, 95)),
+               "max": float(times_ms.max())} if times_ms.size else None)
+    summary = _summary_items(runs, ok, varying, axes, solver)
+    worst_table = _worst_table(worst, varying)
     out_html = Path(out_html)
     out_html.parent.mkdir(parents=True, exist_ok=True)
     rendered = []
@@ -187,28 +191,63 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
         rendered.append({**f, "png": b64, "w": w, "h": h})
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     html = env.get_template("sweep.html.j2").render(
-        title=title or f"tsnr sweep: {sweep_dir.name}", version=__version__,
-        generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), sweep_dir=sweep_dir,
-        n_runs=len(runs), n_ok=len(ok), n_failed=len(runs) - len(ok), axes=axes, varying=varying,
-        violation_rate=len(violating) / len(ok) if ok else float("nan"),
-        fallback_rate=len(with_fallback) / len(ok) if ok else float("nan"),
-        failed=[r for r in runs if not r.ok], worst=worst, figures=rendered, fmt=_fmt,
-        rel=lambda p: _relpath(p, out_html.parent),
-        solver=({"n": times_ms.size, "median": float(np.median(times_ms)), "p95": float(np.percentile(times_ms, 95)),
-                 "max": float(times_ms.max())} if times_ms.size else None),
+        title=title, version=__version__, generated=generated, sweep_dir=sweep_dir, n_runs=len(runs),
+        summary=summary, failed=[r for r in runs if not r.ok], worst=worst, worst_table=worst_table,
+        figures=rendered, rel=lambda p: _relpath(p, out_html.parent),
     )
     out_html.write_text(html)
     written = {"html": out_html, "figures": [f["key"] for f in figures]}
     if pdf:
-        from matplotlib.backends.backend_pdf import PdfPages
+        from tsnr_cli.report.document import _Pdf
 
-        out_pdf = out_html.with_suffix(".pdf")
-        with styled(), PdfPages(out_pdf) as pages:
-            for i, f in enumerate(figures, 1):
-                f["fig"].text(0.99, 0.005, f"page {i}", ha="right", va="bottom", fontsize=8, color="#666666")
-                pages.savefig(f["fig"])
-        written["pdf"] = out_pdf
+        doc = _Pdf(out_html.with_suffix(".pdf"), title)
+        doc.summary_page(title, f"Generated {generated} by tsnr {__version__} from the {len(runs)} runs listed in "
+                                f"{sweep_dir}/index.csv; nothing was simulated for this document.", summary)
+        doc.tables_pages([worst_table])
+        for f in figures:
+            doc.save(f["fig"])
+        doc.close()
+        written["pdf"] = doc.path
     return written
+
+
+def _summary_items(runs, ok, varying, axes, solver) -> list[tuple[str, str]]:
+    """The sweep's summary as (term, value) rows: the HTML's list and the PDF's first page."""
+    def share(selected) -> str:
+        return f"{len(selected) / len(ok) * 100:.1f} %" if ok else "nan %"
+
+    items = [
+        ("runs", f"{len(runs)} ({len(ok)} completed, {len(runs) - len(ok)} failed or incomplete)"),
+        ("runs with a neighbour-distance violation", share([r for r in ok if r.metrics["violation_samples"] > 0])),
+        ("runs with at least one solver fallback", share([r for r in ok if r.metrics["fallback_count"] > 0])),
+    ]
+    if solver:
+        items.append(("per-agent solve time", f"median {solver['median']:.3g} ms, p95 {solver['p95']:.3g} ms, "
+                                              f"max {solver['max']:.3g} ms over {solver['n']} solves"))
+    items.append(("axes that vary", ", ".join(varying) or "none"))
+    items.append(("fixed overrides", ", ".join(a for a in axes if a not in varying) or "none"))
+    return items
+
+
+def _worst_table(worst: list[SweepRun], varying: list[str]):
+    """The worst runs (largest steady-state centre error) with their axes and headline metrics."""
+    from tsnr_cli.report.tables import Cell, Column, Table
+
+    metrics = (("centre_rms_m", "centre RMS [m]", "{:.4g}"), ("formation_rms_m", "formation RMS [m]", "{:.4g}"),
+               ("min_distance_m", "min distance [m]", "{:.4f}"), ("violation_samples", "violations [samples]", "{:d}"))
+    columns = [Column(a, a, None, _no_value) for a in varying]
+    columns += [Column(k, h, None, _no_value, fmt=f) for k, h, f in metrics]
+    columns.append(Column("fallback_count", "fallbacks", None, _no_value))
+    rows = [[Cell(_fmt(r.axes.get(a))) for a in varying]
+            + [Cell(f.format(int(r.metrics[k]) if f == "{:d}" else r.metrics[k])) for k, _, f in metrics]
+            + [Cell(str(r.row["fallback_count"]))] for r in worst]
+    return Table("worst", "Worst runs (largest steady-state centre error)", columns,
+                 [r.row.get("label") or r.row["run"] for r in worst], rows)
+
+
+def _no_value(summary, res):
+    """Columns of the worst-runs table hold finished text: nothing is computed from a result."""
+    return None
 
 
 def _relpath(path: Path, start: Path) -> str:
