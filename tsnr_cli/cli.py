@@ -504,7 +504,7 @@ def reproduce(
 
             written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes,
                                       None if variant is None else (variant, paper_verdicts))
-            log(f"summary: {written}")
+            log(f"summary: {written}" + (f", {written.with_suffix('.pdf')}" if pdf else ""))
     if json_out:
         doc = {str(v.number): v.to_dict() for v in verdicts}
         if paper_verdicts is not None:

@@ -160,3 +160,25 @@ def test_figure_registry_names_paper_figures():
     papers = {spec.key: spec.paper for spec in FIGURES}
     assert papers["trajectories"] == "figs 3, 14" and papers["net-snapshots"] == "fig 4"
     assert papers["centre-error"].startswith("fig 5") and papers["gamma-sensitivity"] == "fig 10"
+
+
+@pytest.mark.skipif(PDFTOTEXT is None, reason="PDF check needs pdftotext (Debian package poppler-utils)")
+def test_reproduce_summary_pdf_carries_every_verdict(tmp_path):
+    from tsnr_cli.analysis.claims import Verdict
+    from tsnr_cli.report.reproduce import _summary_pdf
+
+    verdicts = [Verdict(n, f"claim text {n}", f"measured {n}", f"threshold {n}", n % 3 == 0, 0.0, [],
+                        "a ratio near its threshold" if n == 6 else "") for n in range(1, 8)]
+    change = "claim 2 reproduced in the baseline and now does not reproduce (measured 2)"
+    pdf = _summary_pdf(verdicts, [change], [], "quick", tmp_path / "summary.pdf")
+    text = subprocess.run([PDFTOTEXT, "-layout", str(pdf), "-"], check=True, capture_output=True, text=True).stdout
+    first, rest = text.split("\f", 1)
+    assert "the paper's claims" in first and "2 of 7 under the faithful model" in first and change in first
+    assert "claim (paper)" in rest and "run" not in rest.split()
+    for v in verdicts:
+        block = rest[rest.index(f"{v.number}. claim text {v.number}"):]
+        assert f"measured {v.number}" in block and f"threshold {v.number}" in block
+    flat = " ".join(rest.split())
+    # the fragile verdict's cell wraps: its two lines come out apart
+    assert flat.count("NOT reproduced") == 5 and "reproduced; fragile, read as" in flat
+    assert "undecided: a ratio near its threshold" in flat

@@ -350,7 +350,7 @@ class _Pdf:
         col_w = (1.0 - label_w) / max(1, len(t.columns))
         # the run label is an ordinary first column: matplotlib's rowLabels ignore the bbox
         rows = [[self._wrap(lab, label_chars)] + cells for lab, cells in zip(t.row_labels, cell_text)]
-        table = ax.table(cellText=rows or None, colLabels=["run"] + [self._wrap(h, col_chars) for h in t.headers],
+        table = ax.table(cellText=rows or None, colLabels=[t.label_header] + [self._wrap(h, col_chars) for h in t.headers],
                          loc="upper left", cellLoc="center", colWidths=[label_w] + [col_w] * len(t.columns),
                          bbox=(0.0, 0.0, 1.0, 1.0))
         table.auto_set_font_size(False)

@@ -46,7 +46,8 @@ def figure_task(study, out: Path, pdf: bool) -> tuple:
 
 def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1,
                     started=None, notes=(), beside=None) -> Path:
-    """Write ``out/<figure>.html`` per figure config and ``out/summary.html``; return the summary path.
+    """Write ``out/<figure>.html`` per figure config and ``out/summary.html`` (with ``pdf``, the PDFs
+    beside them and ``out/summary.pdf``); return the summary path.
 
     ``started``: futures of the figure documents, already given to a process pool as their
     runs finished (``tsnr reproduce`` with ``--jobs`` > 1); the summary is computed here
@@ -62,11 +63,61 @@ def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: st
         for st in studies:
             figure_document(figure_task(st, out, pdf))
     html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, out, beside)
+    if pdf:
+        _summary_pdf(verdicts, changes, notes, mode, out / "summary.pdf", beside)
     for f in started or ():
         f.result()
     target = out / "summary.html"
     target.write_text(html)
     return target
+
+
+def _title(beside) -> str:
+    return "tsnr reproduce: the paper's claims" + (f", {beside[0]} as the proposed method" if beside else "")
+
+
+def _baseline_lines(changes, notes, mode, beside) -> list[tuple[str, str]]:
+    """How the verdicts compare with the recorded baseline, as (term, text) rows."""
+    if beside:
+        return [("baseline", f"none: the recorded baseline is the paper's method's, not {beside[0]}'s")]
+    rows = [("changed against the baseline", c) for c in changes]
+    rows += [("fragile, differs from the baseline", n) for n in notes]
+    return rows or [("baseline", f"every verdict equals the recorded baseline (configs/paper/baseline.json, "
+                                  f"mode {mode})")]
+
+
+def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Path:
+    """The summary's verdicts as a PDF: a first page, then the claims (claim, measured,
+    threshold, verdict); the diagnoses and sensitivity studies are in the HTML only."""
+    from tsnr_cli import __version__
+    from tsnr_cli.report.document import _Pdf
+    from tsnr_cli.report.tables import Cell, Column, Table
+
+    n_ok = sum(v.reproduced for v in verdicts)
+    doc = _Pdf(path, _title(beside))
+    generated = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    doc.summary_page(_title(beside), f"Generated {generated} by tsnr {__version__} ({mode} mode) from stored runs of "
+                                     "the figure configs in configs/paper. Thresholds are ours; the paper states none.",
+                     [("claims reproduced", f"{n_ok} of {len(verdicts)} under the faithful model of SPEC.md"),
+                      *_baseline_lines(changes, notes, mode, beside),
+                      ("more", "summary.html next to this file: where each claim that does not reproduce fails, "
+                               "the sensitivity studies, links to each figure's document")])
+    columns = [Column(k, k, None, lambda s, r: None) for k in ("measured", "threshold", "verdict")]
+
+    def verdict(v) -> str:
+        text = "reproduced" if v.reproduced else "NOT reproduced"
+        return f"{text}; fragile, read as undecided: {v.fragile}" if v.fragile else text
+
+    tables = []
+    for first in range(0, len(verdicts), 5):  # five claims a page: their texts wrap over several lines
+        part = verdicts[first:first + 5]
+        tables.append(Table(f"claims-{first}", f"The claims ({part[0].number}-{part[-1].number})", columns,
+                            [f"{v.number}. {v.claim}" for v in part],
+                            [[Cell(v.measured), Cell(v.threshold), Cell(verdict(v))] for v in part],
+                            label_header="claim (paper)"))
+    doc.tables_pages(tables)
+    doc.close()
+    return path
 
 
 def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, out: Path, beside=None) -> str:
@@ -118,7 +169,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     return env.get_template("summary.html.j2").render(
         audit=audit_link(studies[0].config.parent, out) if studies else None,
-        title="tsnr reproduce: the paper's claims" + (f", {beside[0]} as the proposed method" if beside else ""),
+        title=_title(beside),
         version=__version__, mode=mode,
         beside=beside and {"variant": beside[0], "pairs": list(zip(beside[1], verdicts))},
         generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

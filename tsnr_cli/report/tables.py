@@ -63,6 +63,7 @@ class Table:
     rows: list[list[Cell]]
     baseline: int | None = None
     notes: list[str] = field(default_factory=list)
+    label_header: str = "run"  # the title of the row-label column
 
     @property
     def headers(self) -> list[str]:
