@@ -102,7 +102,7 @@ def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Pat
                       *_baseline_lines(changes, notes, mode, beside),
                       ("more", "summary.html next to this file: where each claim that does not reproduce fails, "
                                "the sensitivity studies, links to each figure's document")])
-    columns = [Column(k, k, None, lambda s, r: None) for k in ("measured", "threshold", "verdict")]
+    columns = [Column(k, k) for k in ("measured", "threshold", "verdict")]
 
     def verdict(v) -> str:
         text = "reproduced" if v.reproduced else "NOT reproduced"

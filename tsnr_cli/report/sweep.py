@@ -234,20 +234,12 @@ def _worst_table(worst: list[SweepRun], varying: list[str]):
     from tsnr_cli.report.tables import Cell, Column, Table
 
     metrics = (("centre_rms_m", "centre RMS [m]", "{:.4g}"), ("formation_rms_m", "formation RMS [m]", "{:.4g}"),
-               ("min_distance_m", "min distance [m]", "{:.4f}"), ("violation_samples", "violations [samples]", "{:d}"))
-    columns = [Column(a, a, None, _no_value) for a in varying]
-    columns += [Column(k, h, None, _no_value, fmt=f) for k, h, f in metrics]
-    columns.append(Column("fallback_count", "fallbacks", None, _no_value))
-    rows = [[Cell(_fmt(r.axes.get(a))) for a in varying]
-            + [Cell(f.format(int(r.metrics[k]) if f == "{:d}" else r.metrics[k])) for k, _, f in metrics]
+               ("min_distance_m", "min distance [m]", "{:.4f}"), ("violation_samples", "violations [samples]", "{:.0f}"))
+    columns = [Column(a, a) for a in varying] + [Column(k, h) for k, h, _ in metrics] + [Column("fallbacks", "fallbacks")]
+    rows = [[Cell(_fmt(r.axes.get(a))) for a in varying] + [Cell(f.format(r.metrics[k])) for k, _, f in metrics]
             + [Cell(str(r.row["fallback_count"]))] for r in worst]
     return Table("worst", "Worst runs (largest steady-state centre error)", columns,
                  [r.row.get("label") or r.row["run"] for r in worst], rows)
-
-
-def _no_value(summary, res):
-    """Columns of the worst-runs table hold finished text: nothing is computed from a result."""
-    return None
 
 
 def _relpath(path: Path, start: Path) -> str:

@@ -26,8 +26,9 @@ class Column:
         Column title with its unit.
     better : {"min", "max", None}
         Which extreme is best; None: no best mark, no ratio.
-    value : callable
-        ``value(summary_dict, result) -> float | str | None``.
+    value : callable, optional
+        ``value(summary_dict, result) -> float | str | None``; None for a table whose cells
+        are given as text (a sweep's worst runs, the claims).
     fmt : str
         Format of a numeric value.
     nan_text : str
@@ -36,8 +37,8 @@ class Column:
 
     key: str
     header: str
-    better: str | None
-    value: Callable[[dict, Result], object]
+    better: str | None = None
+    value: Callable[[dict, Result], object] | None = None
     fmt: str = "{:.4g}"
     nan_text: str = "–"
 
