@@ -98,9 +98,17 @@ def test_the_pdf_has_a_summary_page_then_every_scan_and_map(small):
     from pypdf import PdfReader
 
     pages = PdfReader(small["tmp"] / "audit.pdf").pages
-    assert len(pages) == 1 + 2 * 2 + 2 * 1       # summary, 2 scans and 1 map per claim
+    claims = small["doc"]["claims"]
+    assert len(pages) == 1 + len(claims)       # the summary, then one page per claim: its 2 scans and 1 map
     text = pages[0].extract_text()
-    assert "distinct runs" in text and all(f"{c['id']}  " in text for c in small["doc"]["claims"])
+    assert "distinct runs" in text and all(f"{c['id']}  " in text for c in claims)
+    for page, c in zip(pages[1:], claims):
+        text = page.extract_text()
+        assert f"Claim {c['id']}: {c['text']}" in text and "page" in text
+        # the scans' axes and the map's two axes label the plots of that claim's page
+        for axis in [s["axis"] for s in c["scans"]] + list(c["maps"][0]["axes"]):
+            assert axis in text, (c["id"], axis)
+        assert abs(float(page.mediabox.width) - 841.68) < 1   # A4 landscape, as the other documents
 
 
 def test_an_axis_the_claims_figure_varies_is_skipped_with_its_reason(tmp_path, cli):

@@ -116,7 +116,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
 
     html = Path(html)
     html.parent.mkdir(parents=True, exist_ok=True)
-    claims, figures = [], []
+    claims = []
     with styled():
         for c in doc["claims"]:
             name = METRIC_NAMES[c["id"]]
@@ -124,9 +124,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
             for s in c["scans"]:
                 entry = {"s": s, "png": None, "cells": []}
                 if not s["skipped"] and s["values"]:
-                    fig = scan_figure(s, doc["base_point"][s["axis"]], name)
-                    figures.append((f"claim {c['id']}: {s['axis']}", fig))
-                    entry["png"], entry["w"], entry["h"] = _png(fig)
+                    entry["png"], entry["w"], entry["h"] = _png(scan_figure(s, doc["base_point"][s["axis"]], name))
                     entry["cells"] = [{"value": _short(v), "holds": h, "fragile": f, "metric": m,
                                        "links": [_link(p, html) for p in files],
                                        "base": v == doc["base_point"][s["axis"]]}
@@ -137,8 +135,6 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
             for m in c["maps"]:
                 entry = {"m": m, "rows": []}
                 if not m["skipped"]:
-                    figures.append((f"claim {c['id']}: {m['axes'][0]} x {m['axes'][1]}",
-                                    map_figure(m, doc["base_point"], name)))
                     (a, b), (va, vb) = m["axes"], m["values"]
                     entry["cols"] = [_short(v) for v in vb]
                     for i, x in enumerate(va):
@@ -157,24 +153,47 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     html.write_text(text)
     written = [html]
     if pdf:
-        written.append(_write_pdf(doc, figures, html.with_suffix(".pdf")))
+        written.append(_write_pdf(doc, html.with_suffix(".pdf")))
     return written
 
 
-def _write_pdf(doc: dict, figures: list, path: Path) -> Path:
-    """A summary page (the two tables as text), then every scan plot and heatmap, one per page."""
-    from matplotlib.backends.backend_pdf import PdfPages
+#: scan plots and heatmaps per PDF page (2 rows of 3)
+PANELS_PER_PAGE = (2, 3)
+
+
+def _write_pdf(doc: dict, path: Path) -> Path:
+    """A summary page (the two tables as text), then per claim its scan plots and heatmaps,
+    six to a page under the claim's title."""
     from matplotlib.figure import Figure
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
 
-    from tsnr_cli.experiments.audit import format_summary
-    from tsnr_cli.report.style import styled
+    from tsnr_cli.experiments.audit import METRIC_NAMES, format_summary
+    from tsnr_cli.report.document import _Pdf
+    from tsnr_cli.report.style import drawing_into, styled
 
-    with styled(), PdfPages(path, metadata={"Title": "tsnr audit", "Creator": "tsnr audit"}) as pages:
-        page = Figure(figsize=(11.69, 8.27))
-        page.text(0.04, 0.96, "tsnr audit" + (" (quick)" if doc["quick"] else ""), fontsize=14, va="top")
+    title = "tsnr audit" + (" (quick)" if doc["quick"] else "")
+    pdf = _Pdf(path, title)
+    with styled():
+        page = Figure(figsize=pdf.A4_LANDSCAPE)
+        page.text(0.04, 0.96, title, fontsize=14, va="top")
         page.text(0.04, 0.90, format_summary(doc, top=4), fontsize=8, va="top", family="monospace", wrap=True)
-        pages.savefig(page)
-        for title, fig in figures:
-            fig.suptitle(title, fontsize=9)
-            pages.savefig(fig)
+    pdf.save(page)
+    rows, cols = PANELS_PER_PAGE
+    for c in doc["claims"]:
+        name = METRIC_NAMES[c["id"]]
+        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name)) for s in c["scans"]
+                  if not s["skipped"] and s["values"]]
+        panels += [(map_figure, (m, doc["base_point"], name)) for m in c["maps"] if not m["skipped"]]
+        for start in range(0, len(panels), rows * cols):
+            with styled():
+                # the bottom 3 % is the footer's (page number, title)
+                page = Figure(figsize=pdf.A4_LANDSCAPE, layout=ConstrainedLayoutEngine(rect=(0, 0.03, 1, 0.97)))
+                page.suptitle(f"Claim {c['id']}: {c['text']}", fontsize=11, weight="bold")
+                slots = iter(page.subfigures(rows, cols).flat)
+                # each plot draws into the next slot of the page instead of a figure of its own
+                with drawing_into(lambda height, width: next(slots)):
+                    for draw, args in panels[start:start + rows * cols]:
+                        draw(*args)
+            pdf.save(page)
+    pdf.close()
     return path
