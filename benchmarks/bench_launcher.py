@@ -3,7 +3,7 @@
 The study is ``configs/sweeps/seeds_f1.yaml`` (40 runs of 30 s on the net plant). Measured
 in one run of this script, so that the host's speed cancels in the ratios:
   * 40 fresh ``tsnr run`` processes, one per run of the sweep (each run's resolved config
-    written to a file of its own: the same physics);
+    written to a file of its own: the same physics), in blocks run between the sweeps;
   * ``tsnr sweep`` of the same 40 runs with ``--jobs 1`` and with ``--jobs 2`` (fresh
     output directories: nothing reused), alternated over ``--repeats``;
   * in a warm process, the time from the start of a run to the end of its first step;
@@ -122,17 +122,21 @@ def main() -> None:
             path = work / f"run-{n}.yaml"
             path.write_text(dump_config(spec.config))
             configs.append(path)
-        start = time.perf_counter()
-        for n, path in enumerate(configs):
-            subprocess.run(TSNR + ["run", str(path), "-q", "-o", str(work / f"fresh-{n}.h5")], cwd=work, check=True,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        fresh = time.perf_counter() - start
-        print(f"{len(specs)} fresh tsnr run processes        {fresh:8.2f} s ({fresh / len(specs) * 1e3:.0f} ms per run)")
-        j1, j2 = [], []
+        # the fresh processes run in blocks between the sweeps, so that both see the host's
+        # speed over the same minutes (it drifts by tens of percent on a shared machine)
+        blocks = [configs[b::2 * args.repeats] for b in range(2 * args.repeats)]
+        fresh, j1, j2 = 0.0, [], []
         for r in range(args.repeats):
-            for jobs, times in ((1, j1), (2, j2)):
+            for b, (jobs, times) in enumerate(((1, j1), (2, j2))):
+                start = time.perf_counter()
+                for path in blocks[2 * r + b]:
+                    subprocess.run(TSNR + ["run", str(path), "-q", "-o", str(work / f"fresh-{path.stem}.h5")], cwd=work,
+                                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                fresh += time.perf_counter() - start
                 times.append(timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", str(jobs),
                                            "--out", str(work / f"sweep-{jobs}-{r}")], work, work / f"store-{jobs}-{r}"))
+        print(f"{len(specs)} fresh tsnr run processes        {fresh:8.2f} s ({fresh / len(specs) * 1e3:.0f} ms per run, "
+              f"in {len(blocks)} blocks between the sweeps)")
         m1, m2 = statistics.median(j1), statistics.median(j2)
         print(f"tsnr sweep --jobs 1 (median of {args.repeats})        {m1:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j1)}")
         print(f"tsnr sweep --jobs 2 (median of {args.repeats})        {m2:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j2)}")
