@@ -360,12 +360,29 @@ def animate(
     result: Path = typer.Argument(..., help="Result file of a net-plant run"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .gif (or .mp4 with ffmpeg)"),
     fps: int = typer.Option(20, min=1, help="Frames per second"),
+    max_frames: int = typer.Option(300, "--max-frames", min=1, help="At most this many frames (0.1-0.2 s each)"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
 ):
     """Animate the tethered net of a stored run."""
+    from contextlib import nullcontext
+
     from tsnr_cli.report import animate as make_animation
 
     target = out or Path("reports") / f"{result.stem}-net.gif"
-    typer.echo(str(make_animation(result, target, fps=fps)))
+    if quiet:
+        bar, progress = nullcontext(), None
+    else:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(TextColumn(f"[bold]{target.name}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
+                       TimeRemainingColumn(), transient=True)
+        task = bar.add_task("frames", total=None)
+
+        def progress(done, total):
+            bar.update(task, completed=done, total=total)
+    with bar:
+        written = make_animation(result, target, fps=fps, max_frames=max_frames, progress=progress)
+    typer.echo(str(written))
 
 
 @app.command()

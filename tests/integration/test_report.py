@@ -152,6 +152,13 @@ def test_animation_of_the_net(stored, tmp_path):
     stored_frames = res["net/node_position"].shape[0] + 1  # + the initial net
     assert n_frames == len(frame_indices(stored_frames, 300))
     assert size == (720, 640)
+    # --max-frames strides the stored samples; progress hears of every frame
+    calls = []
+    short = animate(stored["net"], tmp_path / "short.gif", max_frames=2, progress=lambda *a: calls.append(a))
+    want = len(frame_indices(stored_frames, 2))
+    with Image.open(short) as im:
+        assert im.n_frames == want < n_frames
+    assert calls == [(k, want) for k in range(1, want + 1)]
     with pytest.raises(ResultFileError, match="no net data"):
         animate(stored["f1"], tmp_path / "x.gif")
 

@@ -22,7 +22,7 @@ def frame_indices(n_stored: int, max_frames: int) -> np.ndarray:
     return idx if idx[-1] == n_stored - 1 else np.append(idx, n_stored - 1)
 
 
-def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path:
+def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300, progress=None) -> Path:
     """Animate the net of a stored run: mesh, nodes, towing cables and spacecraft.
 
     Parameters
@@ -36,6 +36,8 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path
         Frames per second.
     max_frames : int
         At most this many frames: the stored net samples are strided to fit.
+    progress : callable, optional
+        ``progress(done, total)`` after each frame (a frame takes 0.1-0.2 s to draw).
 
     Returns
     -------
@@ -58,6 +60,8 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path
     out = Path(out)
     if fps < 1:
         raise ReportError(f"fps = {fps}: give at least 1 frame per second (e.g. 20)")
+    if max_frames < 1:
+        raise ReportError(f"max_frames = {max_frames}: give at least 1 frame (e.g. 300)")
     suffix = out.suffix.lower()
     if suffix == ".gif":
         writer = PillowWriter(fps=fps)
@@ -86,7 +90,7 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path
         ax = fig.add_subplot(projection="3d")
         fig.subplots_adjust(left=0.02, right=0.95, bottom=0.03, top=0.93)
         with writer.saving(fig, str(out), dpi=100):
-            for s, k in zip(picks, sample):
+            for n, (s, k) in enumerate(zip(picks, sample), 1):
                 ax.cla()
                 draw_net(ax, res, pos[s], state[k], legend=True)
                 mid = (np.vstack([pos[s], state[k]]).max(axis=0) + np.vstack([pos[s], state[k]]).min(axis=0)) / 2
@@ -99,4 +103,6 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300) -> Path
                 ax.set_title(f"{name}: net and spacecraft, t = {times[s]:.1f} s", fontsize=10)
                 ax.legend(loc="upper left", fontsize=7.5, ncols=2, frameon=False)
                 writer.grab_frame()
+                if progress is not None:
+                    progress(n, len(picks))
     return out
