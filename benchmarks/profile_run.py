@@ -61,7 +61,7 @@ def profile_once(config: Path, out: Path) -> dict[str, float]:
         (dlmpc_kernels, "fast_step", "controllers: compiled solver call"),
         (Observer, "correction", "observer"),
         (Observer, "update", "observer"),
-        (simulate, "_neighbour_traj", "neighbour trajectories"),
+        (simulate, "_neighbour_trajs", "neighbour trajectories"),
         (simulate, "_warm_up", "kernel warm-up (numba cache load)"),
         (store.RunWriter, "append", "HDF5 writes"),
         (simulate, "build_scenario", "build scenario"),

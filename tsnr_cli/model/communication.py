@@ -100,17 +100,21 @@ class Mailbox:
                 continue
             self._delivered[i][j].append(k)
 
-    def assumed(self, k: int, i: int, j: int, out: np.ndarray | None = None) -> np.ndarray:
-        """Assumed trajectory ``x_j^a(k+1..k+N)`` (N, 6) that receiver i uses at step k
-        (written into ``out`` when given)."""
-        n_h, d = self.horizon, self.delay
-        target = k - 1 - d
-        s = None
+    def source(self, k: int, i: int, j: int) -> int | None:
+        """The step of the latest broadcast of j that receiver i may use at step k (None: none yet)."""
+        target = k - 1 - self.delay
         if target >= 0:
             for t in reversed(self._delivered[i][j]):
                 if t <= target:
-                    s = t
-                    break
+                    return t
+        return None
+
+    def assumed(self, k: int, i: int, j: int, out: np.ndarray | None = None, source=False) -> np.ndarray:
+        """Assumed trajectory ``x_j^a(k+1..k+N)`` (N, 6) that receiver i uses at step k
+        (written into ``out`` when given); ``source``: :meth:`source` of ``(k, i, j)`` when
+        already known."""
+        n_h = self.horizon
+        s = self.source(k, i, j) if source is False else source
         if out is None:
             out = np.empty((n_h, 6))
         if s is None:

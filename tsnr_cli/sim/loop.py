@@ -137,6 +137,12 @@ class Scenario:
         cols = np.array([j for nb in self.neighbours for j in nb], dtype=np.intp)
         return rows, cols
 
+    @functools.cached_property
+    def by_agent(self) -> tuple[np.ndarray, np.ndarray]:
+        """``tau`` (M, K+N+1, 6) and ``u_n`` (M, K+N, 3) agent by agent, so that an agent's
+        window at a step is a contiguous view the controller uses as it is, not a copy."""
+        return np.ascontiguousarray(self.tau.transpose(1, 0, 2)), np.ascontiguousarray(self.u_n.transpose(1, 0, 2))
+
 
 def build_scenario(cfg: ExperimentConfig) -> Scenario:
     sim = cfg.simulation
@@ -253,6 +259,7 @@ def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
     x_e, zeta = sc.observer.correction(x)
     sink(sample_record(sc, 0, x, x_e), False)
     record_prediction = sc.cfg.output.record_prediction
+    tau_i, u_n_i = sc.by_agent
     for k in range(sc.n_steps):
         if should_stop is not None and should_stop():
             raise KeyboardInterrupt
@@ -262,8 +269,9 @@ def _run_loop(sc: Scenario, sink, progress, should_stop) -> None:
         tau_k, u_n_k = sc.tau[k], sc.u_n[k]
         u_ff = u_n_k if sc.aux_compensation is None else u_n_k + zeta @ sc.aux_compensation.T
         u_hat = auxiliary_input(sc.k_gain, tau_k, x_used, u_ff, u_max)   # 3, every agent
-        sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], sc.tau[k:k + n_h + 1, i],   # 4
-                                          sc.u_n[k:k + n_h, i], _neighbour_traj(sc, k, i)) for i in range(m)]
+        trajs = _neighbour_trajs(sc, k)
+        sols = [sc.controllers[i].compute(k, x[i], u_hat[i], zeta[i], tau_i[i, k:k + n_h + 1],   # 4
+                                          u_n_i[i, k:k + n_h], trajs[i]) for i in range(m)]
         u = np.array([sol.u for sol in sols])
         _require_finite(k, dt, input=u)
         psi_k = sc.observer.psi.copy()
@@ -306,14 +314,25 @@ def _require_finite(k: int, dt: float, pairs=(), **quantities: np.ndarray) -> No
                               f"finite; the run stops with the {kept} before it stored, marked failed")
 
 
-def _neighbour_traj(sc: Scenario, k: int, i: int) -> np.ndarray:
-    """Assumed trajectories of agent i's neighbours at step k: (n_nb, N, 6)."""
-    nb = sc.neighbours[i]
-    if not nb or sc.mailbox is None:
-        return np.zeros((0, sc.horizon, 6))
-    out = np.empty((len(nb), sc.horizon, 6))
-    for n, j in enumerate(nb):
-        sc.mailbox.assumed(k, i, j, out=out[n])
+def _neighbour_trajs(sc: Scenario, k: int, agents=None) -> list[np.ndarray]:
+    """Assumed trajectories of each agent's neighbours at step k, (n_nb, N, 6) per agent
+    (of every agent, or of ``agents``). A sender's assumed
+    trajectory depends only on the broadcast its receivers hold (the same one for all of
+    them unless delays or drops differ), so each distinct one is computed once and copied."""
+    agents = range(sc.cfg.n_agents) if agents is None else agents
+    if sc.mailbox is None:
+        return [np.zeros((0, sc.horizon, 6)) for _ in agents]
+    out, known = [], {}
+    for i in agents:
+        nb = sc.neighbours[i]
+        traj = np.empty((len(nb), sc.horizon, 6))
+        for n, j in enumerate(nb):
+            s = sc.mailbox.source(k, i, j)
+            if (j, s) in known:
+                traj[n] = known[j, s]
+            else:
+                known[j, s] = sc.mailbox.assumed(k, i, j, out=traj[n], source=s)
+        out.append(traj)
     return out
 
 
@@ -326,7 +345,7 @@ def _warm_up(sc: Scenario) -> None:
     ctrl = sc.controllers[0]
     if not hasattr(ctrl, "reset"):
         return
-    traj = _neighbour_traj(sc, 0, 0)
+    traj = _neighbour_trajs(sc, 0, (0,))[0]
     x_e, zeta = sc.observer.correction(sc.x0)
     u_hat = auxiliary_input(sc.k_gain, sc.tau[0, 0], sc.x0[0], sc.u_n[0, 0], sc.cfg.controller.u_max_mps2)
     ctrl.compute(0, sc.x0[0], u_hat, zeta[0], sc.tau[: sc.horizon + 1, 0], sc.u_n[: sc.horizon, 0], traj)
