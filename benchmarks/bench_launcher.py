@@ -10,6 +10,11 @@ in one run of this script, so that the host's speed cancels in the ratios:
   * the compiled kernels alone (replayed from recorded calls): the floor of a run's cost,
     and the ratio a sweep with no other per-run cost at all would reach.
 
+Each ``--jobs 1`` sweep is also set against the two blocks of fresh processes before and
+after it (their time per run, times 40), and the median of those ratios is the one judged:
+the host's speed drifts by tens of percent within minutes, and a sweep and the fresh runs
+around it see the same minutes.
+
 Targets (issue 14): sweep --jobs 1 <= 0.3 x the 40 fresh processes; --jobs 2 >= 1.7x
 faster than --jobs 1; a warm run's start <= 50 ms.
 Run from the repository root: ``python benchmarks/bench_launcher.py [--repeats N]``
@@ -125,22 +130,29 @@ def main() -> None:
         # the fresh processes run in blocks between the sweeps, so that both see the host's
         # speed over the same minutes (it drifts by tens of percent on a shared machine)
         blocks = [configs[b::2 * args.repeats] for b in range(2 * args.repeats)]
-        fresh, j1, j2 = 0.0, [], []
+        block_s, j1, j2 = [], [], []
         for r in range(args.repeats):
             for b, (jobs, times) in enumerate(((1, j1), (2, j2))):
                 start = time.perf_counter()
                 for path in blocks[2 * r + b]:
                     subprocess.run(TSNR + ["run", str(path), "-q", "-o", str(work / f"fresh-{path.stem}.h5")], cwd=work,
                                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                fresh += time.perf_counter() - start
+                block_s.append(time.perf_counter() - start)
                 times.append(timed(TSNR + ["sweep", str(SWEEP), "-q", "--jobs", str(jobs),
                                            "--out", str(work / f"sweep-{jobs}-{r}")], work, work / f"store-{jobs}-{r}"))
+        fresh = sum(block_s)
         print(f"{len(specs)} fresh tsnr run processes        {fresh:8.2f} s ({fresh / len(specs) * 1e3:.0f} ms per run, "
               f"in {len(blocks)} blocks between the sweeps)")
         m1, m2 = statistics.median(j1), statistics.median(j2)
         print(f"tsnr sweep --jobs 1 (median of {args.repeats})        {m1:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j1)}")
         print(f"tsnr sweep --jobs 2 (median of {args.repeats})        {m2:8.2f} s   runs: {', '.join(f'{t:.2f}' for t in j2)}")
-        print(f"ratio sweep --jobs 1 / fresh processes    {m1 / fresh:8.3f}   (target <= 0.3)")
+        print(f"ratio sweep --jobs 1 / fresh processes    {m1 / fresh:8.3f}   (median sweep over all 40 fresh runs)")
+        # each --jobs 1 sweep against the two fresh blocks on either side of it (the minutes
+        # around it), scaled to 40 runs: the host's drift between repeats cancels
+        bracket = [j1[r] / ((block_s[2 * r] + block_s[2 * r + 1])
+                            / (len(blocks[2 * r]) + len(blocks[2 * r + 1])) * len(specs)) for r in range(args.repeats)]
+        print(f"ratio, each sweep against the fresh runs around it  {statistics.median(bracket):8.3f}   "
+              f"(target <= 0.3; per repeat: {', '.join(f'{x:.3f}' for x in bracket)})")
         print(f"speed-up --jobs 2 over --jobs 1           {m1 / m2:8.3f}x  (target >= 1.7)")
         k_ms = kernel_ms(specs[:5], work)
         start_ms = (fresh - m1) / len(specs) * 1e3  # what a fresh process adds to each run

@@ -4,14 +4,66 @@ from __future__ import annotations
 
 import functools
 import gc
+import sys
 from pathlib import Path
 from typing import List, Optional
 
 import typer
+from typer.core import TyperGroup
 
 from tsnr_cli.errors import TsnrError
 
+#: click's UsageError (bad option value, unknown option, missing argument): typer vendors
+#: click privately, and its public BadParameter derives from it
+_USAGE_ERROR = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+
+
+def usage_error_line(exc) -> str:
+    """One line for a command-line usage error: click's message, a valid example when the
+    option has a range, and where the options are listed (click's own form is four lines
+    with the usage, or a box)."""
+    message = exc.format_message().rstrip(".")
+    param, ctx = getattr(exc, "param", None), exc.ctx
+    lo = getattr(param, "min", None)  # typer's bound (click's IntRange keeps it on the type)
+    if lo is None:
+        lo = getattr(getattr(param, "type", None), "min", None)
+    if lo is not None and getattr(param, "opts", None):
+        default = param.default if isinstance(param.default, int) and param.default >= lo else lo
+        message += f", e.g. {param.opts[0]} {default}"
+    if ctx is not None:
+        message += f" (see `{ctx.command_path} --help`)"
+    return message
+
+
+class _Group(TyperGroup):
+    """tsnr's command group: usage errors as one line on stderr, exit status 2, like every
+    other bad input (help shown for no arguments stays as it is)."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _USAGE_ERROR as exc:
+            if type(exc).__name__ == "NoArgsIsHelpError":
+                exc.show()
+            else:
+                typer.echo(f"tsnr: error: {usage_error_line(exc)}", err=True)
+            sys.exit(exc.exit_code)
+        except typer.TyperException as exc:  # click's other errors (unreadable file arguments ...)
+            exc.show()
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            typer.echo("Aborted!", err=True)
+            sys.exit(1)
+        # without standalone mode click returns the exit code of a typer.Exit, else the
+        # command's own value (None for every tsnr command)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
 app = typer.Typer(
+    cls=_Group,
+    name="tsnr",
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,

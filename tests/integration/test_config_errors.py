@@ -153,3 +153,25 @@ def test_utf8_byte_order_mark_is_text(tmp_path, configs_dir, cli):
     cfg.write_bytes("\ufeffextends: base.yaml\nsimulation:\n  duration_s: 3\n".encode())
     code, out, err = cli("validate", cfg)
     assert code == 0 and "3 s at dt 0.1 s" in out, err
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["sweep", "SWEEP", "--jobs", "0"],
+     "tsnr: error: Invalid value for '--jobs' / '-j': Input should be greater than or equal to 1, e.g. --jobs 1 "
+     "(see `tsnr sweep --help`)"),
+    (["run", "--jbos", "2", "CONFIG"], "tsnr: error: No such option: --jbos (Possible options: --jobs) "
+                                       "(see `tsnr run --help`)"),
+    (["run"], "tsnr: error: Missing argument 'config' (see `tsnr run --help`)"),
+])
+def test_command_line_usage_errors_are_one_line(args, expected, configs_dir, cli):
+    """Bad options and arguments get the one-line form of every other bad input, not click's
+    usage block or box."""
+    paths = {"SWEEP": configs_dir / "sweeps" / "seeds_f1.yaml", "CONFIG": configs_dir / "f3.yaml"}
+    code, out, err = cli(*(paths.get(a, a) for a in args))
+    assert code == 2
+    assert err.strip() == expected and out == ""
+
+
+def test_no_arguments_still_show_the_help(cli):
+    code, out, err = cli()
+    assert code == 2 and "Usage:" in out + err and "tsnr: error" not in out + err
