@@ -76,14 +76,20 @@ def _title(beside) -> str:
     return "tsnr reproduce: the paper's claims" + (f", {beside[0]} as the proposed method" if beside else "")
 
 
+def _all_equal(mode: str) -> str:
+    """What the HTML and the PDF summary say when no verdict differs from the baseline."""
+    from tsnr_cli.experiments.reproduce import BASELINE_FILE
+
+    return f"every verdict equals the recorded baseline (configs/paper/{BASELINE_FILE}, mode {mode})"
+
+
 def _baseline_lines(changes, notes, mode, beside) -> list[tuple[str, str]]:
     """How the verdicts compare with the recorded baseline, as (term, text) rows."""
     if beside:
         return [("baseline", f"none: the recorded baseline is the paper's method's, not {beside[0]}'s")]
     rows = [("changed against the baseline", c) for c in changes]
     rows += [("fragile, differs from the baseline", n) for n in notes]
-    return rows or [("baseline", f"every verdict equals the recorded baseline (configs/paper/baseline.json, "
-                                  f"mode {mode})")]
+    return rows or [("baseline", _all_equal(mode))]
 
 
 def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Path:
@@ -170,7 +176,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     return env.get_template("summary.html.j2").render(
         audit=audit_link(studies[0].config.parent, out) if studies else None,
         title=_title(beside),
-        version=__version__, mode=mode,
+        version=__version__, mode=mode, all_equal=_all_equal(mode),
         beside=beside and {"variant": beside[0], "pairs": list(zip(beside[1], verdicts))},
         generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         verdicts=verdicts, changes=changes, notes=notes, fig_docs=fig_docs, diagnoses=diagnoses, sensitivity=sens,
