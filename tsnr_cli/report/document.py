@@ -312,6 +312,22 @@ class _Pdf:
     def _wrap(text: str, width: int) -> str:
         return "\n".join(textwrap.wrap(text, width)) or text
 
+    @classmethod
+    def _wrap_header(cls, text: str, width: int) -> str:
+        """:meth:`_wrap` for a column header: a dotted config path broken after its dots
+        (``disturbance.`` / ``f1.`` / ``amplitude_mps2``, where textwrap cut ``amplitude_mps2``
+        wherever the line ended) unless that takes more lines."""
+        plain = cls._wrap(text, width)
+        if " " in text or "." not in text:
+            return plain
+        lines = [""]
+        for part in text.replace(".", ".\0").split("\0"):
+            if lines[-1] and len(lines[-1]) + len(part) > width:
+                lines.append("")
+            lines[-1] += part
+        at_dots = "\n".join(cls._wrap(line, width) for line in lines)
+        return at_dots if at_dots.count("\n") <= plain.count("\n") else plain
+
     LABEL_W = 0.24  # fraction of the table width taken by the run label column
     CHAR_IN = 0.07  # rough width of one 8.5 pt character [in]
 
@@ -329,7 +345,7 @@ class _Pdf:
 
     def _header_lines(self, t: Table) -> int:
         col_chars = self._chars(t)[1]
-        return max(self._wrap(h, col_chars).count("\n") + 1 for h in t.headers) if t.headers else 1
+        return max(self._wrap_header(h, col_chars).count("\n") + 1 for h in t.headers) if t.headers else 1
 
     def _table_height(self, t: Table) -> float:
         line = 0.024
@@ -350,7 +366,7 @@ class _Pdf:
         col_w = (1.0 - label_w) / max(1, len(t.columns))
         # the run label is an ordinary first column: matplotlib's rowLabels ignore the bbox
         rows = [[self._wrap(lab, label_chars)] + cells for lab, cells in zip(t.row_labels, cell_text)]
-        table = ax.table(cellText=rows or None, colLabels=[t.label_header] + [self._wrap(h, col_chars) for h in t.headers],
+        table = ax.table(cellText=rows or None, colLabels=[t.label_header] + [self._wrap_header(h, col_chars) for h in t.headers],
                          loc="upper left", cellLoc="center", colWidths=[label_w] + [col_w] * len(t.columns),
                          bbox=(0.0, 0.0, 1.0, 1.0))
         table.auto_set_font_size(False)
