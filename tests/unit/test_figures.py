@@ -260,6 +260,6 @@ def test_pdf_table_headers_break_dotted_names_at_their_dots():
     from tsnr_cli.report.document import _Pdf
 
     assert _Pdf._wrap_header("disturbance.f1.amplitude_mps2", 14) == "disturbance.\nf1.\namplitude_mps2"
-    # breaking at the dots would take a line more: cut where the line ends, as before
-    assert _Pdf._wrap_header("formation.initial_positions_m.3.0", 20) == "formation.initial_po\nsitions_m.3.0"
+    assert _Pdf._wrap_header("disturbance.f1.amplitude_mps2", 13) == "disturbance.\nf1.\namplitude_mps\n2"
+    assert _Pdf._wrap_header("formation.initial_positions_m.3.0", 20) == "formation.\ninitial_positions_m.\n3.0"
     assert _Pdf._wrap_header("centre rms [m]", 10) == "centre rms\n[m]"

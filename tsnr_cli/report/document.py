@@ -315,18 +315,16 @@ class _Pdf:
     @classmethod
     def _wrap_header(cls, text: str, width: int) -> str:
         """:meth:`_wrap` for a column header: a dotted config path broken after its dots
-        (``disturbance.`` / ``f1.`` / ``amplitude_mps2``, where textwrap cut ``amplitude_mps2``
-        wherever the line ended) unless that takes more lines."""
-        plain = cls._wrap(text, width)
+        (``disturbance.`` / ``f1.`` / ``amplitude_mps2``; textwrap alone cut it wherever a line
+        ended: ``disturbance.f`` / ``1.amplitude_m`` / ``ps2``), a part longer than a line cut."""
         if " " in text or "." not in text:
-            return plain
+            return cls._wrap(text, width)
         lines = [""]
         for part in text.replace(".", ".\0").split("\0"):
             if lines[-1] and len(lines[-1]) + len(part) > width:
                 lines.append("")
             lines[-1] += part
-        at_dots = "\n".join(cls._wrap(line, width) for line in lines)
-        return at_dots if at_dots.count("\n") <= plain.count("\n") else plain
+        return "\n".join(cls._wrap(line, width) for line in lines)
 
     LABEL_W = 0.24  # fraction of the table width taken by the run label column
     CHAR_IN = 0.07  # rough width of one 8.5 pt character [in]
