@@ -81,3 +81,11 @@ def test_the_audit_file_is_checked_with_file_and_line(tmp_path, text, where, mes
     with pytest.raises(ConfigError) as err:
         load_audit(path)
     assert str(err.value).startswith(f"{path}{where}") and message in str(err.value), str(err.value)
+
+
+def test_an_experiment_config_given_as_the_audit_file_is_named_as_such(configs_dir):
+    with pytest.raises(ConfigError) as err:
+        load_audit(configs_dir / "f3.yaml")
+    assert str(err.value) == (f"{configs_dir / 'f3.yaml'}: an experiment config, not an audit file; `tsnr run "
+                              f"{configs_dir / 'f3.yaml'}` runs it, and `tsnr audit` takes a file of claims, set, axes, "
+                              "maps (example: tsnr audit configs/paper/audit.yaml)")
