@@ -109,3 +109,31 @@ def test_no_drop_draws_nothing():
 def test_invalid_settings_refused(kw):
     with pytest.raises(ConfigError):
         Mailbox(A2, X0, N, **kw)
+
+
+@pytest.mark.parametrize("delay, drop", [(0, 0.0), (1, 0.4)])
+def test_the_loop_shares_a_senders_trajectory_only_between_receivers_holding_the_same_broadcast(delay, drop):
+    """The loop computes each sender's assumed trajectory once per broadcast its receivers
+    hold; with drops the receivers of one sender hold different ones, and each must still
+    get exactly its own ``assumed``."""
+    from tsnr_cli.config.schema import ExperimentConfig
+    from tsnr_cli.sim.loop import _neighbour_trajs, build_scenario
+
+    cfg = ExperimentConfig.model_validate({"simulation": {"plant": "discrete", "duration_s": 2.0},
+                                           "communication": {"delay_steps": delay, "drop_probability": drop}})
+    sc = build_scenario(cfg)
+    rng = np.random.default_rng(3)
+    differ = 0
+    for k in range(12):
+        trajs = _neighbour_trajs(sc, k)
+        for i, nb in enumerate(sc.neighbours):
+            expected = [sc.mailbox.assumed(k, i, j) for j in nb]
+            assert np.array_equal(trajs[i], np.array(expected).reshape(len(nb), sc.horizon, 6))
+        sources = {}
+        for i, nb in enumerate(sc.neighbours):
+            for j in nb:
+                sources.setdefault(j, set()).add(sc.mailbox.source(k, i, j))
+        differ += sum(len(s) > 1 for s in sources.values())
+        for j in range(cfg.n_agents):
+            sc.mailbox.broadcast(k, j, rng.normal(size=(sc.horizon, 6)))
+    assert (differ > 0) == (drop > 0)  # with drops the sharing really had to tell receivers apart

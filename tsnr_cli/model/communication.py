@@ -109,12 +109,15 @@ class Mailbox:
                     return t
         return None
 
-    def assumed(self, k: int, i: int, j: int, out: np.ndarray | None = None, source=False) -> np.ndarray:
+    def assumed(self, k: int, i: int, j: int, out: np.ndarray | None = None) -> np.ndarray:
         """Assumed trajectory ``x_j^a(k+1..k+N)`` (N, 6) that receiver i uses at step k
-        (written into ``out`` when given); ``source``: :meth:`source` of ``(k, i, j)`` when
-        already known."""
+        (written into ``out`` when given)."""
+        return self.trajectory(k, j, self.source(k, i, j), out)
+
+    def trajectory(self, k: int, j: int, s: int | None, out: np.ndarray | None = None) -> np.ndarray:
+        """Assumed trajectory of j at step k made from its broadcast of step ``s`` (None: from
+        its initial state): what every receiver whose :meth:`source` is ``s`` uses."""
         n_h = self.horizon
-        s = self.source(k, i, j) if source is False else source
         if out is None:
             out = np.empty((n_h, 6))
         if s is None:

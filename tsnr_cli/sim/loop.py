@@ -315,10 +315,10 @@ def _require_finite(k: int, dt: float, pairs=(), **quantities: np.ndarray) -> No
 
 
 def _neighbour_trajs(sc: Scenario, k: int, agents=None) -> list[np.ndarray]:
-    """Assumed trajectories of each agent's neighbours at step k, (n_nb, N, 6) per agent
-    (of every agent, or of ``agents``). A sender's assumed
-    trajectory depends only on the broadcast its receivers hold (the same one for all of
-    them unless delays or drops differ), so each distinct one is computed once and copied."""
+    """Assumed trajectories of each agent's neighbours at step k, (n_nb, N, 6) per agent (of
+    every agent, or of ``agents``). A sender's assumed trajectory depends only on the
+    broadcast its receiver holds (the same one for all of them unless drops differ), so each
+    distinct one is computed once and copied."""
     agents = range(sc.cfg.n_agents) if agents is None else agents
     if sc.mailbox is None:
         return [np.zeros((0, sc.horizon, 6)) for _ in agents]
@@ -331,7 +331,7 @@ def _neighbour_trajs(sc: Scenario, k: int, agents=None) -> list[np.ndarray]:
             if (j, s) in known:
                 traj[n] = known[j, s]
             else:
-                known[j, s] = sc.mailbox.assumed(k, i, j, out=traj[n], source=s)
+                known[j, s] = sc.mailbox.trajectory(k, j, s, out=traj[n])
         out.append(traj)
     return out
 
