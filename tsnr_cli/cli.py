@@ -51,8 +51,8 @@ class _Group(TyperGroup):
                 typer.echo(f"tsnr: error: {usage_error_line(exc)}", err=True)
             sys.exit(exc.exit_code)
         except typer.TyperException as exc:  # click's other errors (unreadable file arguments ...)
-            exc.show()
-            sys.exit(exc.exit_code)
+            typer.echo(f"tsnr: error: {exc.format_message()}", err=True)
+            sys.exit(getattr(exc, "exit_code", 1))
         except typer.Abort:
             typer.echo("Aborted!", err=True)
             sys.exit(1)

@@ -175,3 +175,26 @@ def test_command_line_usage_errors_are_one_line(args, expected, configs_dir, cli
 def test_no_arguments_still_show_the_help(cli):
     code, out, err = cli()
     assert code == 2 and "Usage:" in out + err and "tsnr: error" not in out + err
+
+
+def test_other_click_errors_are_one_line_too():
+    """click's errors other than usage errors (a file argument it cannot open, ...) keep their
+    exit status and get the same one line."""
+    import typer
+    from typer.testing import CliRunner
+
+    from tsnr_cli.cli import _Group
+
+    click_exception = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+    app = typer.Typer(cls=_Group, name="tsnr")
+
+    @app.command()
+    def fails():
+        raise click_exception("cannot open x.h5")
+
+    @app.command()
+    def other():
+        pass
+
+    res = CliRunner().invoke(app, ["fails"])
+    assert res.exit_code == 1 and res.stderr == "tsnr: error: cannot open x.h5\n"
