@@ -5,7 +5,6 @@ Draws only what :func:`tsnr_cli.experiments.audit.run_audit` computed."""
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
 import os
 from pathlib import Path
@@ -111,7 +110,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
 
     from tsnr_cli import __version__
     from tsnr_cli.experiments.audit import METRIC_NAMES
-    from tsnr_cli.report.document import _png
+    from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.report.style import styled
 
     html = Path(html)
@@ -149,7 +148,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     text = env.get_template("audit.html.j2").render(
         title="tsnr audit: what each verdict rests on", version=__version__, doc=doc, claims=claims, short=_short,
-        generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+        generated=generated_now())
     html.write_text(text)
     written = [html]
     if pdf:

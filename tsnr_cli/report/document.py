@@ -28,6 +28,12 @@ from tsnr_cli.report.style import PNG_DPI, drawing_into, run_colour, styled
 from tsnr_cli.report.tables import Table, differences_table, metric_tables
 from tsnr_cli.io.results import Result, load_result
 
+
+def generated_now() -> str:
+    """When a document is generated, as its first line says: UTC, to the second."""
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
 Built = list[tuple[str, str, object]]  # (key suffix, title suffix, Figure)
 
 
@@ -602,7 +608,7 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
                  else f"tsnr comparison of {len(results)} runs")
     out_html = Path(out_html)
     out_html.parent.mkdir(parents=True, exist_ok=True)
-    generated = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    generated = generated_now()
 
     tables = metric_tables(results, labels, window, base)
     if comparison:

@@ -7,7 +7,6 @@ from the stored runs.
 
 from __future__ import annotations
 
-import datetime as _dt
 from pathlib import Path
 
 import numpy as np
@@ -96,12 +95,12 @@ def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Pat
     """The summary's verdicts as a PDF: a first page, then the claims (claim, measured,
     threshold, verdict); the diagnoses and sensitivity studies are in the HTML only."""
     from tsnr_cli import __version__
-    from tsnr_cli.report.document import _Pdf
+    from tsnr_cli.report.document import _Pdf, generated_now
     from tsnr_cli.report.tables import Cell, Column, Table
 
     n_ok = sum(v.reproduced for v in verdicts)
     doc = _Pdf(path, _title(beside))
-    generated = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    generated = generated_now()
     doc.summary_page(_title(beside), f"Generated {generated} by tsnr {__version__} ({mode} mode) from stored runs of "
                                      "the figure configs in configs/paper. Thresholds are ours; the paper states none.",
                      [("claims reproduced", f"{n_ok} of {len(verdicts)} under the faithful model of SPEC.md"),
@@ -132,7 +131,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
 
     from tsnr_cli import __version__
     from tsnr_cli.analysis.diagnosis import diagnose
-    from tsnr_cli.report.document import _png
+    from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.io.results import load_result
     from tsnr_cli.report.sweep import axis_figure
 
@@ -178,7 +177,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
         title=_title(beside),
         version=__version__, mode=mode, all_equal=_all_equal(mode),
         beside=beside and {"variant": beside[0], "pairs": list(zip(beside[1], verdicts))},
-        generated=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        generated=generated_now(),
         verdicts=verdicts, changes=changes, notes=notes, fig_docs=fig_docs, diagnoses=diagnoses, sensitivity=sens,
         n_ok=sum(v.reproduced for v in verdicts), isnan=lambda x: isinstance(x, float) and np.isnan(x),
     )

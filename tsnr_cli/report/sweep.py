@@ -10,7 +10,6 @@ constraint-violation rates, the worst runs (linked), and the solver-time distrib
 from __future__ import annotations
 
 import csv
-import datetime as _dt
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -149,7 +148,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.report.document import _png
+    from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.io.results import load_result
 
     sweep_dir = Path(sweep_dir)
@@ -177,7 +176,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms)})
     ok = [r for r in runs if r.ok]
     worst = sorted(ok, key=lambda r: -np.nan_to_num(r.metrics["centre_rms_m"], nan=np.inf))[:8]
-    generated = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    generated = generated_now()
     title = title or f"tsnr sweep: {sweep_dir.name}"
     solver = ({"n": times_ms.size, "median": float(np.median(times_ms)), "p95": float(np.percentile(times_ms, 95)),
                "max": float(times_ms.max())} if times_ms.size else None)
