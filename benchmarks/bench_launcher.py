@@ -8,7 +8,9 @@ in one run of this script, so that the host's speed cancels in the ratios:
     output directories: nothing reused), alternated over ``--repeats``;
   * in a warm process, the time from the start of a run to the end of its first step;
   * the compiled kernels alone (replayed from recorded calls): the floor of a run's cost,
-    and the ratio a sweep with no other per-run cost at all would reach.
+    and the ratio a sweep with no other per-run cost at all would reach;
+  * everything but the kernels (the same runs with the kernels' recorded outputs handed
+    back instead of computed), and what the 0.3x target asks of it in these minutes.
 
 Each ``--jobs 1`` sweep is also set against the two blocks of fresh processes before and
 after it (their time per run, times 40), and the median of those ratios is the one judged:
@@ -65,50 +67,78 @@ def warm_start_ms(specs, work: Path) -> list[float]:
     return out
 
 
-def kernel_ms(specs, work: Path) -> float:
-    """Median time per run of the compiled kernels alone (the net plant's ``advance_grid``
-    and the DLMPC step ``fast_step``), replayed from the calls of real runs of ``specs``:
-    the floor of a run's cost, with no loop, records or file around the kernels."""
+def kernel_and_glue_ms(specs, work: Path) -> tuple[float, float]:
+    """Median time per run of (1) the compiled kernels alone (the net plant's
+    ``advance_grid`` and the DLMPC step ``fast_step``), replayed from the calls of real runs
+    of ``specs``: the floor of a run's cost, with no loop, records or file around the
+    kernels; and (2) everything else alone: the same runs again with each kernel call
+    replaced by a stub that writes back the outputs recorded for it (the results are
+    checked to come out the same), so the loop, records, file and set-up are timed
+    without the kernels' noise."""
     import numpy as np
 
     from tsnr_cli.control import dlmpc_backends
     from tsnr_cli.experiments.run import execute
+    from tsnr_cli.io.results import load_result
     from tsnr_cli.plants import net
 
-    class Recorder:
-        """Stands in for a kernel module: records the arguments of each call of ``name``."""
+    class Stand:
+        """Stands in for a kernel module: ``record`` keeps each call of ``name`` (its
+        arguments before, the arrays it changed and its return value); ``replay`` hands
+        the recorded outputs back in order instead of computing."""
 
-        def __init__(self, module, name, calls):
-            self._module, self._name, self._calls = module, name, calls
+        def __init__(self, module, name, calls, replay=False):
+            self._module, self._name, self._calls, self._replay, self._next = module, name, calls, replay, 0
 
         def __getattr__(self, attr):
             fn = getattr(self._module, attr)
             if attr != self._name:
                 return fn
+            if self._replay:
+                def replay(*args):
+                    _, _, changed, ret = self._calls[self._next]
+                    self._next += 1
+                    for i, value in changed:
+                        args[i][...] = value
+                    return ret
+                return replay
 
             def record(*args):
-                self._calls.append((fn, [a.copy() if isinstance(a, np.ndarray) else a for a in args]))
-                return fn(*args)
+                before = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+                ret = fn(*args)
+                changed = [(i, a.copy()) for i, (a, b) in enumerate(zip(args, before))
+                           if isinstance(a, np.ndarray) and not np.array_equal(a, b, equal_nan=True)]
+                self._calls.append((fn, before, changed, ret))
+                return ret
             return record
 
-    per_run = []
-    for spec in specs:
-        calls = []
+    def execute_with(spec, path, calls, replay):
         saved = net.net_kernel, dlmpc_backends.kern
-        net.net_kernel = Recorder(saved[0], "advance_grid", calls)
-        dlmpc_backends.kern = Recorder(saved[1], "fast_step", calls)
+        net.net_kernel = Stand(saved[0], "advance_grid", calls["advance_grid"], replay)
+        dlmpc_backends.kern = Stand(saved[1], "fast_step", calls["fast_step"], replay)
         try:
-            execute(spec, work / "kernels.h5", force=True)
+            start = time.perf_counter()
+            execute(spec, path, force=True)
+            return time.perf_counter() - start
         finally:
             net.net_kernel, dlmpc_backends.kern = saved
+
+    kernels, glue = [], []
+    for spec in specs:
+        calls = {"advance_grid": [], "fast_step": []}
+        execute_with(spec, work / "kernels.h5", calls, replay=False)
         total = 0.0
-        for fn, args in calls:
+        for fn, args, _, _ in calls["advance_grid"] + calls["fast_step"]:
             fresh = [a.copy() if isinstance(a, np.ndarray) else a for a in args]  # the kernels write in place
             start = time.perf_counter()
             fn(*fresh)
             total += time.perf_counter() - start
-        per_run.append(total * 1e3)
-    return statistics.median(per_run)
+        kernels.append(total * 1e3)
+        glue.append(execute_with(spec, work / "glue.h5", calls, replay=True) * 1e3)
+        computed, replayed = (load_result(work / name).data["state"] for name in ("kernels.h5", "glue.h5"))
+        if not np.array_equal(computed, replayed):
+            raise RuntimeError("the run with replayed kernels differs from the computed one")
+    return statistics.median(kernels), statistics.median(glue)
 
 
 def main() -> None:
@@ -154,10 +184,17 @@ def main() -> None:
         print(f"ratio, each sweep against the fresh runs around it  {statistics.median(bracket):8.3f}   "
               f"(target <= 0.3; per repeat: {', '.join(f'{x:.3f}' for x in bracket)})")
         print(f"speed-up --jobs 2 over --jobs 1           {m1 / m2:8.3f}x  (target >= 1.7)")
-        k_ms = kernel_ms(specs[:5], work)
+        k_ms, g_ms = kernel_and_glue_ms(specs[:5], work)
         start_ms = (fresh - m1) / len(specs) * 1e3  # what a fresh process adds to each run
         print(f"compiled kernels alone, per run (replayed) {k_ms:8.1f} ms: a sweep paying nothing but the kernels"
               f" would take {k_ms / (start_ms + k_ms):.3f}x the fresh processes")
+        print(f"everything but the kernels, per run       {g_ms:8.1f} ms (warm process, kernels replayed)")
+        # what the target asks, per run, of these minutes: a cut in the runs themselves also
+        # shortens every fresh process, one in the sweep alone (index, run store) does not
+        sweep_run, fresh_run = m1 / len(specs) * 1e3, fresh / len(specs) * 1e3
+        if sweep_run > 0.3 * fresh_run:
+            print(f"0.3x would take, per run                  {(sweep_run - 0.3 * fresh_run) / 0.7:8.1f} ms less in "
+                  f"every run, or {sweep_run - 0.3 * fresh_run:.1f} ms less in the sweep alone")
         ms = warm_start_ms(specs[:10], work)
         print(f"warm run, start to end of first step      median {statistics.median(ms):.1f} ms, max {max(ms):.1f} ms"
               " (target <= 50 ms)")
