@@ -58,6 +58,8 @@ CASES = [
     ("theorem1-infeasible", "safety:\n  tightening: theorem1\n", [], ["safety.tightening", "Theorem 1 fails", "delta1"]),
     ("sum-without-components", "disturbance:\n  kind: sum\n", [], ["disturbance.components", "components: [f2, constant]"]),
     ("tightening-empties-set", "safety:\n  tightening: 3.0\n", [], ["safety.tightening", "empties the safe set"]),
+    # R_min + 2.5 = R_max - 2.5: one distance left; refused here, not first when the run is built
+    ("tightening-leaves-one-distance", "safety:\n  tightening: 2.5\n", [], ["safety.tightening", "leaves one distance"]),
     ("net-cable-starts-stretched", "simulation:\n  plant: net\nnet:\n  cable_length_m: 2.0\n", [],
      ["bad.yaml:5", "net.cable_length_m", "would start stretched"]),
     ("net-substep-above-limit", "simulation:\n  plant: net\nnet:\n  substep_s: 0.001\n", [],

@@ -120,12 +120,16 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
                                          "valid example: tightening: none (or a margin in metres, e.g. 0.2)")
         for i, j in neighbour_pairs(a):
             lo, hi = s.r_min_m + 2 * res.rho, s.r_max_m - 2 * res.rho
-            if lo > hi:
+            if lo >= hi:
                 return "safety.tightening", (f"theorem1 gives rho_ij = {2 * res.rho:.3f} m, which empties the safe "
-                                             f"set [{lo:.3f}, {hi:.3f}] m of pair {i + 1}-{j + 1}; use a number or none")
-    elif s.tightening != "none" and s.r_min_m + float(s.tightening) > s.r_max_m - float(s.tightening):
+                                             f"set [{lo:.3f}, {hi:.3f}] m of pair {i + 1}-{j + 1} (or leaves one "
+                                             "distance, which no plan can keep); use a number or none")
+    # a band of one distance counts as empty here as in the controller (AgentProblem), which
+    # would otherwise refuse the config only when the run is built
+    elif s.tightening != "none" and s.r_min_m + float(s.tightening) >= s.r_max_m - float(s.tightening):
         return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
-                                     f"[R_min + rho_ij, R_max - rho_ij]; valid example: tightening: 0.5")
+                                     f"[R_min + rho_ij, R_max - rho_ij] (or leaves one distance, which no plan can "
+                                     f"keep); valid example: tightening: 0.5")
     return None
 
 
