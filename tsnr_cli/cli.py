@@ -449,6 +449,17 @@ def sweep(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
 ):
     """Run a sweep (resumable: complete runs of the same config are reused) and write its index.csv."""
+    from contextlib import nullcontext
+
+    from tsnr_cli.experiments.launcher import Launcher
+
+    # local workers warm up while the study loads (a second); a Dask cluster is only
+    # reached for a valid study, as before
+    with Launcher(jobs) if jobs > 1 and not (scheduler or cluster) else nullcontext() as launcher:
+        _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher)
+
+
+def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> None:
     from tsnr_cli.config.loading import load_study
     from tsnr_cli.experiments.sweep import index_entry, run_sweep, write_index
 
@@ -478,7 +489,7 @@ def sweep(
     from tsnr_cli.experiments.cache import RunStore
 
     try:
-        outcomes = run_sweep(specs, out, jobs, scheduler, cluster, on_done, RunStore.default())
+        outcomes = run_sweep(specs, out, jobs, scheduler, cluster, on_done, RunStore.default(), launcher)
     finally:
         if bar is not None:
             bar.stop()

@@ -105,6 +105,12 @@ def test_pool_workers_run_many_experiments_with_the_in_process_results(tmp_path,
         assert np.array_equal(load_result(a)["input"], load_result(b)["input"])
 
 
+def test_a_pool_starts_all_its_workers_when_it_opens():
+    # so that they warm up while the caller loads its study (tsnr sweep opens the pool first)
+    with Launcher(2) as launcher:
+        assert len(launcher._pool._processes) == 2
+
+
 def test_the_run_store_shares_runs_between_commands_by_their_physics(tmp_path, configs_dir):
     # what one command computed (a sweep, say), another (an audit) copies, under its own name
     import h5py

@@ -40,6 +40,10 @@ def _init_worker(parent_pid: int) -> None:
     warm()
 
 
+def _no_op() -> None:
+    """Submitted once per worker when a pool opens: the pool starts a worker per call."""
+
+
 class _Deferred:
     """A call of ``jobs=1``: run here when its result is first asked for, so that runs
     report one by one as they finish (a progress bar moves) instead of all at the end."""
@@ -117,6 +121,10 @@ class Launcher:
             # spawned, not forked: no copy of this process's threads, locks or HDF5 state
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=mp.get_context("spawn"),
                                              initializer=_init_worker, initargs=(os.getpid(),))
+            # every worker starts now and warms up while the caller still loads and plans its
+            # runs (the pool would start them only at the first submit, one core idle meanwhile)
+            for _ in range(self.jobs):
+                self._pool.submit(_no_op)
         else:
             self._pool = _InProcess()
         return self

@@ -34,15 +34,20 @@ def run_path(spec, out_dir: Path) -> Path:
 
 
 def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None, cluster: str | None = None,
-              on_done=None, store=None) -> list:
+              on_done=None, store=None, launcher=None) -> list:
     """Run every spec not already complete in ``out_dir`` (or held by the
     :class:`~tsnr_cli.experiments.cache.RunStore` ``store``); failures are collected, not raised.
+    ``launcher``: an open :class:`~tsnr_cli.experiments.launcher.Launcher` to run on (``tsnr
+    sweep`` opens it before loading the study, so that its workers warm up meanwhile);
+    otherwise one of ``jobs``, ``scheduler``, ``cluster`` is opened here.
     Returns one :class:`~tsnr_cli.experiments.launcher.Outcome` per spec."""
     from tsnr_cli.experiments.launcher import Launcher, launch
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [run_path(s, out_dir) for s in specs]
+    if launcher is not None:
+        return launch(specs, paths, launcher, reuse=True, on_done=on_done, store=store)
     with Launcher(min(jobs, len(specs)), scheduler, cluster) as launcher:
         return launch(specs, paths, launcher, reuse=True, on_done=on_done, store=store)
 
