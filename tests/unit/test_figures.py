@@ -207,6 +207,22 @@ def test_solver_fallback_markers_sit_on_the_fallback_steps(rng):
     assert len(F.solver_figure(aux).axes) == 1  # uhat by design: no fallback panel
 
 
+def test_solver_fallback_legend_names_each_path_once_and_covers_no_marker(rng):
+    # every spacecraft falling back over the whole run, as under f3: the legend listed
+    # "auxiliary path" once per spacecraft, drawn over the first spacecraft's markers
+    paths = np.full((K, M), "auxiliary", dtype=object)
+    paths[: K // 2, 0] = "relaxed"
+    fig = F.solver_figure(make_result(rng, paths=paths))
+    ax = fig.axes[1]
+    legend = ax.get_legend()
+    assert sorted(t.get_text() for t in legend.get_texts()) == ["auxiliary path", "relaxed path"]
+    fig.canvas.draw()
+    box = legend.get_window_extent()
+    for c in ax.collections:
+        for x, y in ax.transData.transform(c.get_offsets()):
+            assert not box.contains(x, y), f"legend covers a marker of {c.get_gid()}"
+
+
 def test_net_snapshot_mesh_is_drawn_from_the_stored_nodes(rng):
     res = make_result(rng, net=True)
     fig = F.net_snapshots(res, n_snapshots=2)

@@ -779,8 +779,9 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
     optimising = [(r, lab, k) for r, lab, k in rs_labs if not r.is_auxiliary]
     n_rows = sum(r.n_agents for r, _, _ in optimising)
     if optimising:
-        fig = new_figure(3.4 + 0.32 * n_rows + 1.0)
-        ax_h, ax_f = fig.subplots(2, 1, height_ratios=[3.4, 0.6 + 0.32 * n_rows])
+        # one row more than the spacecraft: the free top row holds the legend, off the markers
+        fig = new_figure(3.4 + 0.32 * (n_rows + 1) + 1.0)
+        ax_h, ax_f = fig.subplots(2, 1, height_ratios=[3.4, 0.6 + 0.32 * (n_rows + 1)])
     else:
         fig = new_figure(3.6)
         ax_h, ax_f = fig.subplots(1, 1), None
@@ -803,7 +804,7 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
                        loc="left", fontsize=9)
         return fig
     ticks, names, colours = [], [], []
-    any_marker = False
+    labelled = set()  # each path kind once in the legend, not once per spacecraft
     for res, lab, k in optimising:
         path = np.asarray(res["solver/path"]).astype(str)
         t = _step_time(res, path.shape[0])
@@ -813,16 +814,16 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
                 hit = path[:, i] == kind
                 if hit.any():
                     sc = ax_f.scatter(t[hit], np.full(hit.sum(), row), marker="|", s=60, color=colour, lw=1.0,
-                                      label=f"{kind} path")
+                                      label="_nolegend_" if kind in labelled else f"{kind} path")
                     sc.set_gid(f"fallback-{k}-{i}-{kind}")
-                    any_marker = True
+                    labelled.add(kind)
             ticks.append(row)
             names.append(f"S{i + 1}" if len(rs) == 1 else f"#{k + 1} S{i + 1}")
             colours.append(run_colour(k) if len(rs) > 1 else "black")
     ax_f.set_yticks(ticks, names, fontsize=8)
     for tick, colour in zip(ax_f.get_yticklabels(), colours):
         tick.set_color(colour)
-    ax_f.set_ylim(len(ticks) - 0.4, -0.6)
+    ax_f.set_ylim(len(ticks) - 0.4, -1.6)
     ax_f.grid(axis="y", visible=False)
     ax_f.set_xlabel("t [s]")
     ax_f.set_title("steps where an agent did not apply the optimal solution"
@@ -831,7 +832,7 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
                    loc="left", fontsize=9)
     t_end = max(float(r["time"][-1]) for r, _, _ in optimising)
     ax_f.set_xlim(-0.02 * t_end, 1.02 * t_end)
-    if any_marker:
+    if labelled:
         ax_f.legend(loc="upper right", fontsize=8, ncols=2)
     else:
         ax_f.text(0.5, 0.5, "no fallbacks: every step applied the optimal solution", transform=ax_f.transAxes,
