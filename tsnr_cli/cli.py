@@ -343,8 +343,6 @@ def check(
     """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
     import json
 
-    from dataclasses import asdict
-
     from tsnr_cli.model.communication import neighbour_pairs
     from tsnr_cli.config.loading import load_experiment
     from tsnr_cli.model.theory import (
@@ -360,10 +358,7 @@ def check(
                           cfg.safety.r_min_m, cfg.safety.r_max_m)
     sat = saturation_level_set(cfg, results[0].rho)
     if json_out:
-        out = check_to_dict(results, labels, pairs)
-        out["saturation"] = {**{k: None if isinstance(v, float) and v != v else v for k, v in asdict(sat).items()},
-                             "initial_inside": list(sat.initial_inside), "rho_inside": sat.rho_inside}
-        typer.echo(json.dumps(out, indent=2, allow_nan=False))
+        typer.echo(json.dumps(check_to_dict(results, labels, pairs, sat), indent=2, allow_nan=False))
     else:
         c = cfg.controller
         typer.echo(f"{config}: {cfg.name}, variant {c.variant}, fbar = {results[0].fbar:.4g} m/s^2, "

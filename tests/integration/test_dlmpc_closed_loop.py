@@ -168,6 +168,16 @@ def test_check_reports_hand_computed_theorem1_quantities(tmp_path, configs_dir, 
     assert code == 0 and "DO NOT HOLD" in out
 
 
+def test_check_json_of_a_config_where_theorem1_fails(configs_dir, cli):
+    # the paper's own parameters: rho_i is undefined, and the saturation entry's per-axis
+    # tuple of nan stopped json.dumps with a traceback
+    code, out, err = cli("check", configs_dir / "f3.yaml", "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    assert not data["theorem1_holds"] and data["agents"][0]["rho"] is None
+    assert data["saturation"]["rho_input"] == [None, None, None] and data["saturation"]["level"] > 0
+
+
 def test_theorem1_tightening_is_applied_to_the_constraints(tmp_path, configs_dir):
     path, _ = theorem1_config(tmp_path, configs_dir)
     from tsnr_cli.model.theory import theorem1_results

@@ -734,9 +734,9 @@ _ROWS = (
     ("fbar", "disturbance bound ||f||_2 [m/s^2]"),
     ("feasibility_margin", "delta1*delta2 - lambda1^2 (> 0 needed)"),
     ("feasible", "alpha1, alpha2 > 0 with a, b > 0 exist"),
-    ("alpha1", "best alpha1"),
+    ("alpha1", "best alpha1 (rho's infimum, at a = 0)"),
     ("alpha2", "best alpha2"),
-    ("a", "delta1 - lambda1 alpha1 - lambda2 alpha2"),
+    ("a", "delta1 - lambda1 alpha1 - lambda2 alpha2 (0: the limit a -> 0+)"),
     ("b", "delta2 - lambda1/alpha1"),
     ("rho", "ultimate bound rho_i [m]"),
 )
@@ -833,11 +833,14 @@ def _json_value(value):
         return bool(value)
     if isinstance(value, (float, np.floating)):
         return None if math.isnan(value) else float(value)
+    if isinstance(value, (tuple, list)):
+        return [_json_value(v) for v in value]
     return value
 
 
 def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
-                  pairs: Sequence[PairTightening] | None = None) -> dict:
+                  pairs: Sequence[PairTightening] | None = None,
+                  saturation: SaturationLevelSet | None = None) -> dict:
     """JSON-ready form of the ``tsnr check`` report (nan becomes None).
 
     Parameters
@@ -848,12 +851,15 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
         Agent identifiers (same length as ``results``).
     pairs : sequence of PairTightening, optional
         Neighbour-pair tightening.
+    saturation : SaturationLevelSet, optional
+        The auxiliary law's unsaturated level set, under ``"saturation"``.
 
     Returns
     -------
     dict
-        ``{"theorem1_holds", "summary", "agents": [...], "pairs": [...]}``; every agent entry
-        carries all :class:`Theorem1Result` fields plus ``agent``, ``chi_schur``, ``e_schur``.
+        ``{"theorem1_holds", "summary", "agents": [...], "pairs": [...]}`` (and
+        ``"saturation"``); every agent entry carries all :class:`Theorem1Result` fields plus
+        ``agent``, ``chi_schur``, ``e_schur``.
     """
     labels = _check_labels(results, agent_labels)
     agents = []
@@ -869,6 +875,9 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
         "agents": agents,
         "pairs": [{k: _json_value(v) for k, v in asdict(p).items()} for p in (pairs or ())],
     }
+    if saturation is not None:
+        out["saturation"] = {**{k: _json_value(v) for k, v in asdict(saturation).items()},
+                             "initial_inside": list(saturation.initial_inside), "rho_inside": saturation.rho_inside}
     return out
 
 
