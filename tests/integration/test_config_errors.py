@@ -109,6 +109,16 @@ def test_missing_config_file(tmp_path, cli):
     assert code == 2 and "no such config file" in err and "example: tsnr run configs/f3.yaml" in err
 
 
+def test_an_audit_file_given_as_an_experiment_config_is_named_as_such(configs_dir, cli):
+    # tsnr validate configs/paper/*.yaml said "claims: unknown key; valid keys here: name, ..."
+    audit = configs_dir / "paper" / "audit.yaml"
+    for command in ("validate", "run", "check"):
+        code, _, err = cli(command, audit)
+        assert code == 2
+        assert err.strip() == (f"tsnr: error: {audit}: an audit file, not an experiment config; `tsnr audit {audit}` "
+                               "runs it, and this command takes an experiment config (example: configs/f3.yaml)")
+
+
 def test_error_from_a_real_process_has_no_traceback(tmp_path, configs_dir):
     path = write(tmp_path, configs_dir, "controller:\n  horizn: 8\n")
     proc = subprocess.run([sys.executable, "-m", "tsnr_cli.cli", "run", str(path)], capture_output=True, text=True)

@@ -22,6 +22,9 @@ from tsnr_cli.errors import ConfigError
 
 # keys that belong to the file, not to one experiment
 STUDY_KEYS = ("extends", "runs", "zip", "grid", "monte_carlo")
+#: the top-level keys of an audit file (tsnr_cli.experiments.audit), named here so that an
+#: audit file given as an experiment config is recognised as one
+AUDIT_KEYS = ("claims", "set", "axes", "maps")
 
 Source = tuple[str, int | None]  # (file or "--set ...", 1-based line)
 
@@ -482,6 +485,10 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
 
     path = Path(path)
     raw = load_raw(path) if raw is None else raw
+    keys = set(raw.data)
+    if keys & set(AUDIT_KEYS) and not keys & {*ExperimentConfig.model_fields, *STUDY_KEYS}:
+        raise ConfigError(f"{path}: an audit file, not an experiment config; `tsnr audit {path}` runs it, and "
+                          f"this command takes an experiment config (example: configs/f3.yaml)")
     cli = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides or [])
     # overrides of the study itself (grid.*, monte_carlo.samples ...) change the expansion
     study_sets = {k: v for k, v in cli.items() if k.split(".")[0] in STUDY_KEYS}

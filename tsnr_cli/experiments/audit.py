@@ -26,7 +26,6 @@ DEFAULT_FILE = Path("configs/paper/audit.yaml")
 DEFAULT_OUT = Path("results/audit")
 DEFAULT_HTML = Path("reports/audit.html")
 PROVENANCES = ("paper", "ours", "reconstruction")
-AUDIT_KEYS = ("claims", "set", "axes", "maps")
 #: bisection of a flip stops once its bracket is this fraction of the first one, or after
 #: BISECT_RUNS extra points
 BISECT_FRACTION, BISECT_RUNS = 0.10, 3
@@ -68,7 +67,7 @@ class AuditFile:
 
 def load_audit(path: str | Path) -> AuditFile:
     """Read and check an audit file's structure (each problem: one line with file:line)."""
-    from tsnr_cli.config.loading import STUDY_KEYS, load_raw
+    from tsnr_cli.config.loading import AUDIT_KEYS, STUDY_KEYS, load_raw
     from tsnr_cli.config.schema import ExperimentConfig
 
     path = Path(path)
