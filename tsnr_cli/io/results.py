@@ -36,7 +36,8 @@ import numpy as np
 
 from tsnr_cli.errors import ResultFileError, ResultWriteError
 from tsnr_cli.io.schema import (
-    BY_PATH, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names, run_length,
+    AXIS_SCALES, AXIS_START, BY_PATH, COORDINATES, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names,
+    run_length,
 )
 
 if TYPE_CHECKING:
@@ -111,18 +112,29 @@ def _describe(ds, key: str) -> None:
 
 
 def _attach_scales(f, paths) -> None:
-    """``time`` (and ``net/node_time``) as HDF5 dimension scales of every dataset of ``paths``
-    that runs along them: the time axis of each sample is then the samples' times in netCDF
-    readers."""
-    for scale_path, axis in (("time", "time"), ("net/node_time", "node_record")):
-        if scale_path not in paths:
-            continue
-        scale = f[scale_path]
-        scale.make_scale(axis)
-        for path in paths:
-            spec = BY_PATH.get(path)
-            if path != scale_path and spec is not None and dimension_names(spec)[:1] == (axis,):
-                f[path].dims[0].attach_scale(scale)
+    """An HDF5 dimension scale on every axis of every dataset of ``paths``
+    (:data:`~tsnr_cli.io.schema.AXIS_SCALES`): ``time`` and ``net/node_time`` for the time
+    axes, so that netCDF readers show the samples' times, and for every other axis a root
+    dataset of its name holding its indices."""
+    axes = {}  # axis name -> length (one per file: the schema's symbols fix it)
+    for path in paths:
+        for name, n in zip(dimension_names(BY_PATH[path]), f[path].shape):
+            axes.setdefault(name, n)
+    scales = {}
+    for name, n in axes.items():
+        if AXIS_SCALES.get(name) in paths:
+            scale = f[AXIS_SCALES[name]]
+        else:
+            start = AXIS_START.get(name, 0)
+            scale = f.create_dataset(name, data=np.arange(start, start + n, dtype=np.int64))
+            scale.attrs["long_name"] = f"{name} index" + (f" (from {start})" if start else "")
+        scale.make_scale(name)
+        scales[name] = scale
+    for path in paths:
+        ds = f[path]
+        for dim, name in zip(ds.dims, dimension_names(BY_PATH[path])):
+            if scales[name] != ds:
+                dim.attach_scale(scales[name])
 
 
 def _fixed_width(arr: np.ndarray, width: int) -> np.ndarray:
@@ -600,7 +612,7 @@ def load_result(path: str | Path, keys=None) -> Result:
             data: dict[str, np.ndarray] = {}
 
             def visit(name, obj):
-                if isinstance(obj, h5py.Dataset):
+                if isinstance(obj, h5py.Dataset) and name not in COORDINATES:
                     arr = obj[()]
                     if obj.dtype.kind in "OS":  # text: vlen (schema 1) or fixed-width UTF-8
                         flat = [v.decode() if isinstance(v, bytes) else v for v in np.ravel(arr)]

@@ -128,6 +128,14 @@ AXIS_NAMES = {"M": "agent", "N": "horizon", "P": "pair", "NODES": "node", "E": "
 AXIS_OVERRIDES = {"net/grid_shape": ("side",)}
 
 
+#: axes whose dimension scale is a dataset of the run (their values are times); every other
+#: axis gets a coordinate dataset of its own name at the root holding its index, counted
+#: from AXIS_START (from 0 otherwise): netCDF readers (netCDF4, xarray with h5netcdf) need
+#: a scale on every axis of a dataset or on none
+AXIS_SCALES = {"time": "time", "node_record": "net/node_time"}
+AXIS_START = {"agent": 1, "agent_2": 1, "horizon": 1}  # spacecraft 1..M, x~(1..N|k)
+
+
 def dimension_names(spec: DatasetSpec) -> tuple[str, ...]:
     """Names of a dataset's axes: its run axis, then one per entry of ``shape``; an axis
     that repeats gets a suffix (``solver/active_min``: step, agent, agent_2 = neighbour j)."""
@@ -140,6 +148,10 @@ def dimension_names(spec: DatasetSpec) -> tuple[str, ...]:
         seen[name] = seen.get(name, 0) + 1
         out.append(name if seen[name] == 1 else f"{name}_{seen[name]}")
     return tuple(out)
+
+
+#: the root datasets that only hold an axis's coordinates (see AXIS_SCALES), not run data
+COORDINATES = frozenset(n for d in DATASETS for n in dimension_names(d)) - set(AXIS_SCALES)
 
 
 def markdown_table() -> str:
