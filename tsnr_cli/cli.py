@@ -344,13 +344,16 @@ def check(
     import json
 
     from tsnr_cli.model.communication import neighbour_pairs
-    from tsnr_cli.config.loading import load_experiment
+    from tsnr_cli.config.loading import load_study
     from tsnr_cli.model.theory import (
         check_to_dict, compensated, format_check_table, format_saturation, saturation_level_set, theorem1_results,
         tighten_pairs,
     )
 
-    cfg = load_experiment(config, set_)
+    specs = load_study(config, set_)
+    cfg = specs[0].config
+    if len(specs) > 1:  # a study file: say which of its runs the numbers are of
+        typer.echo(f"{config} declares {len(specs)} runs; these are the checks of the first, {cfg.name}", err=True)
     results = theorem1_results(cfg)
     labels = [f"S{i + 1}" for i in range(cfg.n_agents)]
     pairs = tighten_pairs({f"S{i + 1}": r.rho for i, r in enumerate(results)},

@@ -168,6 +168,14 @@ def test_check_reports_hand_computed_theorem1_quantities(tmp_path, configs_dir, 
     assert code == 0 and "DO NOT HOLD" in out
 
 
+def test_check_of_a_study_file_says_which_run_it_checks(configs_dir, cli):
+    code, out, err = cli("check", configs_dir / "compare.yaml")
+    assert code == 0 and "variant dlmpc" in out
+    assert err.strip() == (f"{configs_dir / 'compare.yaml'} declares 4 runs; these are the checks of the first, "
+                           "compare-variant-dlmpc")
+    assert cli("check", configs_dir / "f3.yaml")[2] == ""
+
+
 def test_check_json_of_a_config_where_theorem1_fails(configs_dir, cli):
     # the paper's own parameters: rho_i is undefined, and the saturation entry's per-axis
     # tuple of nan stopped json.dumps with a traceback
