@@ -307,9 +307,11 @@ def show(
         if json_out:
             continue
         a = res.attrs
+        wall = a.get("wall_time_s")  # written when the run closes its file: none when it was killed
         typer.echo(f"{path}: {a.get('name')}  [{a.get('status')}]  {res.n_steps} steps")
         typer.echo(f"  variant {a.get('variant')}, plant {a.get('plant')}, seed {a.get('seed')}, "
-                   f"started {a.get('started')}, wall {a.get('wall_time_s', float('nan')):.2f} s, commit {a.get('git_commit') or '-'}")
+                   f"started {a.get('started')}, wall {'-' if wall is None else f'{wall:.2f} s'}, "
+                   f"commit {a.get('git_commit') or '-'}")
         if a.get("computed_as"):
             typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
         if str(a.get("status", "")).startswith("failed"):

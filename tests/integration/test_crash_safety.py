@@ -88,6 +88,7 @@ def test_sigkill_keeps_every_flushed_step_bit_for_bit(case, configs_dir, tmp_pat
         assert_prefix_of(kept, full)
         code, text, err = cli("show", out)
         assert code == 0 and "[killed while running]" in text and f"{kept.n_steps} steps" in text, err
+        assert "wall -," in text and "nan" not in text  # the wall time is written at close, which never came
 
 
 def test_killed_before_the_first_sample_says_so(configs_dir, tmp_path, cli):
