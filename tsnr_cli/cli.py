@@ -320,6 +320,9 @@ def show(
                        else f"  the run failed; its {res.n_steps} stored steps hold values too large for metrics")
             if not finite:
                 continue
+        if res.n_steps == 0:  # stopped after the initial sample: no step to take metrics over
+            typer.echo("  no control step stored, only the initial sample: nothing to measure")
+            continue
         typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
         typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
         typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
@@ -332,7 +335,10 @@ def show(
             typer.echo(f"  paths: optimal {s['optimal_count']}, relaxed {s['relaxed_count']}, auxiliary {s['auxiliary_count']} "
                        f"(fallbacks {s['fallback_count']}); largest constraint violation {s['solver_violation_max']:.3g}")
     if json_out:
-        typer.echo(json.dumps(out, indent=2, default=float))
+        from tsnr_cli.jsonable import json_ready
+
+        # an undefined metric (never settled, no solve) is null: strict JSON has no NaN
+        typer.echo(json.dumps(json_ready(out), indent=2, allow_nan=False))
 
 
 @app.command()

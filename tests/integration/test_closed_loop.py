@@ -1,5 +1,6 @@
 """The auxiliary closed loop end to end: determinism, stored records, plants, interruption."""
 
+import json
 import signal
 import subprocess
 import sys
@@ -112,6 +113,19 @@ def test_show_reports_metrics_and_rejects_foreign_files(configs_dir, tmp_path, c
         f["x"] = 1
     code, _, err = cli("show", tmp_path / "other.h5")
     assert code == 2 and "not a tsnr result file" in err
+
+
+def test_show_json_is_strict_json(configs_dir, tmp_path, cli):
+    # a 5 s run never settles: its settling time is undefined, and json.dumps wrote NaN,
+    # which JavaScript's JSON.parse, Go and serde refuse
+    res = run(configs_dir, tmp_path, "strict")
+    code, out, _ = cli("show", res.path, "--json")
+
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    entry = json.loads(out, parse_constant=refuse)[str(res.path)]
+    assert code == 0 and entry["settling_time_s"] is None and entry["steps"] == res.n_steps
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

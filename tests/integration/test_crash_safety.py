@@ -88,7 +88,10 @@ def test_sigkill_keeps_every_flushed_step_bit_for_bit(case, configs_dir, tmp_pat
         assert_prefix_of(kept, full)
         code, text, err = cli("show", out)
         assert code == 0 and "[killed while running]" in text and f"{kept.n_steps} steps" in text, err
-        assert "wall -," in text and "nan" not in text  # the wall time is written at close, which never came
+        # the wall time is written at close, which never came; no metric of no steps either
+        assert "wall -," in text and "nan" not in text
+        if kept.n_steps == 0:  # killed right after the initial sample
+            assert "no control step stored, only the initial sample: nothing to measure" in text
 
 
 def test_killed_before_the_first_sample_says_so(configs_dir, tmp_path, cli):

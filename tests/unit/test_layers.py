@@ -13,7 +13,7 @@ PKG = Path(tsnr_cli.__file__).resolve().parent
 #: bottom to top; a module belongs to the first entry that is it or a package containing it
 LAYERS = [
     ("tsnr_cli.errors", "tsnr_cli.kernel_cache", "tsnr_cli.kernel_helpers", "tsnr_cli.kernel_compile",
-     "tsnr_cli.build_hook", "tsnr_cli.io.schema", "tsnr_cli.about"),
+     "tsnr_cli.build_hook", "tsnr_cli.io.schema", "tsnr_cli.about", "tsnr_cli.jsonable"),
     ("tsnr_cli.config.schema",),
     ("tsnr_cli.model",),
     ("tsnr_cli.plants",),

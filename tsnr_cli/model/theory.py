@@ -124,6 +124,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from tsnr_cli.jsonable import json_ready
+
 __all__ = [
     "PairTightening",
     "Theorem1Result",
@@ -828,16 +830,6 @@ def format_check_table(results: Sequence[Theorem1Result], agent_labels: Sequence
     return "\n".join(lines)
 
 
-def _json_value(value):
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (float, np.floating)):
-        return None if math.isnan(value) else float(value)
-    if isinstance(value, (tuple, list)):
-        return [_json_value(v) for v in value]
-    return value
-
-
 def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
                   pairs: Sequence[PairTightening] | None = None,
                   saturation: SaturationLevelSet | None = None) -> dict:
@@ -865,7 +857,7 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
     agents = []
     for lab, r in zip(agent_labels, results):
         entry = {"agent": lab}
-        entry.update({k: _json_value(v) for k, v in asdict(r).items()})
+        entry.update({k: json_ready(v) for k, v in asdict(r).items()})
         entry["chi_schur"] = r.chi_schur
         entry["e_schur"] = r.e_schur
         agents.append(entry)
@@ -873,10 +865,10 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
         "theorem1_holds": all(r.feasible for r in results),
         "summary": _verdict(results, labels),
         "agents": agents,
-        "pairs": [{k: _json_value(v) for k, v in asdict(p).items()} for p in (pairs or ())],
+        "pairs": [{k: json_ready(v) for k, v in asdict(p).items()} for p in (pairs or ())],
     }
     if saturation is not None:
-        out["saturation"] = {**{k: _json_value(v) for k, v in asdict(saturation).items()},
+        out["saturation"] = {**{k: json_ready(v) for k, v in asdict(saturation).items()},
                              "initial_inside": list(saturation.initial_inside), "rho_inside": saturation.rho_inside}
     return out
 
