@@ -163,6 +163,24 @@ def test_animation_of_the_net(stored, tmp_path):
         animate(stored["f1"], tmp_path / "x.gif")
 
 
+def test_a_run_stopped_after_its_initial_sample_still_reports(tmp_path, monkeypatch):
+    # interrupted before its first step: every figure with nothing to draw, and no warning
+    # (the fallback panel set equal x limits, which matplotlib warns about; warnings are errors here)
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.experiments.run import execute
+    from tsnr_cli.io.results import load_result
+    from tsnr_cli.sim import loop
+
+    run_loop = loop._run_loop
+    monkeypatch.setattr(loop, "_run_loop", lambda sc, sink, progress, should_stop: run_loop(sc, sink, progress, lambda: True))
+    (spec,) = load_study(REPO / "configs" / "f2.yaml", ["simulation.duration_s=5", "simulation.plant=discrete"])
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, tmp_path / "zero.h5")
+    assert load_result(tmp_path / "zero.h5").n_steps == 0
+    render_report([tmp_path / "zero.h5"], tmp_path / "zero.html", pdf=True)
+    assert (tmp_path / "zero.html").stat().st_size > 0 and (tmp_path / "zero.pdf").stat().st_size > 0
+
+
 def test_figure_registry_names_paper_figures():
     papers = {spec.key: spec.paper for spec in FIGURES}
     assert papers["trajectories"] == "figs 3, 14" and papers["net-snapshots"] == "fig 4"

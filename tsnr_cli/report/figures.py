@@ -831,7 +831,8 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
                    + ("" if len(optimising) == len(rs_labs) else "; auxiliary-variant runs omitted"),
                    loc="left", fontsize=9)
     t_end = max(float(r["time"][-1]) for r, _, _ in optimising)
-    ax_f.set_xlim(-0.02 * t_end, 1.02 * t_end)
+    if t_end > 0:  # a run stopped after its initial sample has no step to show
+        ax_f.set_xlim(-0.02 * t_end, 1.02 * t_end)
     if labelled:
         ax_f.legend(loc="upper right", fontsize=8, ncols=2)
     else:
