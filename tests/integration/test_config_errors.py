@@ -36,6 +36,8 @@ CASES = [
     ("nonpositive-umax", "controller:\n  u_max_mps2: 0\n", [], ["controller.u_max_mps2", "greater than 0", "u_max_mps2: 0.02"]),
     ("achi-not-schur", "observer:\n  a_psi: 1.2\n", [], ["observer.a_psi", "not Schur", "spectral radius"]),
     ("ae-not-schur", "controller:\n  gain_position: -1.0\n", [], ["controller.gain_position", "A_e = A - B K is not Schur"]),
+    # the radius in a few digits, not fixed-point (a 200-digit number for a huge gain)
+    ("ae-not-schur-huge-gain", "controller:\n  gain_position: 1.0e+200\n", [], ["(spectral radius 5e+197 >= 1)"]),
     ("gain-given-twice", "controller:\n  gain_position: 9.4\n  aux_bandwidth_radps: 3.066\n", [],
      ["controller.aux_bandwidth_radps", "second time", "gain_position", "aux_bandwidth_radps: 3.066 alone"]),
     ("q-not-pd", "controller:\n  Q: -1.0\n", [], ["controller.Q", "not positive definite"]),

@@ -95,12 +95,12 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     a_d, b_d = discretise(sim.orbit_rate_radps, sim.dt_s)
     rad = spectral_radius(observer_error_matrices(a_d, b_d, *observer_matrices(cfg, a_d))[0])
     if rad >= 1.0:
-        return "observer.a_psi", (f"the observer error matrix A_chi is not Schur (spectral radius {rad:.4f} >= 1); "
+        return "observer.a_psi", (f"the observer error matrix A_chi is not Schur (spectral radius {rad:.6g} >= 1); "
                                   "valid example: a_psi: 0.5 with c_psi: -0.75 and d_psi: '-A'")
     rad = spectral_radius(auxiliary_error_matrices(a_d, b_d, c.gain())[0])
     if rad >= 1.0:
         return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur (spectral radius "
-                                            f"{rad:.4f} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
+                                            f"{rad:.6g} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
     if sim.plant == "net":
         # the rules only the net's geometry decides (4 spacecraft, a formation plane, cables
         # that start unstretched, a requested sub-step below the stability limit), checked
