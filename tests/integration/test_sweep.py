@@ -161,6 +161,41 @@ def test_bad_axis_fails_before_anything_runs(tmp_path, configs_dir, cli):
     assert not (tmp_path / "never").exists()
 
 
+def test_sweep_report_leaves_failed_runs_out_of_the_scans(configs_dir, tmp_path, monkeypatch):
+    # a run that fails at its first step has the metrics of its initial sample only; plotted,
+    # it was a point of the scan like the complete runs
+    from tsnr_cli.report import sweep as sweep_report
+
+    drawn = []
+
+    def axis_figure(runs, axis, solver_steps, left_out=0):
+        drawn.append(([r.row["label"] for r in runs], left_out))
+        return real(runs, axis, solver_steps, left_out)
+
+    real = sweep_report.axis_figure
+    monkeypatch.setattr(sweep_report, "axis_figure", axis_figure)
+
+    study = tmp_path / "failing.yaml"
+    shutil.copy(configs_dir / "base.yaml", tmp_path / "base.yaml")
+    study.write_text("extends: base.yaml\nname: failing\ndisturbance:\n  kind: f1\nsimulation:\n  duration_s: 2\n"
+                     "controller:\n  variant: auxiliary\ngrid:\n  disturbance.f1.amplitude_mps2: [0.005, 0.004, 1.0e+306]\n")
+    specs = load_study(study)
+    out = tmp_path / "out"
+    outcomes = run_sweep(specs, out, jobs=1)
+    assert [oc.status for oc in outcomes] == ["complete", "complete", "failed"]
+    write_index(specs, outcomes, out)
+    sweep_report.render_sweep_report(out, tmp_path / "sweep.html")
+    html = (tmp_path / "sweep.html").read_text()
+    assert "3 (2 completed, 1 failed or incomplete)" in html
+    assert drawn == [(["amplitude_mps2-0.005", "amplitude_mps2-0.004"], 1)]
+    runs, _ = sweep_report.load_sweep(out)
+    ok = [r for r in runs if r.ok]
+    fig = real(ok, "disturbance.f1.amplitude_mps2", {}, left_out=1)
+    assert fig._suptitle.get_text() == "Metrics against disturbance.f1.amplitude_mps2 (2 runs; 1 failed or incomplete left out)"
+    median = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "median"][0]
+    assert np.allclose(sorted(median.get_ydata()), sorted(r.metrics["centre_rms_m"] for r in ok))
+
+
 def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli):
     specs = load_study(sweep_file())
     out = tmp_path / "rep"

@@ -77,8 +77,9 @@ def _varying(runs: list[SweepRun], axes: list[str]) -> list[str]:
     return [a for a in axes if len({json.dumps(r.axes.get(a)) for r in runs}) > 1]
 
 
-def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int]):
-    """Each metric against one axis: median and 5-95 % band (categories) or scatter (draws)."""
+def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int], left_out: int = 0):
+    """Each metric against one axis: median and 5-95 % band (categories) or scatter (draws),
+    over ``runs`` (the complete ones; ``left_out`` the others, named in the title)."""
     values = [r.axes.get(axis) for r in runs]
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
     cats = sorted({json.dumps(v) for v in values}, key=lambda s: (json.loads(s) if numeric else s))
@@ -108,7 +109,8 @@ def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int]):
                 ax.set_yscale("log")
         axs[0].legend(loc="best")
         axs[-1].set_xlabel(axis)
-        fig.suptitle(f"Metrics against {axis} ({len(runs)} runs)")
+        fig.suptitle(f"Metrics against {axis} ({len(runs)} run{'s' * (len(runs) != 1)}"
+                     + (f"; {left_out} failed or incomplete left out)" if left_out else ")"))
     return fig
 
 
@@ -169,12 +171,13 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
                 times.append(w.ravel() * 1e3)
     times_ms = np.concatenate(times) if times else np.zeros(0)
     varying = _varying(runs, axes)
+    # a failed or cut-short run's metrics cover only the steps it stored: not a point of the scans
+    ok = [r for r in runs if r.ok]
     figures = []
-    for axis in [a for a in varying if a not in INDEX_AXES]:
-        fig = axis_figure(runs, axis, solver_steps)
+    for axis in [a for a in varying if a not in INDEX_AXES] if ok else []:
+        fig = axis_figure(ok, axis, solver_steps, left_out=len(runs) - len(ok))
         figures.append({"key": f"axis-{len(figures)}", "title": f"Metrics against {axis}", "fig": fig})
     figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms)})
-    ok = [r for r in runs if r.ok]
     worst = sorted(ok, key=lambda r: -np.nan_to_num(r.metrics["centre_rms_m"], nan=np.inf))[:8]
     generated = generated_now()
     title = title or f"tsnr sweep: {sweep_dir.name}"
