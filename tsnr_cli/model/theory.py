@@ -857,7 +857,7 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
     agents = []
     for lab, r in zip(agent_labels, results):
         entry = {"agent": lab}
-        entry.update({k: json_ready(v) for k, v in asdict(r).items()})
+        entry.update(json_ready(asdict(r)))
         entry["chi_schur"] = r.chi_schur
         entry["e_schur"] = r.e_schur
         agents.append(entry)
@@ -865,10 +865,10 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
         "theorem1_holds": all(r.feasible for r in results),
         "summary": _verdict(results, labels),
         "agents": agents,
-        "pairs": [{k: json_ready(v) for k, v in asdict(p).items()} for p in (pairs or ())],
+        "pairs": [json_ready(asdict(p)) for p in (pairs or ())],
     }
     if saturation is not None:
-        out["saturation"] = {**{k: json_ready(v) for k, v in asdict(saturation).items()},
+        out["saturation"] = {**json_ready(asdict(saturation)),
                              "initial_inside": list(saturation.initial_inside), "rho_inside": saturation.rho_inside}
     return out
 
