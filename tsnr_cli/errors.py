@@ -26,6 +26,10 @@ class ResultFileError(TsnrError, ValueError):
     """A result file is missing, damaged or not written by tsnr."""
 
 
+class AnalysisError(TsnrError, ValueError):
+    """A metric asked of stored runs in a way that defines none (a window outside (0, 1])."""
+
+
 class SimulationError(TsnrError, RuntimeError):
     """A run could not continue (for example the state became non-finite)."""
 

@@ -126,6 +126,10 @@ def test_show_json_is_strict_json(configs_dir, tmp_path, cli):
 
     entry = json.loads(out, parse_constant=refuse)[str(res.path)]
     assert code == 0 and entry["settling_time_s"] is None and entry["steps"] == res.n_steps
+    # a window with no sample in it is refused, as by tsnr report (it printed NaN metrics)
+    code, _, err = cli("show", res.path, "--window", "0")
+    assert code == 2 and err.strip() == ("tsnr: error: window = 0.0: the steady-state window is a fraction of the run, "
+                                         "0 < window <= 1 (e.g. 0.3)")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -196,6 +196,28 @@ def test_sweep_report_leaves_failed_runs_out_of_the_scans(configs_dir, tmp_path,
     assert np.allclose(sorted(median.get_ydata()), sorted(r.metrics["centre_rms_m"] for r in ok))
 
 
+def test_sweep_report_takes_the_window_asked_for(sweep_file, tmp_path, cli):
+    # --window was accepted for a sweep directory and ignored: the metrics were the index's
+    from tsnr_cli.analysis.metrics import summary
+    from tsnr_cli.io.results import load_result
+    from tsnr_cli.report.sweep import load_sweep
+
+    specs = load_study(sweep_file())
+    out = tmp_path / "rep"
+    write_index(specs, run_sweep(specs, out, jobs=1), out)
+    runs, _ = load_sweep(out)
+    half = {r.path: summary(load_result(r.path), 0.5)["centre_rms_m"] for r in runs}
+    assert all(half[r.path] != r.metrics["centre_rms_m"] for r in runs)  # the index's are of 0.3
+    worst = max(runs, key=lambda r: half[r.path])
+    code, _, err = cli("report", out, "-o", tmp_path / "half.html", "--window", "0.5")
+    assert code == 0, err
+    html = (tmp_path / "half.html").read_text()
+    table = html[html.index('data-table="worst"'):]
+    assert f">{half[worst.path]:.4g}<" in table and "the last 50% of each run" in html
+    code, _, err = cli("report", out, "-o", tmp_path / "none.html", "--window", "0")
+    assert code == 2 and "0 < window <= 1" in err
+
+
 def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli):
     specs = load_study(sweep_file())
     out = tmp_path / "rep"

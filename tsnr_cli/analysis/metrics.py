@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tsnr_cli.errors import ResultFileError
+from tsnr_cli.errors import AnalysisError, ResultFileError
 from tsnr_cli.io.results import Result
 
 
@@ -96,8 +96,23 @@ def violation_mask(res: Result) -> np.ndarray:
 
 
 
+def check_window(fraction: float) -> float:
+    """``fraction`` if it is a steady-state window, the last part of a run: 0 < fraction <= 1.
+
+    Raises
+    ------
+    AnalysisError
+        Otherwise (the window would hold no sample, or more than the run).
+    """
+    if not 0.0 < float(fraction) <= 1.0:
+        raise AnalysisError(f"window = {fraction}: the steady-state window is a fraction of the run, "
+                            "0 < window <= 1 (e.g. 0.3)")
+    return float(fraction)
+
+
 def steady_window(res: Result, fraction: float = 0.3) -> slice:
-    """The last ``fraction`` of the samples."""
+    """The last ``fraction`` of the samples (:func:`check_window`)."""
+    check_window(fraction)
     n = res["time"].shape[0]
     return slice(max(0, int(np.floor(n * (1.0 - fraction)))), n)
 

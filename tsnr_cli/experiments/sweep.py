@@ -52,6 +52,8 @@ def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None,
         return launch(specs, paths, launcher, reuse=True, on_done=on_done, store=store)
 
 
+#: the steady-state window of the index's metrics (the last fraction of each run)
+INDEX_WINDOW = 0.3
 INDEX_METRICS = ("centre_rms_m", "formation_rms_m", "tracking_rms_m", "min_distance_m", "max_distance_m",
                  "violation_samples", "fuel_total_mps", "solve_ms_median", "solve_ms_p95", "fallback_count")
 
@@ -73,7 +75,7 @@ def index_entry(oc) -> tuple[str, dict]:
         return status, {}
     try:
         res = load_result(oc.path, SUMMARY_KEYS)
-        metrics = summary(res)
+        metrics = summary(res, INDEX_WINDOW)
         if not res.complete:
             status = res.attrs.get("status", "incomplete")
         return status, metrics

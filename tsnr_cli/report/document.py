@@ -19,6 +19,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from tsnr_cli.analysis.metrics import check_window
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.report import figures as F
 from tsnr_cli.report.runs import (
@@ -594,11 +595,12 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
     ------
     ResultFileError
         A file is missing or not a tsnr result.
+    AnalysisError
+        A bad ``window`` (:func:`~tsnr_cli.analysis.metrics.check_window`).
     ReportError
-        No files, a bad ``window`` or a ``baseline`` that names none of the runs.
+        No files, or a ``baseline`` that names none of the runs.
     """
-    if not 0.0 < float(window) <= 1.0:
-        raise ReportError(f"window = {window}: the steady-state window is a fraction of the run, 0 < window <= 1 (e.g. 0.3)")
+    check_window(window)  # before any file is read
     results = _load(paths)
     labels = run_labels(results)
     comparison = len(results) > 1

@@ -153,6 +153,10 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.io.results import load_result
 
+    from tsnr_cli.analysis.metrics import check_window, summary
+    from tsnr_cli.experiments.sweep import INDEX_WINDOW
+
+    check_window(window)
     sweep_dir = Path(sweep_dir)
     runs, axes = load_sweep(sweep_dir)
     if not runs:
@@ -165,6 +169,9 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
                 res = load_result(r.path)
             except ResultFileError:
                 continue
+            if window != INDEX_WINDOW:  # the index's metrics are of its own window
+                s = summary(res, window)
+                r.metrics.update({k: s[k] for k in r.metrics if k in s})
             if "solver/wall_time_s" in res:
                 w = np.asarray(res["solver/wall_time_s"], dtype=float)
                 solver_steps[r.path] = w.size
@@ -183,7 +190,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     title = title or f"tsnr sweep: {sweep_dir.name}"
     solver = ({"n": times_ms.size, "median": float(np.median(times_ms)), "p95": float(np.percentile(times_ms, 95)),
                "max": float(times_ms.max())} if times_ms.size else None)
-    summary = _summary_items(runs, ok, varying, axes, solver)
+    summary_items = _summary_items(runs, ok, varying, axes, solver, window)
     worst_table = _worst_table(worst, varying)
     out_html = Path(out_html)
     out_html.parent.mkdir(parents=True, exist_ok=True)
@@ -194,7 +201,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     html = env.get_template("sweep.html.j2").render(
         title=title, version=__version__, generated=generated, sweep_dir=sweep_dir, n_runs=len(runs),
-        summary=summary, failed=[r for r in runs if not r.ok], worst=worst, worst_table=worst_table,
+        summary=summary_items, failed=[r for r in runs if not r.ok], worst=worst, worst_table=worst_table,
         figures=rendered, rel=lambda p: _relpath(p, out_html.parent),
     )
     out_html.write_text(html)
@@ -204,7 +211,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
 
         doc = _Pdf(out_html.with_suffix(".pdf"), title)
         doc.summary_page(title, f"Generated {generated} by tsnr {__version__} from the {len(runs)} runs listed in "
-                                f"{sweep_dir}/index.csv; nothing was simulated for this document.", summary)
+                                f"{sweep_dir}/index.csv; nothing was simulated for this document.", summary_items)
         doc.tables_pages([worst_table])
         for f in figures:
             doc.save(f["fig"])
@@ -213,7 +220,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     return written
 
 
-def _summary_items(runs, ok, varying, axes, solver) -> list[tuple[str, str]]:
+def _summary_items(runs, ok, varying, axes, solver, window: float) -> list[tuple[str, str]]:
     """The sweep's summary as (term, value) rows: the HTML's list and the PDF's first page."""
     def share(selected) -> str:
         return f"{len(selected) / len(ok) * 100:.1f} %" if ok else "nan %"
@@ -226,6 +233,7 @@ def _summary_items(runs, ok, varying, axes, solver) -> list[tuple[str, str]]:
     if solver:
         items.append(("per-agent solve time", f"median {solver['median']:.3g} ms, p95 {solver['p95']:.3g} ms, "
                                               f"max {solver['max']:.3g} ms over {solver['n']} solves"))
+    items.append(("steady-state window", f"the last {window:.0%} of each run (centre and formation errors)"))
     items.append(("axes that vary", ", ".join(varying) or "none"))
     items.append(("fixed overrides", ", ".join(a for a in axes if a not in varying) or "none"))
     return items
