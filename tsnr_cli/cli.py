@@ -396,6 +396,10 @@ def report(
     if len(results) == 1 and results[0].is_dir():
         from tsnr_cli.report.sweep import render_sweep_report
 
+        if baseline is not None:  # a sweep report has no ratios to refer to a run
+            raise TsnrError(f"--baseline {baseline}: a sweep report has no baseline; it compares result files "
+                            f"(example: tsnr report results/a.h5 results/b.h5 --baseline a.h5)")
+
         target = out or Path("reports") / f"{results[0].name}.html"
         written = render_sweep_report(results[0], target, pdf=pdf, title=title, window=window)
     else:

@@ -216,6 +216,8 @@ def test_sweep_report_takes_the_window_asked_for(sweep_file, tmp_path, cli):
     assert f">{half[worst.path]:.4g}<" in table and "the last 50% of each run" in html
     code, _, err = cli("report", out, "-o", tmp_path / "none.html", "--window", "0")
     assert code == 2 and "0 < window <= 1" in err
+    code, _, err = cli("report", out, "-o", tmp_path / "none.html", "--baseline", "a.h5")  # was ignored
+    assert code == 2 and "--baseline a.h5: a sweep report has no baseline" in err
 
 
 def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli):
