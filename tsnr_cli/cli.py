@@ -533,15 +533,21 @@ def reproduce(
     import json
 
     from tsnr_cli.experiments import reproduce as rp
-    from tsnr_cli.analysis.claims import evaluate
+    from tsnr_cli.analysis.claims import COMPARED_VARIANTS, evaluate
     from tsnr_cli.config.schema import VARIANT_PRESETS
     from tsnr_cli.errors import ConfigError
 
     mode = "quick" if quick else "full"
     if variant is not None:
-        if variant not in VARIANT_PRESETS or variant == "dlmpc":
+        # fig 13 (claim 8) compares the proposed method with these: none of them can take its place
+        others = [v for v in VARIANT_PRESETS if v != "dlmpc" and v not in COMPARED_VARIANTS]
+        if variant in COMPARED_VARIANTS:
+            raise ConfigError(f"--variant {variant}: one of the methods fig 13 compares the proposed one with "
+                              f"({', '.join(COMPARED_VARIANTS)}), so it cannot take its place; valid example: "
+                              f"--variant {others[0]}")
+        if variant not in others:
             raise ConfigError(f"--variant {variant}: not another controller variant; valid example: "
-                              f"--variant dlmpc-certified (one of {', '.join(v for v in VARIANT_PRESETS if v != 'dlmpc')})")
+                              f"--variant {others[0]}" + (f" (one of {', '.join(others)})" if len(others) > 1 else ""))
         if update_baseline:
             raise ConfigError("--update-baseline records the paper's method only; drop --variant")
         if out == Path("reports/paper"):

@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from tsnr_cli.experiments import reproduce as rp
 
 
@@ -40,6 +42,16 @@ def test_reproduce_with_a_variant_replaces_only_the_proposed_method(configs_dir,
 def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):
     code, out, err = cli("reproduce", "--variant", "mpc", "--quick", "--no-report")
     assert code == 2 and "--variant mpc" in err and "dlmpc-certified" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("variant", ["dlmpc-nominal", "dmpc", "auxiliary"])
+def test_reproduce_refuses_a_compared_method_as_the_proposed_one(variant, cli):
+    # claim 8 compares the proposed method with these three: in its place it crashed claim 8
+    # (StopIteration) after every run had been computed
+    code, _, err = cli("reproduce", "--variant", variant, "--quick", "--no-report")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"--variant {variant}: one of the methods fig 13 compares the proposed one with" in err
+    assert "valid example: --variant dlmpc-certified" in err
 
 
 def test_summary_shows_both_methods_claim_by_claim():
