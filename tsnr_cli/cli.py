@@ -632,7 +632,8 @@ def audit(
     pdf: bool = typer.Option(False, "--pdf", help="Also write reports/audit.pdf"),
     html: Path = typer.Option(Path("reports/audit.html"), "--html", help="Where the HTML document goes"),
     screen: Optional[str] = typer.Option(None, "--screen", help="'morris': SALib's Morris screening of the numeric axes"),
-    trajectories: int = typer.Option(4, "--trajectories", min=2, help="Morris trajectories (runs: R x (axes + 1) per claim)"),
+    trajectories: Optional[int] = typer.Option(None, "--trajectories", min=2,
+                                               help="Morris trajectories (runs: R x (axes + 1) per claim) [default: 4]"),
 ):
     """Which verdicts rest on which choices, and what it would take for each claim to hold."""
     import json
@@ -643,6 +644,10 @@ def audit(
 
     if screen not in (None, "morris"):
         raise TsnrError(f"--screen {screen!r}: the one screening method is morris (example: --screen morris --trajectories 4)")
+    if trajectories is not None and screen is None:  # it would be ignored
+        raise TsnrError(f"--trajectories {trajectories}: only the screening uses trajectories (example: --screen morris "
+                        f"--trajectories {trajectories})")
+    trajectories = 4 if trajectories is None else trajectories
     spec = au.load_audit(audit_file)
     log = (lambda msg: typer.echo(msg, err=True))
     with Launcher(jobs, scheduler, cluster) as launcher:

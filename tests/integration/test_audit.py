@@ -178,3 +178,11 @@ def test_morris_screening_ranks_the_numeric_axes_by_their_effect(tmp_path, cli):
     assert [r["axis"] for r in ranked] == ["controller.u_max_mps2", "net.spacecraft_mass_kg"]
     assert ranked[0]["mu_star"] > 0 and ranked[1]["mu_star"] == 0 and ranked[1]["sigma"] == 0
     assert "Morris screening" in err
+
+
+def test_trajectories_without_the_screening_is_refused(tmp_path, cli):
+    # it was accepted and ignored: the audit ran its scans without any screening
+    code, _, err = cli("audit", "--quick", "--trajectories", "3", "-o", tmp_path / "never")
+    assert code == 2 and err.strip() == ("tsnr: error: --trajectories 3: only the screening uses trajectories "
+                                         "(example: --screen morris --trajectories 3)")
+    assert not (tmp_path / "never").exists()
