@@ -22,9 +22,18 @@ from tsnr_cli.errors import ConfigError
 
 # keys that belong to the file, not to one experiment
 STUDY_KEYS = ("extends", "runs", "zip", "grid", "monte_carlo")
-#: the top-level keys of an audit file (tsnr_cli.experiments.audit), named here so that an
-#: audit file given as an experiment config is recognised as one
+#: the top-level keys of an audit file (tsnr_cli.experiments.audit), named here so that each
+#: loader recognises a file of the other kind (:func:`file_kind`)
 AUDIT_KEYS = ("claims", "set", "axes", "maps")
+
+
+def file_kind(data: dict) -> str | None:
+    """``"audit"`` or ``"experiment"`` when a file's top-level keys are of that kind only
+    (None when it has none, or keys of both): the loaders name a file given to the wrong command."""
+    keys = set(data)
+    audit = bool(keys & set(AUDIT_KEYS))
+    experiment = bool(keys & {*ExperimentConfig.model_fields, *STUDY_KEYS})
+    return "audit" if audit and not experiment else "experiment" if experiment and not audit else None
 
 Source = tuple[str, int | None]  # (file or "--set ...", 1-based line)
 
@@ -485,8 +494,7 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
 
     path = Path(path)
     raw = load_raw(path) if raw is None else raw
-    keys = set(raw.data)
-    if keys & set(AUDIT_KEYS) and not keys & {*ExperimentConfig.model_fields, *STUDY_KEYS}:
+    if file_kind(raw.data) == "audit":
         raise ConfigError(f"{path}: an audit file, not an experiment config; `tsnr audit {path}` runs it, and "
                           f"this command takes an experiment config (example: configs/f3.yaml)")
     cli = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides or [])

@@ -67,8 +67,7 @@ class AuditFile:
 
 def load_audit(path: str | Path) -> AuditFile:
     """Read and check an audit file's structure (each problem: one line with file:line)."""
-    from tsnr_cli.config.loading import AUDIT_KEYS, STUDY_KEYS, load_raw
-    from tsnr_cli.config.schema import ExperimentConfig
+    from tsnr_cli.config.loading import AUDIT_KEYS, file_kind, load_raw
 
     path = Path(path)
     if not path.is_file():
@@ -86,7 +85,7 @@ def load_audit(path: str | Path) -> AuditFile:
     def fail(key: tuple, msg: str) -> ConfigError:
         return ConfigError(f"{where(*key)}: {'.'.join(map(str, key)) or '(top level)'}: {msg}")
 
-    if data and not set(data) & set(AUDIT_KEYS) and set(data) & {*ExperimentConfig.model_fields, *STUDY_KEYS}:
+    if file_kind(data) == "experiment":
         raise ConfigError(f"{path}: an experiment config, not an audit file; `tsnr run {path}` runs it, and "
                           f"`tsnr audit` takes a file of {', '.join(AUDIT_KEYS)} (example: tsnr audit "
                           "configs/paper/audit.yaml)")
