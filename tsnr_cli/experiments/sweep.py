@@ -41,15 +41,16 @@ def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None,
     sweep`` opens it before loading the study, so that its workers warm up meanwhile);
     otherwise one of ``jobs``, ``scheduler``, ``cluster`` is opened here.
     Returns one :class:`~tsnr_cli.experiments.launcher.Outcome` per spec."""
+    from contextlib import nullcontext
+
     from tsnr_cli.experiments.launcher import Launcher, launch
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [run_path(s, out_dir) for s in specs]
-    if launcher is not None:
-        return launch(specs, paths, launcher, reuse=True, on_done=on_done, store=store)
-    with Launcher(min(jobs, len(specs)), scheduler, cluster) as launcher:
-        return launch(specs, paths, launcher, reuse=True, on_done=on_done, store=store)
+    opened = nullcontext(launcher) if launcher is not None else Launcher(min(jobs, len(specs)), scheduler, cluster)
+    with opened as active:
+        return launch(specs, paths, active, reuse=True, on_done=on_done, store=store)
 
 
 #: the steady-state window of the index's metrics (the last fraction of each run)

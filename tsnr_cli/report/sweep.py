@@ -150,11 +150,10 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.report.document import _png, generated_now
-    from tsnr_cli.io.results import load_result
-
     from tsnr_cli.analysis.metrics import check_window, summary
     from tsnr_cli.experiments.sweep import INDEX_WINDOW
+    from tsnr_cli.io.results import load_result
+    from tsnr_cli.report.document import _png, generated_now
 
     check_window(window)
     sweep_dir = Path(sweep_dir)
