@@ -112,8 +112,33 @@ def handles_errors(fn):
         except KeyboardInterrupt:
             # every result file is closed as it stood (complete or marked incomplete)
             _fail("interrupted; finished runs are kept, unfinished ones are marked incomplete", code=130)
+        except FileExistsError as exc:  # mkdir of an output directory where a file is
+            _fail(f"{exc.filename}: a file, not a directory; give another output directory", code=2)
+        except OSError as exc:  # a document or file the system refuses to write (full disk, permissions)
+            _fail(f"{exc.filename or 'output'}: cannot be written ({exc.strerror or exc})", code=3)
 
     return wrapper
+
+
+def _document_path(out: Path | None, default: Path, option: str = "--out",
+                   suffixes: tuple[str, ...] = (".html", ".htm")) -> Path:
+    """Where a document goes: ``default``, or ``out`` (a directory, existing or without a
+    suffix, gets ``default``'s file name, as ``tsnr run --out`` does), refused before any
+    work when it cannot be a file of one of ``suffixes``."""
+    if out is None:
+        return default
+    out = Path(out)
+    if out.is_dir() or not out.suffix:
+        out = out / default.name
+    if out.suffix.lower() not in suffixes:
+        raise TsnrError(f"{option} {out}: not a {' or '.join(suffixes)} file (valid example: {option} {default})")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise TsnrError(f"{option} {out}: {parent} is a file, not a directory "
+                                f"(valid example: {option} {default})")
+            break
+    return out
 
 
 @app.command()
@@ -386,7 +411,7 @@ def check(
 @handles_errors
 def report(
     results: List[Path] = typer.Argument(..., help="Result files (.h5), or one sweep directory"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file (default reports/NAME.html)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file or directory (default reports/NAME.html)"),
     pdf: bool = typer.Option(False, "--pdf", help="Also write a PDF next to the HTML"),
     title: Optional[str] = typer.Option(None, "--title", help="Document title"),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Run that ratios refer to (label or file)"),
@@ -400,7 +425,7 @@ def report(
             raise TsnrError(f"--baseline {baseline}: a sweep report has no baseline; it compares result files "
                             f"(example: tsnr report results/a.h5 results/b.h5 --baseline a.h5)")
 
-        target = out or Path("reports") / f"{results[0].name}.html"
+        target = _document_path(out, Path("reports") / f"{results[0].name}.html")
         written = render_sweep_report(results[0], target, pdf=pdf, title=title, window=window)
     else:
         from tsnr_cli.report import render_report
@@ -409,7 +434,7 @@ def report(
             if p.is_dir():
                 raise TsnrError(f"{p}: a directory can only be reported alone (a sweep directory with index.csv)")
         stem = results[0].stem if len(results) == 1 else "comparison"
-        target = out or Path("reports") / f"{stem}.html"
+        target = _document_path(out, Path("reports") / f"{stem}.html")
         written = render_report(list(results), target, pdf=pdf, title=title, baseline=baseline, window=window)
     for key in ("html", "pdf"):
         if written.get(key):
@@ -420,7 +445,7 @@ def report(
 @handles_errors
 def animate(
     result: Path = typer.Argument(..., help="Result file of a net-plant run"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .gif (or .mp4 with ffmpeg)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .gif (or .mp4 with ffmpeg), or a directory"),
     fps: int = typer.Option(20, min=1, help="Frames per second"),
     max_frames: int = typer.Option(300, "--max-frames", min=1, help="At most this many frames (0.1-0.2 s each)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
@@ -430,7 +455,7 @@ def animate(
 
     from tsnr_cli.report import animate as make_animation
 
-    target = out or Path("reports") / f"{result.stem}-net.gif"
+    target = _document_path(out, Path("reports") / f"{result.stem}-net.gif", suffixes=(".gif", ".mp4"))
     if quiet:
         bar, progress = nullcontext(), None
     else:
@@ -648,6 +673,7 @@ def audit(
         raise TsnrError(f"--trajectories {trajectories}: only the screening uses trajectories (example: --screen morris "
                         f"--trajectories {trajectories})")
     trajectories = 4 if trajectories is None else trajectories
+    html = _document_path(html, Path("reports/audit.html"), "--html")  # before the runs, not after them
     spec = au.load_audit(audit_file)
     log = (lambda msg: typer.echo(msg, err=True))
     with Launcher(jobs, scheduler, cluster) as launcher:

@@ -2,7 +2,8 @@
 
 Exit statuses: 2 for bad input (the default, :attr:`TsnrError.exit_status`), 3 when a
 result file cannot be written (:class:`ResultWriteError`: full disk, I/O error, permission
-denied, read-only file system, the file removed mid-run, another writer holding it), 1
+denied, read-only file system, the file removed mid-run, another writer holding it; and any
+other file the system refuses to write, a report's too), 1
 when some runs of several failed, 130 after an interrupt.
 """
 

@@ -207,3 +207,23 @@ def test_reproduce_summary_pdf_carries_every_verdict(tmp_path):
     # the fragile verdict's cell wraps: its two lines come out apart
     assert flat.count("NOT reproduced") == 5 and "reproduced; fragile, read as" in flat
     assert "undecided: a ratio near its threshold" in flat
+
+
+def test_output_paths_a_directory_or_refused_before_any_work(stored, cli, tmp_path):
+    """--out DIR puts the document in it (as `tsnr run --out DIR` does); an --out under a
+    file or of another kind is refused in one line before anything is drawn (it was a
+    traceback after every figure), and so is a sweep's --out that is a file."""
+    out_dir = tmp_path / "docs"
+    out_dir.mkdir()
+    code, stdout, _ = cli("report", stored["f1"], "--out", out_dir)
+    assert code == 0 and (out_dir / "f1.html").is_file() and stdout.strip() == str(out_dir / "f1.html")
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for args, fragment in ((["report", stored["f1"], "--out", blocker / "x.html"], "is a file, not a directory"),
+                           (["report", stored["f1"], "--out", tmp_path / "x.pdf"], "not a .html or .htm file"),
+                           (["animate", stored["net"], "--out", tmp_path / "x.png"], "not a .gif or .mp4 file"),
+                           (["sweep", REPO / "configs/sweeps/seeds_f1.yaml", "--out", blocker, "-q"],
+                            "a file, not a directory")):
+        code, _, stderr = cli(*args)
+        assert code == 2 and fragment in stderr and len(stderr.strip().splitlines()) == 1, (args, stderr)
+    assert not (tmp_path / "x.pdf").exists()
