@@ -279,3 +279,17 @@ def test_pdf_table_headers_break_dotted_names_at_their_dots():
     assert _Pdf._wrap_header("disturbance.f1.amplitude_mps2", 13) == "disturbance.\nf1.\namplitude_mps\n2"
     assert _Pdf._wrap_header("formation.initial_positions_m.3.0", 20) == "formation.\ninitial_positions_m.\n3.0"
     assert _Pdf._wrap_header("centre rms [m]", 10) == "centre rms\n[m]"
+
+
+def test_panels_of_one_quantity_share_one_log_scale(rng):
+    """Per-spacecraft and per-pair panels of one quantity have one y scale, so that their
+    tick labels agree (a panel spanning under two decades got 2x10^-1 ... 6x10^0 minor
+    labels beside decade-only neighbours) and the panels compare at a glance."""
+    res = make_result(rng)
+    res.data["state"][:, 2, :3] += 50.0  # S3 far off: its panel alone would span other decades
+    figs = {"tracking": (F.tracking_error_figure(res), slice(None)),
+            "estimation, position": (F.estimation_error_figure(res), slice(0, None, 2)),
+            "formation norm": (F.formation_error_figure(res), slice(1, None, 2))}
+    for name, (fig, panels) in figs.items():
+        limits = {tuple(np.round(np.log10(ax.get_ylim()), 9)) for ax in fig.axes[panels] if ax.get_visible()}
+        assert len(limits) == 1, (name, limits)

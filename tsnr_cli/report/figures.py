@@ -79,6 +79,13 @@ def _log_or_linear(ax, *arrays) -> None:
         set_log(ax, "y")
 
 
+def _first_column_ylabel(ax, text: str) -> None:
+    """The y label of a panel grid that shares its y axis, on the first column only (the
+    others have no tick labels either)."""
+    if ax.get_subplotspec().is_first_col():
+        ax.set_ylabel(text)
+
+
 def _figure_legend(fig, axes, ncols: int | None = None, loc: str = "outside upper center") -> None:
     """One legend for the whole figure from the labelled artists of ``axes`` (deduplicated)."""
     handles, names = [], []
@@ -360,7 +367,7 @@ def formation_error_figure(results: Result | Sequence[Result], labels: Sequence[
         raise ValueError(f"{res0.path}: the run has no neighbour pairs")
     fig = new_figure(max(3.0, 2.3 * n_pairs) if len(rs) == 1 else 2.6 * grid_shape(n_pairs, 2)[0] + 0.6)
     if len(rs) == 1:
-        axs = fig.subplots(n_pairs, 2, sharex=True, squeeze=False)
+        axs = fig.subplots(n_pairs, 2, sharex=True, sharey="col", squeeze=False)  # pairs on one scale
         t, fe = res0["time"], formation_errors(res0)
         for n in range(n_pairs):
             for a in range(3):
@@ -380,7 +387,7 @@ def formation_error_figure(results: Result | Sequence[Result], labels: Sequence[
         _figure_legend(fig, axs[:1, :1])
         return fig
     rows, cols = grid_shape(n_pairs, 2)
-    axs = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    axs = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)  # one scale: panels compare
     for n in range(n_pairs):
         ax = axs.flat[n]
         norms = []
@@ -391,7 +398,7 @@ def formation_error_figure(results: Result | Sequence[Result], labels: Sequence[
             ax.plot(res["time"], positive(norms[-1]), color=run_colour(r), label=lab)
         _log_or_linear(ax, *norms)
         ax.set_title(names[n])
-        ax.set_ylabel("‖formation error‖ [m]")
+        _first_column_ylabel(ax, "‖formation error‖ [m]")
         _shade_window(ax, rs, window)
     for ax in axs[-1]:
         ax.set_xlabel("t [s]")
@@ -414,7 +421,7 @@ def tracking_error_figure(results: Result | Sequence[Result], labels: Sequence[s
     m = rs[0].n_agents
     rows, cols = grid_shape(m, 2)
     fig = new_figure(2.6 * rows + 0.6)
-    axs = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    axs = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)  # one scale: spacecraft compare
     errs = [_norm(tracking_errors(res)) for res in rs]
     for i in range(m):
         ax = axs.flat[i]
@@ -424,7 +431,7 @@ def tracking_error_figure(results: Result | Sequence[Result], labels: Sequence[s
             ax.plot(res["time"], positive(errs[r][:, i]), color=run_colour(r) if len(rs) > 1 else agent_colour(i), label=lab)
         _log_or_linear(ax, *[e[:, i] for e, res in zip(errs, rs) if res.n_agents == m])
         ax.set_title(f"S{i + 1}")
-        ax.set_ylabel("‖τ_i − p_i‖ [m]")
+        _first_column_ylabel(ax, "‖τ_i − p_i‖ [m]")
         _shade_window(ax, rs, window)
     for ax in axs[-1]:
         ax.set_xlabel("t [s]")
@@ -457,7 +464,7 @@ def estimation_error_figure(results: Result | Sequence[Result], labels: Sequence
     rs, labs = _runs(results, labels)
     m = rs[0].n_agents
     fig = new_figure(1.9 * m + 0.8)
-    axs = fig.subplots(m, 2, sharex=True, squeeze=False)
+    axs = fig.subplots(m, 2, sharex=True, sharey="col", squeeze=False)  # one scale per quantity
     for r, (res, lab) in enumerate(zip(rs, labs)):
         if res.n_agents != m:
             continue
@@ -514,7 +521,7 @@ def gamma_sensitivity_figure(results: Sequence[Result], labels: Sequence[str] | 
     m = rs[0].n_agents
     rows, cols = grid_shape(m, 2)
     fig = new_figure(2.6 * rows + 0.6)
-    axs = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    axs = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)  # one scale: spacecraft compare
     for k in order:
         res = rs[k]
         if res.n_agents != m:
@@ -530,7 +537,7 @@ def gamma_sensitivity_figure(results: Sequence[Result], labels: Sequence[str] | 
         ax = axs.flat[i]
         _log_or_linear(ax, *[line.get_ydata() for line in ax.get_lines()])
         ax.set_title(f"S{i + 1}")
-        ax.set_ylabel("‖x_e,p‖ [m]")
+        _first_column_ylabel(ax, "‖x_e,p‖ [m]")
     for ax in axs[-1]:
         ax.set_xlabel("t [s]")
     _hide_unused(axs, m)
