@@ -54,7 +54,7 @@ def test_files_carry_the_axis_labels_and_xarray_reads_them(configs_dir, tmp_path
     path = run(cfg, tmp_path / "labels.h5")
     with h5py.File(path) as f:
         assert [d.label for d in f["state"].dims] == ["time", "agent", "component"]
-        assert [d.label for d in f["net/node_position"].dims] == ["node_record", "node", "axis"]
+        assert [d.label for d in f["net/node_position"].dims] == ["node_time", "node", "axis"]
         assert f["time"].is_scale and f["state"].dims[0][0] == f["time"]
         assert f["net/node_position"].dims[0][0] == f["net/node_time"]
         assert f["input"].attrs["units"] == "m/s^2"
@@ -83,5 +83,6 @@ def test_files_carry_the_axis_labels_and_xarray_reads_them(configs_dir, tmp_path
     solver = xr.open_dataset(path, engine="h5netcdf", group="solver")
     assert solver["active_min"].dims == ("step", "agent", "agent_2")
     net = xr.open_dataset(path, engine="h5netcdf", group="net")
-    assert net["node_position"].dims[1:] == ("node", "axis")
+    # every axis has one name in every reader: the node records' too (netCDF names it after its scale)
+    assert net["node_position"].dims == ds["net/node_position"].dims == ("node_time", "node", "axis")
     np.testing.assert_array_equal(net["node_position"].values, res["net/node_position"])

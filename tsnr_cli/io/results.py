@@ -550,7 +550,7 @@ class Result:
         coords = {"time": ("time", t, {"units": "s"}), "step": ("step", t[: self.n_steps], {"units": "s",
                   "long_name": "start time of the control step"}), "agent": ("agent", np.arange(1, self.n_agents + 1))}
         if "net/node_time" in self.data:
-            coords["node_record"] = ("node_record", np.asarray(self.data["net/node_time"]), {"units": "s"})
+            coords["node_time"] = ("node_time", np.asarray(self.data["net/node_time"]), {"units": "s"})
         variables = {}
         for key, arr in self.data.items():
             spec = BY_PATH.get(key)

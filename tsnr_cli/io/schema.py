@@ -120,7 +120,7 @@ ATTRIBUTES = {
 
 
 #: the axis a dataset's first dimension runs along, by kind (HDF5 dimension labels, xarray dims)
-RUN_AXES = {"sample": "time", "step": "step", "node_sample": "node_record"}
+RUN_AXES = {"sample": "time", "step": "step", "node_sample": "node_time"}
 #: what each shape symbol or size means as an axis
 AXIS_NAMES = {"M": "agent", "N": "horizon", "P": "pair", "NODES": "node", "E": "element", "C": "cable_node",
               "M+1": "graph_node", 6: "component", 3: "axis", 2: "end"}
@@ -132,7 +132,7 @@ AXIS_OVERRIDES = {"net/grid_shape": ("side",)}
 #: axis gets a coordinate dataset of its own name at the root holding its index, counted
 #: from AXIS_START (from 0 otherwise): netCDF readers (netCDF4, xarray with h5netcdf) need
 #: a scale on every axis of a dataset or on none
-AXIS_SCALES = {"time": "time", "node_record": "net/node_time"}
+AXIS_SCALES = {"time": "time", "node_time": "net/node_time"}
 AXIS_START = {"agent": 1, "agent_2": 1, "horizon": 1}  # spacecraft 1..M, x~(1..N|k)
 
 
