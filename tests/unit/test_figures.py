@@ -7,6 +7,8 @@ tsnr_cli.analysis.metrics), so a figure that plotted the wrong dataset, axis or 
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import yaml
@@ -293,3 +295,35 @@ def test_panels_of_one_quantity_share_one_log_scale(rng):
     for name, (fig, panels) in figs.items():
         limits = {tuple(np.round(np.log10(ax.get_ylim()), 9)) for ax in fig.axes[panels] if ax.get_visible()}
         assert len(limits) == 1, (name, limits)
+
+
+def test_pdf_title_and_provenance_pages_keep_their_text_apart(rng, tmp_path):
+    """A long title wraps inside the page and the provenance pages hold only the blocks that
+    fit: three runs with wrapped paths ran into the note at the foot, a long title off the page."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from tsnr_cli.report.document import _Pdf
+    from tsnr_cli.report.runs import provenance
+
+    pages = []
+    doc = _Pdf(tmp_path / "x.pdf", "a title " * 40)
+    doc.save = lambda fig: pages.append(fig)
+    runs = [make_result(rng, f"run-{k}") for k in range(7)]
+    for k, res in enumerate(runs):
+        res.path = "/a/very/long/directory/of/results/" * (k % 3 + 1) + f"run-{k}.h5"
+        res.attrs["versions"] = json.dumps({name: "10.11.12" for name in (
+            "python", "tsnr", "numpy", "scipy", "casadi", "clarabel", "daqp", "numba", "h5py", "pydantic", "jinja2")})
+    doc.title_page("Fig 10: estimation errors for A_psi = gamma I, gamma in {0.1, 0.5, 1} " * 3,
+                   [(f"run {k}", r) for k, r in enumerate(runs)], "now", ["Figure 1"])
+    doc.provenance_pages([provenance(r, f"run {k}") for k, r in enumerate(runs)])
+    assert len(pages) >= 4
+    for fig in pages:
+        FigureCanvasAgg(fig).draw()
+        page = fig.bbox
+        boxes = [t.get_window_extent() for t in fig.texts if t.get_text().strip()]
+        for n, box in enumerate(boxes):
+            assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0 and box.y1 <= page.y1
+            for other in boxes[n + 1:]:
+                assert not box.overlaps(other), (fig.texts[n].get_text()[:40], box, other)
+    shown = [t.get_text() for fig in pages[1:] for t in fig.texts]
+    assert all(f"run {k}" in shown for k in range(7))

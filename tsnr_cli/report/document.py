@@ -236,7 +236,8 @@ class _Pdf:
         """Add the page-number footer and write the page."""
         self.pages += 1
         fig.text(0.99, 0.008, f"page {self.pages}", ha="right", va="bottom", fontsize=8, color="0.35", in_layout=False)
-        fig.text(0.01, 0.008, self.title, ha="left", va="bottom", fontsize=8, color="0.35", in_layout=False)
+        fig.text(0.01, 0.008, textwrap.shorten(self.title, 150, placeholder=" …"), ha="left", va="bottom", fontsize=8,
+                 color="0.35", in_layout=False)
         with styled():
             self._pdf.savefig(fig)
 
@@ -252,10 +253,10 @@ class _Pdf:
 
         with styled():
             fig = Figure(figsize=self.A4_LANDSCAPE)
-            fig.text(0.06, 0.86, title, fontsize=22, weight="bold", va="top")
-            fig.text(0.06, 0.79, f"tsnr report generated {generated} from {len(runs)} stored run(s); "
-                                 "nothing was simulated to produce it.", fontsize=11, va="top")
-            y = 0.71
+            drop = _page_title(fig, title)
+            fig.text(0.06, 0.79 - drop, f"tsnr report generated {generated} from {len(runs)} stored run(s); "
+                                        "nothing was simulated to produce it.", fontsize=11, va="top")
+            y = top = 0.71 - drop
             fig.text(0.06, y, "Runs", fontsize=13, weight="bold", va="top")
             y -= 0.045
             for k, (lab, res) in enumerate(runs[:18]):
@@ -268,10 +269,10 @@ class _Pdf:
                 y -= 0.062
             if len(runs) > 18:
                 fig.text(0.085, y, f"… and {len(runs) - 18} more (see the provenance pages)", fontsize=9.5, va="top")
-            fig.text(0.60, 0.71, "Contents", fontsize=13, weight="bold", va="top")
+            fig.text(0.60, top, "Contents", fontsize=13, weight="bold", va="top")
             items = ["Metric tables", *figures, "Provenance of each run"]
             for n, item in enumerate(items[:28]):
-                fig.text(0.60, 0.665 - 0.022 * n, item, fontsize=9.5, va="top")
+                fig.text(0.60, top - 0.045 - 0.022 * n, item, fontsize=9.5, va="top")
             self.save(fig)
 
     def summary_page(self, title: str, intro: str, items: list[tuple[str, str]]) -> None:
@@ -280,9 +281,9 @@ class _Pdf:
 
         with styled():
             fig = Figure(figsize=self.A4_LANDSCAPE)
-            fig.text(0.06, 0.86, title, fontsize=22, weight="bold", va="top")
-            fig.text(0.06, 0.79, "\n".join(textwrap.wrap(intro, 130)), fontsize=11, va="top")
-            y = 0.69
+            drop = _page_title(fig, title)
+            fig.text(0.06, 0.79 - drop, "\n".join(textwrap.wrap(intro, 130)), fontsize=11, va="top")
+            y = 0.69 - drop
             for term, value in items:
                 lines = textwrap.wrap(value, 90) or ["-"]
                 fig.text(0.06, y, term, fontsize=10, va="top", color="0.35")
@@ -436,31 +437,54 @@ class _Pdf:
     def provenance_pages(self, provs) -> None:
         from matplotlib.figure import Figure
 
-        per_page = 3
-        for start in range(0, len(provs), per_page):
+        ROW = 0.023  # a row's height in page fractions (8.5 pt text, 1.6 line pitch)
+
+        def rows(p):  # (name, wrapped lines) of one run's block
+            return [(name, textwrap.wrap(str(value), 112) or ["-"]) for name, value in (
+                ("file", p.path), ("run name", p.name), ("status", f"{p.status} ({p.steps} steps)"),
+                ("started", p.started), ("wall time", "-" if p.wall_time_s is None else f"{p.wall_time_s:.2f} s"),
+                ("seed", p.seed), ("git commit", p.git_commit),
+                ("versions", ", ".join(f"{k_} {v}" for k_, v in p.versions.items())))]
+
+        def height(p):  # the block's label, its rows and the gap after it, in page fractions
+            return 0.035 + sum(ROW * len(lines) for _, lines in rows(p)) + 0.02
+
+        # as many blocks a page as fit above the note at the foot (long paths wrap and take more)
+        pages, used = [[]], 0.0
+        for k, p in enumerate(provs):
+            if pages[-1] and used + height(p) > 0.89 - 0.065:
+                pages.append([])
+                used = 0.0
+            pages[-1].append(k)
+            used += height(p)
+        for page in pages:
             with styled():
                 fig = Figure(figsize=self.A4_LANDSCAPE)
                 fig.text(0.04, 0.95, "Provenance", fontsize=14, weight="bold", va="top")
                 y = 0.89
-                for k, p in enumerate(provs[start:start + per_page]):
-                    fig.text(0.04, y, "■", color=run_colour(start + k), fontsize=12, va="top")
+                for k in page:
+                    p = provs[k]
+                    fig.text(0.04, y, "■", color=run_colour(k), fontsize=12, va="top")
                     fig.text(0.065, y, p.label, fontsize=11, weight="bold", va="top")
-                    rows = [
-                        ("file", p.path), ("run name", p.name), ("status", f"{p.status} ({p.steps} steps)"),
-                        ("started", p.started), ("wall time", "-" if p.wall_time_s is None else f"{p.wall_time_s:.2f} s"),
-                        ("seed", p.seed), ("git commit", p.git_commit),
-                        ("versions", ", ".join(f"{k_} {v}" for k_, v in p.versions.items())),
-                    ]
-                    yy = y - 0.04
-                    for name, value in rows:
+                    yy = y - 0.035
+                    for name, lines in rows(p):
                         fig.text(0.065, yy, name, fontsize=8.5, va="top", color="0.35")
-                        fig.text(0.17, yy, "\n".join(textwrap.wrap(str(value), 112)) or "-", fontsize=8.5, va="top",
-                                 family="monospace")
-                        yy -= 0.026 * (1 + len(textwrap.wrap(str(value), 112)[1:]))
-                    y = yy - 0.03
+                        fig.text(0.17, yy, "\n".join(lines), fontsize=8.5, va="top", family="monospace")
+                        yy -= ROW * len(lines)
+                    y = yy - 0.02
                 fig.text(0.04, 0.04, "The resolved config of each run is in the HTML report and in the file attribute "
                                      "config_resolved (tsnr show FILE).", fontsize=8.5, color="0.35")
                 self.save(fig)
+
+
+def _page_title(fig, title: str) -> float:
+    """A first page's title at the top, wrapped to the page's width (at most three lines);
+    returns how far the lines below it move down for the lines it added."""
+    lines = textwrap.wrap(title, 56) or [""]
+    if len(lines) > 3:
+        lines = lines[:2] + [textwrap.shorten(" ".join(lines[2:]), 56, placeholder=" …")]
+    fig.text(0.06, 0.86, "\n".join(lines), fontsize=22, weight="bold", va="top", linespacing=1.15)
+    return 0.055 * (len(lines) - 1)
 
 
 # --------------------------------------------------------------------------- drawing the figures
