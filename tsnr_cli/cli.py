@@ -349,9 +349,12 @@ def show(
             typer.echo("  no control step stored, only the initial sample: nothing to measure")
             continue
         typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
-        typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
-        typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
-                   f"violations {s['violation_samples']} samples (largest {s['violation_max_m']:.4g} m)")
+        if len(res.pairs) == 0:  # a leader-only topology or one spacecraft: the metrics are undefined, not nan
+            typer.echo("  formation error and neighbour distance: none, the topology has no neighbour pairs")
+        else:
+            typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
+            typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
+                       f"violations {s['violation_samples']} samples (largest {s['violation_max_m']:.4g} m)")
         typer.echo(f"  fuel (delta-v)   total {s['fuel_total_mps']:.4g} m/s   per spacecraft "
                    + ", ".join(f"{v:.4g}" for v in s["fuel_mps"]))
         if "solve_ms_median" in s:

@@ -115,6 +115,14 @@ def test_show_reports_metrics_and_rejects_foreign_files(configs_dir, tmp_path, c
     assert code == 2 and "not a tsnr result file" in err
 
 
+def test_show_of_a_topology_without_neighbour_pairs_says_so(configs_dir, tmp_path, cli):
+    """Every agent hears only the leader: no pair, so no formation error or distance (it printed nan m)."""
+    res = run(configs_dir, tmp_path, "star", "topology.adjacency=[[0,0,0,0,0],[1,0,0,0,0],[1,0,0,0,0],[1,0,0,0,0],[1,0,0,0,0]]")
+    assert len(res.pairs) == 0
+    code, out, _ = cli("show", res.path)
+    assert code == 0 and "nan" not in out and "the topology has no neighbour pairs" in out and "centre error" in out
+
+
 def test_show_json_is_strict_json(configs_dir, tmp_path, cli):
     # a 5 s run never settles: its settling time is undefined, and json.dumps wrote NaN,
     # which JavaScript's JSON.parse, Go and serde refuse

@@ -24,14 +24,31 @@ CASES = [
     ("negative-dt", "simulation:\n  dt_s: -0.1\n", [], ["simulation.dt_s", "greater than 0", "-0.1", "dt_s: 0.1"]),
     ("duration-not-multiple", "simulation:\n  duration_s: 10.05\n", [], ["simulation.duration_s", "not a multiple", "duration_s: 10"]),
     ("bad-variant", "controller:\n  variant: mpc\n", [], ["controller.variant", "'dlmpc'", "'mpc'", "variant: dlmpc"]),
-    ("adjacency-shape", "topology:\n  adjacency: [[0,0,0],[1,0,0],[0,1,0]]\n", [], ["topology.adjacency", "must be 5x5", "3x3"]),
+    ("adjacency-shape", "topology:\n  adjacency: [[0,0,0],[1,0,0],[0,1,0]]\n", [], ["topology.adjacency", "must be 5x5", "3 rows",
+     "valid example: adjacency: [[0,0,0,0,0],[1,0,0,0,0],[0,1,0,0,0],[0,0,1,0,0],[0,0,0,1,0]]"]),
+    # a ragged matrix names its short row (it said "must be 5x5 ..., got 5x5")
+    ("adjacency-ragged", "topology:\n  adjacency: [[0,0,0,0,0],[1,0,0,0],[0,1,0,0,0],[0,0,1,0,0],[0,0,0,1,0]]\n", [],
+     ["topology.adjacency.1", "row 1 has 4 entries, needs 5", "valid example"]),
     ("adjacency-diagonal", "topology:\n  adjacency:\n  - [0,0,0,0,0]\n  - [0,1,1,0,0]\n  - [0,1,0,1,0]\n  - [0,0,1,0,1]\n  - [1,0,0,1,0]\n",
      [], ["topology.adjacency.1", "diagonal must be 0"]),
     ("unreachable-agent", "topology:\n  adjacency:\n  - [0,0,0,0,0]\n  - [0,0,0,0,0]\n  - [0,0,0,1,0]\n  - [0,0,1,0,1]\n  - [1,0,0,1,0]\n",
      [], ["agent 1 cannot be reached from the leader"]),
-    ("count-mismatch", "formation:\n  initial_positions_m: [[0,-6,5],[0,-5,-5.5],[0,6,-5]]\n", [], ["formation.initial_positions_m", "3 entries", "4 agents"]),
+    ("count-mismatch", "formation:\n  initial_positions_m: [[0,-6,5],[0,-5,-5.5],[0,6,-5]]\n", [], ["formation.initial_positions_m", "3 entries", "4 agents",
+     "valid example: initial_positions_m: [[0, -6, 6], [0, -6, -6], [0, 6, -6], [0, 6, 6]]"]),
     ("initial-distance", "formation:\n  initial_positions_m: [[0,-6,5],[0,-5,-5.5],[0,6,-5],[0.5,2,-3]]\n", [],
-     ["neighbours 3 and 4 start", "m apart", "[10, 15]"]),
+     ["neighbours 3 and 4 start", "m apart", "[10, 15]", "valid example: every neighbour pair between 10 and 15 m apart",
+      "initial_positions_m: [[0, -6, 6]"]),
+    # .nan and .inf are refused where the config is read (they reached the run and failed, or ran on to NaN results)
+    ("nan-gain", "controller:\n  gain_position: .nan\n", [], ["controller.gain_position", "finite number", "gain_position: 9.4"]),
+    ("inf-duration", "simulation:\n  duration_s: .inf\n", [], ["simulation.duration_s", "finite number (got inf)"]),
+    ("nan-in-a-union", "observer:\n  a_psi: .nan\n", [], ["observer.a_psi: Input should be a finite number (got nan)"]),
+    ("inf-f1-amplitude", "disturbance:\n  kind: f1\n  f1:\n    amplitude_mps2: .inf\n", [], ["disturbance.f1.amplitude_mps2", "finite"]),
+    ("nan-in-a-list", "formation:\n  offsets_m: [[0,-6,.nan],[0,-6,-6],[0,6,-6],[0,6,6]]\n", [], ["formation.offsets_m.0.2", "finite"]),
+    ("inf-u-max", "controller:\n  u_max_mps2: .inf\n", [], ["controller.u_max_mps2", "finite"]),
+    ("inf-fbar", "disturbance:\n  fbar_mps2: .inf\n", [], ["disturbance.fbar_mps2", "finite", "fbar_mps2: auto"]),
+    ("inf-r-max", "safety:\n  r_max_m: .inf\n", [], ["safety.r_max_m", "finite"]),
+    # a seed the result file cannot store (it was a traceback when the run wrote its attributes)
+    ("seed-beyond-64-bits", "simulation:\n  seed: 18446744073709551616\n", [], ["simulation.seed", "less than or equal to 9223372036854775807"]),
     ("rmin-above-rmax", "safety:\n  r_min_m: 16.0\n", [], ["safety.r_min_m", "must be below R_max"]),
     ("nonpositive-umax", "controller:\n  u_max_mps2: 0\n", [], ["controller.u_max_mps2", "greater than 0", "u_max_mps2: 0.02"]),
     ("achi-not-schur", "observer:\n  a_psi: 1.2\n", [], ["observer.a_psi", "not Schur", "spectral radius"]),
@@ -63,7 +80,7 @@ CASES = [
     # R_min + 2.5 = R_max - 2.5: one distance left; refused here, not first when the run is built
     ("tightening-leaves-one-distance", "safety:\n  tightening: 2.5\n", [], ["safety.tightening", "leaves one distance"]),
     ("net-cable-starts-stretched", "simulation:\n  plant: net\nnet:\n  cable_length_m: 2.0\n", [],
-     ["bad.yaml:5", "net.cable_length_m", "would start stretched"]),
+     ["bad.yaml:5", "net.cable_length_m", "would start stretched", "valid example: cable_length_m: 2.25"]),
     ("net-substep-above-limit", "simulation:\n  plant: net\nnet:\n  substep_s: 0.001\n", [],
      ["bad.yaml:5", "net.substep_s", "exceeds the stability limit"]),
     ("negative-delay", "communication:\n  delay_steps: -1\n", [], ["communication.delay_steps", "greater than or equal to 0"]),
@@ -149,7 +166,8 @@ def test_chained_extends_and_set_override(tmp_path, configs_dir, cli):
     (b"simulation:\n  dt_s: 0.1\x00\n", "not a text file (a NUL byte at byte 23)"),
     (b"\x7fELF\x02\x01\x01\x00\x00\x00" + bytes(range(256)), "not a text file"),
     (b"simulation:\n  dt_s: 0.1 # \xe9t\xe9\n", "not UTF-8 text (byte 26 is 0xe9)"),
-], ids=["empty", "comments-only", "nul-byte", "binary", "latin-1"])
+    (b"\x89HDF\r\n\x1a\n" + bytes(64), "a result file (HDF5), not a config"),
+], ids=["empty", "comments-only", "nul-byte", "binary", "latin-1", "result-file"])
 def test_config_that_is_not_text_is_one_line(content, expected, tmp_path, configs_dir, cli):
     bad = tmp_path / "bad.yaml"
     bad.write_bytes(content)

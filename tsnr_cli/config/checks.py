@@ -19,16 +19,23 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     adj = cfg.topology.adjacency
     if m < 1:
         return "formation.offsets_m", "needs at least one agent; valid example: offsets_m: [[0, -6, 6], [0, 6, 6]]"
-    if len(adj) != m + 1 or any(len(row) != m + 1 for row in adj):
-        shape = f"{len(adj)}x{max((len(r) for r in adj), default=0)}"
+    # the leader-fed chain 0 -> 1 -> ... -> m, for m agents
+    chain = "[" + ",".join("[" + ",".join("1" if j == i - 1 else "0" for j in range(m + 1)) + "]"
+                           for i in range(m + 1)) + "]"
+    example = f"valid example: adjacency: {chain} (a chain of {m} agents fed by the leader)"
+    if len(adj) != m + 1:
         return "topology.adjacency", (f"must be {m + 1}x{m + 1} (leader + {m} agents from formation.offsets_m), "
-                                      f"got {shape}; valid example: adjacency: [[0,0,0],[1,0,0],[0,1,0]] for 2 agents")
+                                      f"got {len(adj)} rows; {example}")
+    for i, row in enumerate(adj):
+        if len(row) != m + 1:
+            return f"topology.adjacency.{i}", (f"row {i} has {len(row)} entries, needs {m + 1} (leader + {m} agents "
+                                               f"from formation.offsets_m); {example}")
     a = np.asarray(adj)
     for i in range(m + 1):
         if a[i, i]:
-            return f"topology.adjacency.{i}", f"a_{i}{i} = 1 but the diagonal must be 0 (no self-loops)"
+            return f"topology.adjacency.{i}", f"a_{i}{i} = 1 but the diagonal must be 0 (no self-loops); {example}"
     if a[0].any():
-        return "topology.adjacency.0", "the leader (row 0) receives from nobody: row 0 must be all zeros"
+        return "topology.adjacency.0", f"the leader (row 0) receives from nobody: row 0 must be all zeros; {example}"
     # information flows j -> i when a_ij = 1; every agent must hear the leader eventually
     reached, frontier = {0}, [0]
     while frontier:
@@ -40,20 +47,26 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     lost = sorted(set(range(1, m + 1)) - reached)
     if lost:
         return "topology.adjacency", (f"agent {lost[0]} cannot be reached from the leader (node 0); "
-                                      "give some agent a_i0 = 1 and connect the rest, e.g. the paper's chain")
+                                      f"give some agent a_i0 = 1 and connect the rest; {example}")
     f = cfg.formation
+    # one entry per agent: the offsets are an example of as many entries as there are agents
+    per_agent = "[" + ", ".join(f"[{', '.join(f'{v:g}' for v in row)}]" for row in f.offsets_m) + "]"
     if len(f.initial_positions_m) != m:
-        return "formation.initial_positions_m", f"has {len(f.initial_positions_m)} entries but there are {m} agents (offsets_m)"
+        return "formation.initial_positions_m", (f"has {len(f.initial_positions_m)} entries but there are {m} agents "
+                                                 f"(offsets_m); valid example: initial_positions_m: {per_agent}")
+    zeros = "[" + ", ".join(["[0, 0, 0]"] * m) + "]"
     if f.initial_velocities_mps is not None and len(f.initial_velocities_mps) != m:
-        return "formation.initial_velocities_mps", f"has {len(f.initial_velocities_mps)} entries but there are {m} agents"
+        return "formation.initial_velocities_mps", (f"has {len(f.initial_velocities_mps)} entries but there are {m} "
+                                                    f"agents; valid example: initial_velocities_mps: {zeros}")
     const = cfg.disturbance.constant.value_mps2
     if const and isinstance(const[0], list) and len(const) != m:
-        return "disturbance.constant.value_mps2", f"has {len(const)} vectors but there are {m} agents (or give one 3-vector)"
+        return "disturbance.constant.value_mps2", (f"has {len(const)} vectors but there are {m} agents (or give one "
+                                                   f"3-vector); valid example: value_mps2: [0.001, 0, 0]")
     if cfg.disturbance.kind == "sum" and not cfg.disturbance.components:
         return "disturbance.components", "kind sum needs components; valid example: components: [f2, constant]"
     r = cfg.reference
     if r.name != "custom" and (r.x or r.y or r.z):
-        return "reference.name", f"is {r.name!r} but custom terms are given; set name: custom to use them"
+        return "reference.name", f"is {r.name!r} but custom terms are given; valid example: name: custom (to use them)"
     sim = cfg.simulation
     steps = sim.duration_s / sim.dt_s
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
@@ -63,12 +76,23 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if s.r_min_m >= s.r_max_m:
         return "safety.r_min_m", f"R_min = {s.r_min_m:g} m must be below R_max = {s.r_max_m:g} m; valid example: r_min_m: 10.0"
     p0 = np.asarray(f.initial_positions_m, dtype=float)
-    for i, j in neighbour_pairs(a):
-        dist = float(np.linalg.norm(p0[i] - p0[j]))
-        if not s.r_min_m <= dist <= s.r_max_m:
-            return "formation.initial_positions_m", (
-                f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside "
-                f"[R_min, R_max] = [{s.r_min_m:g}, {s.r_max_m:g}] m")
+
+    def outside(points):  # the first neighbour pair outside the band: (i, j, distance) or None
+        for i, j in neighbour_pairs(a):
+            dist = float(np.linalg.norm(points[i] - points[j]))
+            if not s.r_min_m <= dist <= s.r_max_m:
+                return i, j, dist
+        return None
+
+    bad = outside(p0)
+    if bad:
+        i, j, dist = bad
+        on_formation = outside(np.asarray(f.offsets_m, dtype=float)) is None  # the formation itself, as a start
+        return "formation.initial_positions_m", (
+            f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside "
+            f"[R_min, R_max] = [{s.r_min_m:g}, {s.r_max_m:g}] m; valid example: every neighbour pair between "
+            f"{s.r_min_m:g} and {s.r_max_m:g} m apart" + (f", e.g. on the formation, initial_positions_m: {per_agent}"
+                                                       if on_formation else ""))
     c = cfg.controller
     given = c.explicit_gain_fields()
     for key in ("aux_bandwidth_radps", "aux_damping"):

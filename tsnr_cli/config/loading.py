@@ -107,6 +107,9 @@ def _config_text(raw: bytes, label: str) -> str:
     """The text of a config file; binary, non-UTF-8 and empty files are refused (a UTF-8
     byte-order mark is text). An empty file is almost always an editor crash or a failed copy."""
     example = "a config is YAML text, e.g. configs/f3.yaml"
+    if raw.startswith(b"\x89HDF\r\n\x1a\n"):  # HDF5's signature: most often a result given where a config belongs
+        raise ConfigError(f"{label}: a result file (HDF5), not a config; `tsnr show {label}` and `tsnr report "
+                          f"{label}` read it, and its config is stored in it (example config: configs/f3.yaml)")
     nul = raw.find(b"\0")
     if nul >= 0:
         raise ConfigError(f"{label}: not a text file (a NUL byte at byte {nul}); {example}")
@@ -304,6 +307,9 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         guess = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
         hint = f"did you mean '{guess[0]}'?" if guess else f"valid keys here: {', '.join(known)}"
         return f"{where}: {dotted}: unknown key; {hint}{more}"
+    if any(e["type"] == "finite_number" for e in errs):  # .nan / .inf: the other branches do not matter
+        errs = [e for e in errs if e["type"] == "finite_number"]
+        err = errs[0]
     msgs = list(dict.fromkeys(_strip(e["msg"]) for e in errs))
     msg = msgs[0] if len(msgs) == 1 else "; or ".join(msgs)
     shown = "" if err["type"] == "missing" else f" (got {_short(err.get('input'))})"

@@ -17,7 +17,8 @@ Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+    # allow_inf_nan: .inf or .nan in a config reached the simulation and failed there (or ran on)
+    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- matrices
@@ -69,7 +70,8 @@ def Matrix(n: int, description: str, m: int | None = None, minus_a: bool = False
 class SimulationConfig(Strict):
     dt_s: float = Field(0.1, gt=0, description="Control sampling period T [s]")
     duration_s: float = Field(100.0, gt=0, description="Simulated duration [s]; a multiple of dt_s")
-    seed: int = Field(0, ge=0, description="Seed of every random draw of the run (f1, message drops)")
+    seed: int = Field(0, ge=0, le=2**63 - 1,  # stored as a 64-bit integer attribute
+                      description="Seed of every random draw of the run (f1, message drops)")
     plant: Literal["discrete", "continuous", "net"] = Field(
         "discrete", description="discrete: SPEC 1 exactly; continuous: ZOH-integrated Hill ODE; net: spacecraft + lumped-mass net"
     )

@@ -423,10 +423,12 @@ def build_net(cfg, sc_pos: np.ndarray, w0: float) -> NetLayout:
     gap = dist[range(4), best]
     for i in range(4):
         if gap[i] > cable_len * (1.0 + 1e-9):
+            enough = math.ceil(float(gap.max()) * 100.0) / 100.0  # every cable slack at the start
             raise ConfigError(
                 f"net plant: spacecraft {i + 1} starts {gap[i]:.4f} m from its net corner but "
                 f"net.cable_length_m = {cable_len} m; the towing cable would start stretched "
-                f"(SPEC 9 starts the net unstretched): use a longer cable or a smaller net", "net.cable_length_m")
+                f"(SPEC 9 starts the net unstretched): use a longer cable or a smaller net; valid example: "
+                f"cable_length_m: {enough:g}", "net.cable_length_m")
 
     n_grid = n_side * n_side
     n_inner = 4 * (segments - 1)
