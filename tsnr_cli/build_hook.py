@@ -17,6 +17,7 @@ other machines. A failed compile leaves the build working, with a warning.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -42,6 +43,11 @@ class BuildPy(build_py):
         record_commit(package)
         if getattr(self, "editable_mode", False):
             return
+        # setuptools copies the checkout's __pycache__ directories (namespace packages to it),
+        # with whatever numba cached there for this machine: the wheel holds only what the
+        # build compiles, and nothing with TSNR_BUILD_KERNELS=0
+        for cache in sorted(package.rglob("__pycache__"), reverse=True):
+            shutil.rmtree(cache, ignore_errors=True)
         if os.environ.get(OPT_OUT, "1").strip() == "0":
             _say(f"{OPT_OUT}=0, the wheel holds no compiled kernels")
             return

@@ -68,3 +68,14 @@ def test_a_wheel_build_compiles_but_an_editable_build_or_the_opt_out_does_not(tm
     assert _build_py_run(tmp_path, monkeypatch, editable=True) == []
     monkeypatch.setenv(build_hook.OPT_OUT, "0")
     assert _build_py_run(tmp_path, monkeypatch, editable=False) == []
+
+
+def test_a_built_package_holds_no_cache_copied_from_the_checkout(tmp_path, monkeypatch):
+    """setuptools copies the checkout's __pycache__ (numba's cache for this machine) into the
+    build: the opt-out wheel "for other machines" held 72 cache files, 2.15 MB."""
+    stale = tmp_path / "tsnr_cli" / "control" / "__pycache__" / "dlmpc.fast_step-1.py311.nbi"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"cache of another build")
+    monkeypatch.setenv(build_hook.OPT_OUT, "0")
+    assert _build_py_run(tmp_path, monkeypatch, editable=False) == []
+    assert not list((tmp_path / "tsnr_cli").rglob("__pycache__"))

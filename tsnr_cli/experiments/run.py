@@ -24,6 +24,9 @@ def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = Fals
     name = re.sub(r"[^A-Za-z0-9._+-]+", "_", spec.name)
     if out is not None:
         out = Path(out)
+        if out.suffix and out.suffix not in (".h5", ".hdf5") and not out.is_dir():  # x.txt made a directory
+            raise TsnrError(f"--out {out}: a result file ends in .h5 (or give a directory); valid example: "
+                            f"--out results/{name}.h5")
         return out / f"{name}.h5" if multi or out.suffix not in (".h5", ".hdf5") else out
     if spec.config.output.path:
         p = Path(spec.config.output.path)
