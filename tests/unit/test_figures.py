@@ -327,3 +327,31 @@ def test_pdf_title_and_provenance_pages_keep_their_text_apart(rng, tmp_path):
                 assert not box.overlaps(other), (fig.texts[n].get_text()[:40], box, other)
     shown = [t.get_text() for fig in pages[1:] for t in fig.texts]
     assert all(f"run {k}" in shown for k in range(7))
+
+
+def test_the_steady_state_band_survives_the_html_png(rng):
+    """The HTML's figures are quantised to 256 colours: the grey window band at alpha 0.12
+    was merged with the white ground (every pixel across it 252,252,252), so no HTML report
+    showed the window its tables refer to."""
+    import base64
+    import io
+    from collections import Counter
+
+    from PIL import Image
+
+    from tsnr_cli.report.document import _encode_png, _raster
+
+    fig = F.centre_error_figure(make_result(rng))
+    png = Image.open(io.BytesIO(base64.b64decode(_encode_png(_raster(fig))[0]))).convert("RGB")
+    img = np.asarray(png)
+    ax = fig.axes[0]
+    t = make_result(rng)["time"]
+
+    def modal_colour(t_at):  # the commonest colour of a pixel column through the panel at time t_at
+        x, _ = ax.transData.transform((t_at, 0.0))
+        y0, y1 = ax.transAxes.transform((0, 0))[1], ax.transAxes.transform((0, 1))[1]
+        col = img[img.shape[0] - int(y1):img.shape[0] - int(y0), int(x)]
+        return np.array(Counter(map(tuple, col)).most_common(1)[0][0], dtype=float)
+
+    inside, outside = modal_colour(t[-1] - 0.1 * (t[-1] - t[0])), modal_colour(t[0] + 0.3 * (t[-1] - t[0]))
+    assert np.abs(inside - outside).max() >= 10, (inside, outside)

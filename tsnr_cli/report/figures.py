@@ -70,7 +70,7 @@ def _shade_window(ax, results: Sequence[Result], window: float) -> None:
         if (start, float(t[-1])) in seen:
             continue
         seen.add((start, float(t[-1])))
-        ax.axvspan(start, float(t[-1]), color=WINDOW_COLOUR, alpha=0.12, lw=0, zorder=0)
+        ax.axvspan(start, float(t[-1]), color=WINDOW_COLOUR, alpha=0.2, lw=0, zorder=0)
 
 
 def _log_or_linear(ax, *arrays) -> None:
