@@ -145,6 +145,13 @@ def test_disturbance_estimate_is_aligned_one_step_behind(rng):
     np.testing.assert_allclose(f_hat, res["disturbance"][1:])
     np.testing.assert_allclose(f, res["disturbance"][:-1])
     np.testing.assert_allclose(t, res["time"][1:K])
+    # the legend names every line colour it shows: one entry per axis, as drawn
+    fig = F.disturbance_estimate_figure(res)
+    (legend,) = fig.legends
+    drawn = {ln.get_label(): ln.get_color() for ax in fig.axes for ln in ax.get_lines()}
+    for handle, text in zip(legend.legend_handles, legend.get_texts()):
+        assert handle.get_color() == drawn[text.get_text()]
+    assert sorted(t.get_text() for t in legend.get_texts())[:3] == ["applied f_x(k−1)", "applied f_y(k−1)", "applied f_z(k−1)"]
 
 
 def test_gamma_sensitivity_is_ordered_by_gamma(rng):

@@ -562,7 +562,8 @@ def disturbance_estimate_figure(res: Result):
     for i in range(m):
         for a in range(3):
             ax = axs[i, a]
-            ax.plot(t, f[:, i, a], color=AXIS_COLOURS[a], lw=1.0, label="applied f(k−1)")
+            # one legend entry per axis colour (one entry in the first axis's colour stood for all three)
+            ax.plot(t, f[:, i, a], color=AXIS_COLOURS[a], lw=1.0, label=f"applied f_{AXIS_NAMES[a]}(k−1)")
             ax.plot(t, f_hat[:, i, a], color="black", lw=1.0, ls="--", label="estimate pinv(B)(−ζ(k))")
             if i == 0:
                 ax.set_title(f"{AXIS_NAMES[a]} axis")
@@ -570,7 +571,7 @@ def disturbance_estimate_figure(res: Result):
                 ax.set_ylabel(f"S{i + 1}: f [m/s²]")
     for ax in axs[-1]:
         ax.set_xlabel("t [s]")
-    _figure_legend(fig, axs[:1, :1])
+    _figure_legend(fig, axs[:1, :])
     return fig
 
 
