@@ -227,3 +227,12 @@ def test_output_paths_a_directory_or_refused_before_any_work(stored, cli, tmp_pa
         code, _, stderr = cli(*args)
         assert code == 2 and fragment in stderr and len(stderr.strip().splitlines()) == 1, (args, stderr)
     assert not (tmp_path / "x.pdf").exists()
+
+
+def test_a_report_refuses_what_it_would_ignore_or_label_twice(stored, cli, tmp_path):
+    """--baseline of a one-run report was accepted and ignored; a file given twice was
+    compared with itself, both rows labelled alike."""
+    code, _, err = cli("report", stored["f1"], "--baseline", "nosuch", "--out", tmp_path / "a.html")
+    assert code == 2 and "a report of one run has no ratios to a baseline" in err and not (tmp_path / "a.html").exists()
+    code, _, err = cli("report", stored["f1"], stored["f1"], "--out", tmp_path / "b.html")
+    assert code == 2 and "given twice" in err and err.count("\n") == 1

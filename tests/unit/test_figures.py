@@ -272,6 +272,19 @@ def test_best_marks_and_ratios_to_the_baseline(rng):
     assert all(not c.best and c.ratio is None for t in single for row in t.rows for c in row)
 
 
+def test_best_marks_leave_out_an_interrupted_run(rng):
+    """An interrupted run's metrics cover the steps it stored: it got the best tracking error
+    of a comparison for having stopped early. Best marks compare complete runs only, and say so."""
+    rs = [make_result(rng, f"r{k}", **{"simulation.seed": k}) for k in range(3)]
+    centre = [metrics.summary(r)["centre_rms_m"] for r in rs]
+    stopped = int(np.argmin(centre))
+    rs[stopped].attrs.update(complete=False, status="interrupted")
+    acc = {t.key: t for t in metric_tables(rs, run_labels(rs), window=0.3, baseline=0)}["accuracy"]
+    others = [k for k in range(3) if k != stopped]
+    assert acc.best_rows("centre_rms_m") == [min(others, key=lambda k: centre[k])]
+    assert any("compares only the complete runs" in n and "interrupted" in n for n in acc.notes)
+
+
 def test_baseline_is_found_by_label_or_file_name(rng, runs):
     labels = run_labels(runs)
     assert resolve_baseline(None, runs, labels) == 0

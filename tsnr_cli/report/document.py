@@ -573,6 +573,11 @@ def _render(job: _Job, pdf_path: Path | None):
 def _load(paths: Sequence[Path | str]) -> list[Result]:
     if not paths:
         raise ReportError("no result files given; pass one or more .h5 files written by `tsnr run`")
+    seen = {}
+    for p in paths:
+        if Path(p).resolve() in seen:  # a comparison of a run with itself, labelled twice alike
+            raise ReportError(f"{p}: given twice (as {seen[Path(p).resolve()]} too); give each result file once")
+        seen[Path(p).resolve()] = p
     return [load_result(p) for p in paths]
 
 
@@ -628,6 +633,9 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
     results = _load(paths)
     labels = run_labels(results)
     comparison = len(results) > 1
+    if baseline is not None and not comparison:  # it would be ignored: one run has no ratios
+        raise ReportError(f"baseline {baseline!r}: a report of one run has no ratios to a baseline; give two or more "
+                          f"runs (example: tsnr report a.h5 b.h5 --baseline a.h5)")
     base = resolve_baseline(baseline, results, labels) if comparison else None
     if title is None:
         title = (f"tsnr report: {labels[0]}" if not comparison

@@ -166,7 +166,10 @@ def run_labels(results: Sequence[Result], max_keys: int = 3) -> list[str]:
     seen: dict[str, int] = {}
     for lab in labels:
         seen[lab] = seen.get(lab, 0) + 1
-    return [f"{lab} [{Path(r.path).stem}]" if seen[lab] > 1 else lab for lab, r in zip(labels, results)]
+    # a repeated label gets its file's stem, or its folder and stem when stems repeat too
+    stems = [Path(r.path).stem for r in results]
+    tags = stems if len(set(stems)) == len(stems) else [f"{Path(r.path).parent.name}/{Path(r.path).stem}" for r in results]
+    return [f"{lab} [{tag}]" if seen[lab] > 1 else lab for lab, tag in zip(labels, tags)]
 
 
 def difference_rows(results: Sequence[Result]) -> tuple[list[str], list[list[str]]]:

@@ -145,16 +145,26 @@ def _cell(col: Column, value) -> Cell:
     return Cell(col.nan_text if math.isnan(v) else col.fmt.format(v), v)
 
 
-def _mark(table: Table, baseline: int | None) -> None:
+def comparable_runs(results: Sequence[Result]) -> list[bool]:
+    """Which runs best marks compare: the complete runs of the longest simulated time among
+    them. An interrupted or shorter run's metrics cover another stretch of time (an
+    interrupted run got the best tracking error of a comparison for having stopped early)."""
+    ends = [float(r["time"][-1]) if len(r["time"]) else 0.0 for r in results]
+    longest = max((e for e, r in zip(ends, results) if r.complete), default=None)
+    return [r.complete and longest is not None and abs(e - longest) <= 1e-9 * max(1.0, longest)
+            for e, r in zip(ends, results)]
+
+
+def _mark(table: Table, baseline: int | None, comparable: Sequence[bool]) -> None:
     for j, col in enumerate(table.columns):
         if col.better is None:
             continue
         cells = [row[j] for row in table.rows]
-        finite = [c.value for c in cells if c.value is not None and math.isfinite(c.value)]
+        finite = [c.value for c, ok in zip(cells, comparable) if ok and c.value is not None and math.isfinite(c.value)]
         if len(table.rows) > 1 and len(finite) >= 2 and len(set(finite)) > 1:
             best = min(finite) if col.better == "min" else max(finite)
-            for c in cells:
-                c.best = c.value is not None and c.value == best
+            for c, ok in zip(cells, comparable):
+                c.best = ok and c.value is not None and c.value == best
         if baseline is not None:
             ref = cells[baseline].value
             for c in cells:
@@ -197,14 +207,21 @@ def metric_tables(results: Sequence[Result], labels: Sequence[str], window: floa
          ["Δv = Σ_k ||u_i(k)||_2 T. Solve time: wall time per agent and step. A fallback is a step on which an agent "
           "did not apply the optimal solution (relaxed or auxiliary path)."]),
     ]
+    comparable = comparable_runs(results)
+    left_out = [f"'{lab}' ({'complete' if r.complete else r.attrs.get('status', 'incomplete')}, "
+                f"{float(r['time'][-1]) if len(r['time']) else 0.0:g} s simulated)"
+                for lab, r, ok in zip(labels, results, comparable) if not ok]
     tables = []
     for key, title, cols, notes in specs:
         rows = [[_cell(c, c.value(s, r)) for c in cols] for s, r in zip(sums, results)]
         table = Table(key, title, list(cols), list(labels), rows, baseline if len(results) > 1 else None, list(notes))
-        _mark(table, table.baseline)
+        _mark(table, table.baseline, comparable)
         if table.baseline is not None:
             table.notes.append(f"Best value per column in bold (★); (×r) is the ratio to the baseline run "
                                f"'{labels[table.baseline]}'.")
+            if left_out:
+                table.notes.append("★ compares only the complete runs of the longest simulated time; not "
+                                   + ", ".join(left_out) + ": their metrics cover another stretch of time.")
         tables.append(table)
     return tables
 
