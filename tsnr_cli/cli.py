@@ -70,6 +70,7 @@ app = typer.Typer(
     help="Reproduce and extend observer-embedded distributed Lyapunov MPC for tethered space net robots.",
 )
 
+# flags take no value: metavar="" on their Options keeps typer's help from showing "<bool>" after them
 SET_HELP = "Override a config value, dotted.key=value (value parsed as YAML); repeatable."
 
 
@@ -90,7 +91,7 @@ def _print_version(value: bool) -> None:
 @app.callback()
 def _options(version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
                                           help="Print tsnr's version, its git commit and whether the compiled "
-                                               "kernels are cached, then exit")):
+                                               "kernels are cached, then exit", metavar="")):
     """Reproduce and extend observer-embedded distributed Lyapunov MPC for tethered space net robots."""
 
 
@@ -147,8 +148,8 @@ def run(
     config: Path = typer.Argument(..., help="Experiment YAML, e.g. configs/f3.yaml"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Result file (or directory when the config declares several runs)"),
-    force: bool = typer.Option(False, "--force", help="Overwrite existing result files"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing result files", metavar=""),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar", metavar=""),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes for a config with several runs"),
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
@@ -251,14 +252,16 @@ def _print_headline(path: Path) -> None:
 
 @app.command()
 def warmup():
-    """Compile the numerical kernels now (optional: `pip install .` brings them compiled; after
-    an editable install the first run does it otherwise, once)."""
+    """Compile the numerical kernels now (optional: `pip install .` brings them compiled; after \
+an editable install the first run does it otherwise, once)."""
     import time
 
     from tsnr_cli.kernel_compile import cache_status, warm_up
 
     start = time.perf_counter()
-    typer.echo("compiling tsnr's kernels with numba (once per install; two processes)...", err=True)
+    missing = cache_status()[0]
+    typer.echo("compiling tsnr's kernels with numba (once per install; two processes)..." if missing
+               else "every kernel is cached for this install: loading them (nothing to compile)...", err=True)
     warm_up(lambda name: typer.echo(f"  {name}: ready after {time.perf_counter() - start:.1f} s", err=True))
     missing, total, where = cache_status()
     typer.echo(f"{total - len(missing)} of {total} kernels cached in {where}")
@@ -269,7 +272,7 @@ def warmup():
 def validate(
     configs: List[Path] = typer.Argument(..., help="One or more experiment YAML files"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),
-    full: bool = typer.Option(False, "--full", help="Print the whole resolved config as YAML"),
+    full: bool = typer.Option(False, "--full", help="Print the whole resolved config as YAML", metavar=""),
 ):
     """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
     from tsnr_cli.config.loading import dump_config, load_study
@@ -314,7 +317,7 @@ def schema():
 @handles_errors
 def show(
     results: List[Path] = typer.Argument(..., help="Result files (.h5)"),
-    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON"),
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON", metavar=""),
     window: float = typer.Option(0.3, help="Steady-state window: the last fraction of the run"),
 ):
     """Print what a stored run was, whether it completed, and its headline metrics."""
@@ -361,7 +364,8 @@ def show(
             typer.echo(f"  solver wall time median {s['solve_ms_median']:.3f} ms   p95 {s['solve_ms_p95']:.3f} ms   "
                        f"max {s['solve_ms_max']:.3f} ms")
             typer.echo(f"  paths: optimal {s['optimal_count']}, relaxed {s['relaxed_count']}, auxiliary {s['auxiliary_count']} "
-                       f"(fallbacks {s['fallback_count']}); largest constraint violation {s['solver_violation_max']:.3g}")
+                       f"(fallbacks {s['fallback_count']}); largest constraint violation {s['solver_violation_max']:.3g} "
+                       "(input box m/s², distance m or scaled contraction)")
     if json_out:
         from tsnr_cli.jsonable import json_ready
 
@@ -374,9 +378,9 @@ def show(
 def check(
     config: Path = typer.Argument(..., help="Experiment YAML"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),
-    json_out: bool = typer.Option(False, "--json", help="Print the table as JSON"),
+    json_out: bool = typer.Option(False, "--json", help="Print the table as JSON", metavar=""),
 ):
-    """Theory checks of SPEC 11: Schur radii, Theorem 1 quantities, ultimate bound, tightened safe sets."""
+    """Theory checks of Theorem 1: Schur radii, its quantities, the ultimate bound, the tightened safe sets."""
     import json
 
     from tsnr_cli.model.communication import neighbour_pairs
@@ -415,7 +419,7 @@ def check(
 def report(
     results: List[Path] = typer.Argument(..., help="Result files (.h5), or one sweep directory"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file or directory (default reports/NAME.html)"),
-    pdf: bool = typer.Option(False, "--pdf", help="Also write a PDF next to the HTML"),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write a PDF next to the HTML", metavar=""),
     title: Optional[str] = typer.Option(None, "--title", help="Document title"),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Run that ratios refer to (label or file)"),
     window: float = typer.Option(0.3, help="Steady-state window: the last fraction of each run"),
@@ -451,17 +455,14 @@ def animate(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .gif (or .mp4 with ffmpeg), or a directory"),
     fps: int = typer.Option(20, min=1, help="Frames per second"),
     max_frames: int = typer.Option(300, "--max-frames", min=1, help="At most this many frames (0.1-0.2 s each)"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar", metavar=""),
 ):
     """Animate the tethered net of a stored run."""
-    from contextlib import nullcontext
-
     from tsnr_cli.report import animate as make_animation
 
     target = _document_path(out, Path("reports") / f"{result.stem}-net.gif", suffixes=(".gif", ".mp4"))
-    if quiet:
-        bar, progress = nullcontext(), None
-    else:
+    bar = progress = None
+    if not quiet:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         bar = Progress(TextColumn(f"[bold]{target.name}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
@@ -469,9 +470,16 @@ def animate(
         task = bar.add_task("frames", total=None)
 
         def progress(done, total):
+            # started at the first frame: a file refused before it gets its one line, not a
+            # blank line left by a bar that had started
+            if not bar.live.is_started:
+                bar.start()
             bar.update(task, completed=done, total=total)
-    with bar:
+    try:
         written = make_animation(result, target, fps=fps, max_frames=max_frames, progress=progress)
+    finally:
+        if bar is not None and bar.live.is_started:
+            bar.stop()
     typer.echo(str(written))
 
 
@@ -484,13 +492,14 @@ def sweep(
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local processes (or LocalCluster workers)"),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"),
     cluster: Optional[str] = typer.Option(None, help="'local': start a Dask LocalCluster with --jobs workers"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar", metavar=""),
 ):
     """Run a sweep (resumable: complete runs of the same config are reused) and write its index.csv."""
     from contextlib import nullcontext
 
     from tsnr_cli.experiments.launcher import Launcher
 
+    Launcher.check(scheduler, cluster)  # a bad --cluster before the study loads and the bar appears
     # local workers warm up while the study loads (a second); a Dask cluster is only
     # reached for a valid study, as before
     with Launcher(jobs) if jobs > 1 and not (scheduler or cluster) else nullcontext() as launcher:
@@ -522,7 +531,7 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
             failures.append(oc)
         entries[oc.path] = index_entry(oc)
         if bar is not None:
-            bar.update(task, advance=1, note=f"{counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed")
+            bar.update(task, advance=1, note=f"{counts['complete']} computed, {counts['reused']} reused, {counts['failed']} failed")
 
     from tsnr_cli.experiments.cache import RunStore
 
@@ -532,7 +541,8 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
         if bar is not None:
             bar.stop()
     index = write_index(specs, outcomes, out, entries)
-    typer.echo(f"{len(specs)} runs: {counts['complete']} run, {counts['reused']} reused, {counts['failed']} failed; index {index}")
+    typer.echo(f"{len(specs)} runs: {counts['complete']} computed, {counts['reused']} reused, {counts['failed']} failed; "
+               f"index {index}")
     for oc in failures:
         typer.echo(f"  failed: {oc.path.name}: {oc.error}", err=True)
     if failures:
@@ -542,17 +552,17 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
 @app.command()
 @handles_errors
 def reproduce(
-    quick: bool = typer.Option(False, "--quick", help="Shorter runs (same physics, 20 s each) for CI"),
+    quick: bool = typer.Option(False, "--quick", help="Shorter runs (same physics, 20 s each) for CI", metavar=""),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes"),
     out: Path = typer.Option(Path("reports/paper"), "--out", "-o", help="Directory for results and reports"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
-    json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number"),
-    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents"),
+    json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number", metavar=""),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents", metavar=""),
     sensitivity: bool = typer.Option(False, "--sensitivity",
-                                     help="Also run the four sensitivity studies (14 runs, N up to 48: 15-65 s)"),
-    pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents"),
-    force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored"),
-    update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline"),
+                                     help="Also run the four sensitivity studies (14 runs, N up to 48: 15-65 s)", metavar=""),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents", metavar=""),
+    force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored", metavar=""),
+    update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline", metavar=""),
     variant: Optional[str] = typer.Option(
         None, "--variant", help="Judge the claims with this controller variant as the proposed method (e.g. "
         "dlmpc-certified; default output reports/paper-VARIANT); the paper's verdicts are printed beside"),
@@ -650,14 +660,14 @@ def reproduce(
 @handles_errors
 def audit(
     audit_file: Path = typer.Argument(Path("configs/paper/audit.yaml"), help="Audit YAML: claims, set, axes, maps"),
-    quick: bool = typer.Option(False, "--quick", help="Shorter runs (20 s each, same physics), as reproduce --quick"),
+    quick: bool = typer.Option(False, "--quick", help="Shorter runs (20 s each, same physics), as reproduce --quick", metavar=""),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local processes (or LocalCluster workers)"),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"),
     cluster: Optional[str] = typer.Option(None, help="'local': start a Dask LocalCluster with --jobs workers"),
     out: Path = typer.Option(Path("results/audit"), "--out", "-o", help="Directory of the audit's runs and audit.json"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
-    json_out: bool = typer.Option(False, "--json", help="Print the JSON document on standard output"),
-    pdf: bool = typer.Option(False, "--pdf", help="Also write reports/audit.pdf"),
+    json_out: bool = typer.Option(False, "--json", help="Print the JSON document on standard output", metavar=""),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write reports/audit.pdf", metavar=""),
     html: Path = typer.Option(Path("reports/audit.html"), "--html", help="Where the HTML document goes"),
     screen: Optional[str] = typer.Option(None, "--screen", help="'morris': SALib's Morris screening of the numeric axes"),
     trajectories: Optional[int] = typer.Option(None, "--trajectories", min=2,
@@ -677,6 +687,7 @@ def audit(
                         f"--trajectories {trajectories})")
     trajectories = 4 if trajectories is None else trajectories
     html = _document_path(html, Path("reports/audit.html"), "--html")  # before the runs, not after them
+    Launcher.check(scheduler, cluster)
     spec = au.load_audit(audit_file)
     log = (lambda msg: typer.echo(msg, err=True))
     with Launcher(jobs, scheduler, cluster) as launcher:

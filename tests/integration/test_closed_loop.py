@@ -104,6 +104,11 @@ def test_show_reports_metrics_and_rejects_foreign_files(configs_dir, tmp_path, c
     assert code == 2 and err.count("\n") == 1 and "f3.yaml: a config, not a result file; `tsnr run " in err
     code, _, err = cli("show", tmp_path)
     assert code == 2 and "a directory, not a result file" in err
+    # empty files: a config by its name, else an empty result (h5py's "file signature not found" before)
+    (tmp_path / "empty.yaml").write_text("")
+    (tmp_path / "empty.h5").write_text("")
+    assert "empty.yaml: a config, not a result file" in cli("show", tmp_path / "empty.yaml")[2]
+    assert "empty.h5: an empty file, nothing to read yet" in cli("show", tmp_path / "empty.h5")[2]
     # damaged HDF5 (the signature kept, the rest cut off) says so
     damaged = tmp_path / "damaged.h5"
     damaged.write_bytes(Path(res.path).read_bytes()[:2048])

@@ -322,7 +322,7 @@ def test_sweep_recomputes_truncated_and_corrupted_files(uninterrupted_sweep, tmp
         fh.write(os.urandom(4096))
     res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out), capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert "3 runs: 2 run, 1 reused, 0 failed" in res.stdout  # the intact file is kept
+    assert "3 runs: 2 computed, 1 reused, 0 failed" in res.stdout  # the intact file is kept
     assert index_rows(out / "index.csv") == expected
     assert load_result(truncated).complete and load_result(corrupted).complete
 

@@ -227,6 +227,13 @@ def test_output_paths_a_directory_or_refused_before_any_work(stored, cli, tmp_pa
         code, _, stderr = cli(*args)
         assert code == 2 and fragment in stderr and len(stderr.strip().splitlines()) == 1, (args, stderr)
     assert not (tmp_path / "x.pdf").exists()
+    # a file animate refuses gets its one line and nothing before it (a started progress bar left a blank line)
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "tsnr_cli.cli", "animate", str(stored["f1"]), "--out",
+                           str(tmp_path / "f1.gif")], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.startswith("tsnr: error: ") and "net" in proc.stderr, proc.stderr
+    assert proc.stdout == "", repr(proc.stdout)
 
 
 def test_a_report_refuses_what_it_would_ignore_or_label_twice(stored, cli, tmp_path):

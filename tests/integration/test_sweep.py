@@ -260,3 +260,12 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
         assert pdf.stat().st_size > 1000
     code, _, err = cli("report", tmp_path, "-o", tmp_path / "x.html")
     assert code == 2 and "no index.csv" in err
+
+
+def test_an_unknown_cluster_is_refused_before_any_work(configs_dir, cli):
+    """--cluster lokal said Dask was missing (it was installed or not), after a progress bar."""
+    for args in (["sweep", configs_dir / "sweeps/seeds_f1.yaml"], ["audit", "--quick"]):
+        code, out, err = cli(*args, "--cluster", "lokal")
+        assert code == 2 and out == "" and err.strip() == (
+            "tsnr: error: --cluster 'lokal': only 'local' is built in; start other clusters yourself and pass "
+            "--scheduler (valid example: --cluster local)")

@@ -569,7 +569,7 @@ def _morris(a: Audit, claims, axes, scan_values, trajectories: int) -> dict:
         from SALib.analyze import morris as analyze
         from SALib.sample import morris as sample
     except ImportError:
-        raise TsnrError("--screen morris needs SALib: pip install 'tsnr[audit]'") from None
+        raise TsnrError("--screen morris needs SALib: pip install '.[audit]' in tsnr's repository (or pip install SALib)") from None
     import numpy as np
 
     problems = {}

@@ -179,14 +179,24 @@ class Launcher:
                     for f in pending:
                         f.cancel()
 
+    @staticmethod
+    def check(scheduler: str | None = None, cluster: str | None = None) -> None:
+        """Refuse a cluster name tsnr does not build, or Dask when it is not installed: the
+        commands call it before any work (a progress bar, a study loaded) to fail at once."""
+        if cluster not in (None, "local"):
+            raise TsnrError(f"--cluster {cluster!r}: only 'local' is built in; start other clusters yourself "
+                            "and pass --scheduler (valid example: --cluster local)")
+        if scheduler or cluster:
+            import importlib.util
+
+            if importlib.util.find_spec("distributed") is None:
+                raise TsnrError("the Dask back-end needs dask.distributed: pip install '.[cluster]' in tsnr's "
+                                "repository (or pip install 'dask[distributed]')")
+
     def _connect(self):
-        try:
-            from distributed import Client, LocalCluster, WorkerPlugin
-        except ImportError:
-            raise TsnrError("the Dask back-end needs dask.distributed: pip install 'tsnr[cluster]'") from None
-        if self.cluster not in (None, "local"):
-            raise TsnrError(f"--cluster {self.cluster!r}: only 'local' is built in; start other clusters yourself "
-                            "and pass --scheduler")
+        self.check(self.scheduler, self.cluster)
+        from distributed import Client, LocalCluster, WorkerPlugin
+
         if self.scheduler:
             try:
                 client = Client(self.scheduler, timeout="20s")

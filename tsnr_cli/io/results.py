@@ -541,11 +541,11 @@ class Result:
         """The run as an ``xarray.Dataset`` with named dimensions (time, step, agent,
         component, ...: :func:`tsnr_cli.io.schema.dimension_names`), units and meanings
         as variable attributes, the provenance as dataset attributes. Needs the optional
-        ``xarray`` extra (``pip install 'tsnr[xarray]'``)."""
+        ``xarray`` extra (``pip install '.[xarray]'``)."""
         try:
             import xarray as xr
         except ImportError:
-            raise ResultFileError("to_xarray() needs xarray: pip install 'tsnr[xarray]'") from None
+            raise ResultFileError("to_xarray() needs xarray: pip install '.[xarray]' in tsnr's repository (or pip install xarray)") from None
         t = np.asarray(self.data["time"], dtype=float)
         coords = {"time": ("time", t, {"units": "s"}), "step": ("step", t[: self.n_steps], {"units": "s",
                   "long_name": "start time of the control step"}), "agent": ("agent", np.arange(1, self.n_agents + 1))}
@@ -600,7 +600,12 @@ def load_result(path: str | Path, keys=None) -> Result:
     import h5py
 
     try:
-        if path.stat().st_size > 0 and not h5py.is_hdf5(path):  # an empty file may be one being created
+        if path.is_dir() or path.suffix.lower() in (".yaml", ".yml"):  # a config or a folder, empty or not
+            raise ResultFileError(_not_hdf5(path))
+        if path.stat().st_size == 0:  # a run's file the instant before its writer lays it out, or a failed copy
+            raise ResultFileError(f"{path}: an empty file, nothing to read yet (a run just starting writes its "
+                                  "layout within milliseconds; otherwise the file was cut off, e.g. a failed copy)")
+        if not h5py.is_hdf5(path):
             raise ResultFileError(_not_hdf5(path))
         with h5py.File(path, "r", locking=False) as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}

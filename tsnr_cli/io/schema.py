@@ -67,7 +67,9 @@ DATASETS: tuple[DatasetSpec, ...] = (
     DatasetSpec("solver/wall_time_s", "step", ("M",), "float64", "s", "wall time of the controller call"),
     DatasetSpec("solver/objective", "step", ("M",), "float64", "1", "objective value (NaN for the auxiliary variant: no problem solved)"),
     DatasetSpec("solver/f_l", "step", ("M",), "float64", "1 (contraction value)", "contraction constraint value f_l (NaN without the contraction, and for the auxiliary variant)"),
-    DatasetSpec("solver/violation", "step", ("M",), "float64", "m", "largest constraint violation"),
+    DatasetSpec("solver/violation", "step", ("M",), "float64", "mixed",
+                "largest constraint violation of the applied plan: input box [m/s^2], distance [m] or scaled "
+                "contraction excess, whichever is largest"),
     DatasetSpec("solver/active_min", "step", ("M", "M"), "bool", "", "active minimum-distance constraints (i, j)"),
     DatasetSpec("solver/active_max", "step", ("M", "M"), "bool", "", "active maximum-distance constraints (i, j)"),
     DatasetSpec("net/cable_tension", "step", ("M",), "float64", "N", "tension of each spacecraft's cable at the step end",
