@@ -52,7 +52,11 @@ CASES = [
     ("rmin-above-rmax", "safety:\n  r_min_m: 16.0\n", [], ["safety.r_min_m", "must be below R_max"]),
     ("nonpositive-umax", "controller:\n  u_max_mps2: 0\n", [], ["controller.u_max_mps2", "greater than 0", "u_max_mps2: 0.02"]),
     ("achi-not-schur", "observer:\n  a_psi: 1.2\n", [], ["observer.a_psi", "not Schur", "spectral radius"]),
-    ("ae-not-schur", "controller:\n  gain_position: -1.0\n", [], ["controller.gain_position", "A_e = A - B K is not Schur"]),
+    ("ae-not-schur", "controller:\n  gain_position: -1.0\n", [], ["controller.gain_position", "A_e = A - B K is not Schur",
+     "at dt_s = 0.1 s", "valid example: gain_position: 9.4, gain_velocity: 10.4"]),
+    # the paper's K is not Schur at dt = 0.2 s: the example is a design that is (it offered the failing K)
+    ("ae-not-schur-at-this-dt", "simulation:\n  dt_s: 0.2\n", [], ["A_e = A - B K is not Schur at dt_s = 0.2 s",
+     "valid example: aux_bandwidth_radps: 2"]),
     # the radius in a few digits, not fixed-point (a 200-digit number for a huge gain)
     ("ae-not-schur-huge-gain", "controller:\n  gain_position: 1.0e+200\n", [], ["(spectral radius 5e+197 >= 1)"]),
     ("gain-given-twice", "controller:\n  gain_position: 9.4\n  aux_bandwidth_radps: 3.066\n", [],

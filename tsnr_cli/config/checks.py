@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tsnr_cli.model.communication import neighbour_pairs
-from tsnr_cli.config.schema import ExperimentConfig, as_matrix
+from tsnr_cli.config.schema import PAPER_DAMPING, PAPER_GAIN, ExperimentConfig, as_matrix
 from tsnr_cli.model.disturbances import axis_bound
 from tsnr_cli.model.observer import observer_matrices
 from tsnr_cli.model.theory import theorem1_results
@@ -123,8 +123,19 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
                                   "valid example: a_psi: 0.5 with c_psi: -0.75 and d_psi: '-A'")
     rad = spectral_radius(auxiliary_error_matrices(a_d, b_d, c.gain())[0])
     if rad >= 1.0:
-        return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur (spectral radius "
-                                            f"{rad:.6g} >= 1); valid example: gain_position: 9.4, gain_velocity: 10.4")
+        # an example that holds at this dt_s: the paper's K where it does, else the widest
+        # bandwidth design (K_p = w^2, K_v = 2 zeta w) of a few that does
+        def schur(kp, kv):
+            return spectral_radius(auxiliary_error_matrices(a_d, b_d, np.hstack([kp * np.eye(3), kv * np.eye(3)]))[0]) < 1
+
+        if schur(*PAPER_GAIN):
+            example = f"gain_position: {PAPER_GAIN[0]:g}, gain_velocity: {PAPER_GAIN[1]:g}"
+        else:
+            fits = [w for w in (3.066, 2.0, 1.5, 1.0, 0.5, 0.2, 0.1) if schur(w * w, 2.0 * PAPER_DAMPING * w)]
+            drop = f" without {', '.join(given)}" if given else ""
+            example = f"aux_bandwidth_radps: {fits[0]:g}{drop}" if fits else "a smaller dt_s"
+        return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur at dt_s = "
+                                            f"{sim.dt_s:g} s (spectral radius {rad:.6g} >= 1); valid example: {example}")
     if sim.plant == "net":
         # the rules only the net's geometry decides (4 spacecraft, a formation plane, cables
         # that start unstretched, a requested sub-step below the stability limit), checked
