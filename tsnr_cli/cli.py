@@ -461,8 +461,9 @@ def animate(
     from tsnr_cli.report import animate as make_animation
 
     target = _document_path(out, Path("reports") / f"{result.stem}-net.gif", suffixes=(".gif", ".mp4"))
-    bar = progress = None
-    if not quiet:
+    if quiet:
+        bar, progress = None, None
+    else:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         bar = Progress(TextColumn(f"[bold]{target.name}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
