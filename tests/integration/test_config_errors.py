@@ -234,3 +234,13 @@ def test_other_click_errors_are_one_line_too():
 
     res = CliRunner().invoke(app, ["fails"])
     assert res.exit_code == 1 and res.stderr == "tsnr: error: cannot open x.h5\n"
+
+
+def test_a_warning_points_at_what_the_user_set(tmp_path, configs_dir, cli):
+    """The disturbance-above-u_max warning named base.yaml's disturbance line when the user's
+    own file (or --set) had lowered u_max: it names the nearest of the fields it is about."""
+    path = write(tmp_path, configs_dir, "disturbance:\n  kind: f3\ncontroller:\n  u_max_mps2: 0.001\n", "low.yaml")
+    code, _, err = cli("validate", path)
+    assert code == 0 and err.startswith(f"tsnr: warning: {path}:5: controller.u_max_mps2: the disturbance's own bound")
+    code, _, err = cli("validate", configs_dir / "f3.yaml", "--set", "controller.u_max_mps2=0.001")
+    assert code == 0 and err.startswith("tsnr: warning: --set controller.u_max_mps2=0.001: controller.u_max_mps2: ")

@@ -169,13 +169,15 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
 
 
 def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
-    """Valid but doubtful choices as (dotted field, message): the run goes on."""
+    """Valid but doubtful choices as (dotted fields, message): the run goes on. A choice of
+    several fields names them all, comma-separated; the warning points at the one the user
+    set nearest (a --set, then the file itself, then what it extends)."""
     out = []
     # per axis: the input box bounds each component, so that is what a disturbance must fit
     bound = axis_bound(cfg.disturbance, cfg.n_agents)
     u_max = cfg.controller.u_max_mps2
     if bound > u_max:
-        out.append(("disturbance.kind", f"the disturbance's own bound per axis |f| <= {bound:.4g} m/s^2 exceeds the "
+        out.append(("controller.u_max_mps2,disturbance", f"the disturbance's own bound per axis |f| <= {bound:.4g} m/s^2 exceeds the "
                     f"input bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
                     "(the run goes on)"))
     return out

@@ -283,6 +283,23 @@ def _where(sources: dict, loc: tuple, fallback: str) -> str:
     return fallback
 
 
+def _warning(sources: dict, fields: list[str], config_file: str, msg: str) -> str:
+    """``FILE:LINE: field: msg`` at the field of ``fields`` set nearest the user: a --set,
+    then the config file itself, then a file it extends (a warning about u_max set in the
+    user's file pointed at the disturbance's line in base.yaml)."""
+    def rank(where: str) -> int:
+        return 0 if where.startswith("--set") else 1 if where.split(":")[0] == config_file else 2 if where else 3
+
+    # each field, and every key set under it (a section's own line is not where its values were set)
+    candidates = []
+    for field in fields:
+        loc = tuple(field.split("."))
+        keys = [loc] + [k for k in sources if len(k) > len(loc) and tuple(k[:len(loc)]) == loc]
+        candidates += [(rank(_where(sources, k, "")), -len(k), k) for k in keys]
+    _, _, loc = min(candidates, key=lambda c: (c[0], c[1]))  # the nearest, then the deepest key (the first of equals)
+    return f"{_where(sources, loc, config_file)}: {'.'.join(map(str, loc))}: {msg}"
+
+
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
@@ -519,7 +536,7 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
         cfg = validate(r, str(path), name=name)
         if name is not None:
             cfg = cfg.model_copy(update={"name": name})
-        notes = [f"{_where(r.sources, tuple(loc.split('.')), str(path))}: {loc}: {msg}" for loc, msg in scenario_warnings(cfg)]
+        notes = [_warning(r.sources, fields.split(","), str(path), msg) for fields, msg in scenario_warnings(cfg)]
         specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts, notes))
     return specs
 
