@@ -124,4 +124,4 @@ def test_the_input_bound_warning_compares_each_axis():
     assert axis_bound(DisturbanceConfig(kind="sum", components=["f1", "f2"]), 4) == pytest.approx(0.013)
     assert warned(1.2) == [] and warned(1.0) == []
     (field, msg), = warned(2.5)
-    assert field == "disturbance.kind" and "per axis |f| <= 0.025 m/s^2 exceeds" in msg
+    assert field == "controller.u_max_mps2,disturbance" and "per axis |f| <= 0.025 m/s^2 exceeds" in msg
