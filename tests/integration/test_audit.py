@@ -186,3 +186,29 @@ def test_trajectories_without_the_screening_is_refused(tmp_path, cli):
     assert code == 2 and err.strip() == ("tsnr: error: --trajectories 3: only the screening uses trajectories "
                                          "(example: --screen morris --trajectories 3)")
     assert not (tmp_path / "never").exists()
+
+
+def test_the_overview_carries_the_fragile_flag_and_counts_what_it_leaves_out(tmp_path):
+    from pypdf import PdfReader
+
+    from tsnr_cli.report.audit import write_audit_document
+
+    metric = {"name": "settling time [s]", "value": 4.2, "measured": "estimation error settles after 4.2 s"}
+    doc = {"quick": True, "runs": 1, "computed": 0, "wall_time_s": 1.0, "audit_file": "a.yaml", "base_point": {},
+           "code": {"git_commit": None}, "claims": [
+               {"id": 3, "text": "claim three", "at_paper": {"holds": True, "fragile": True, "metric": metric,
+                                                             "files": []},
+                "scans": [], "maps": [], "what_it_takes": [],
+                "rests_on": [{"axis": f"axis{i}", "nearest_flip": float(i)} for i in range(1, 7)]}]}
+    html, pdf = write_audit_document(doc, tmp_path / "a.html", pdf=True)
+    text = html.read_text()
+    row = text[text.index('<tr data-claim="3">'):]
+    row = row[:row.index("</tr>")]
+    assert "holds (fragile)" in row and "axis4" in row and "axis5" not in row
+    assert '... and 2 more (<a href="#claim3">all below</a>)' in row
+    section = text[text.index('<section id="claim3"'):]
+    assert "holds (fragile)</span>" in section and "<code>axis6</code>" in section
+    # the PDF's first page said "holds at the base point" and cut the list unsaid
+    first = " ".join(PdfReader(pdf).pages[0].extract_text().split())
+    assert "3 holds (fragile) at the base point claim three" in first
+    assert "... and 2 more (see the HTML)" in first

@@ -89,3 +89,32 @@ def test_an_experiment_config_given_as_the_audit_file_is_named_as_such(configs_d
     assert str(err.value) == (f"{configs_dir / 'f3.yaml'}: an experiment config, not an audit file; `tsnr run "
                               f"{configs_dir / 'f3.yaml'}` runs it, and `tsnr audit` takes a file of claims, set, axes, "
                               "maps (example: tsnr audit configs/paper/audit.yaml)")
+
+
+def _summary_doc(fragile):
+    rests = [{"axis": f"axis{i}", "nearest_flip": 0.1 * i} for i in range(1, 7)]
+    takes = [{"set": {"controller.u_max_mps2": 0.005946}, "distance": 0.5}]
+    return {"runs": 3, "computed": 0, "wall_time_s": 1.0, "claims": [
+        {"id": 3, "text": "claim three", "at_paper": {"holds": True, "fragile": fragile}, "rests_on": rests,
+         "what_it_takes": []},
+        {"id": 6, "text": "claim six", "at_paper": {"holds": False, "fragile": False}, "rests_on": [],
+         "what_it_takes": takes}]}
+
+
+def test_format_summary_flags_a_fragile_verdict_as_the_html_does():
+    from tsnr_cli.experiments.audit import format_summary
+
+    # it said "holds at the base point" where the HTML and audit.json said fragile
+    assert "3  holds (fragile) at the base point  claim three" in format_summary(_summary_doc(True))
+    assert "3  holds at the base point  claim three" in format_summary(_summary_doc(False))
+
+
+def test_format_summary_says_how_many_entries_it_leaves_out():
+    from tsnr_cli.experiments.audit import format_summary
+
+    text = format_summary(_summary_doc(False), top=4)
+    # the list was cut to three without a word: the HTML's other entries looked absent
+    assert "rests on: axis1 (flips at 0.1); axis2 (flips at 0.2); axis3 (flips at 0.3); axis4 (flips at 0.4); " \
+           "... and 2 more (see the HTML)" in text
+    assert "would hold with: controller.u_max_mps2 = 0.005946\n" in text
+    assert "more" not in format_summary(_summary_doc(False), top=6)

@@ -614,22 +614,44 @@ def _fmt(v) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-def format_summary(doc: dict, top: int = 3) -> str:
-    """Per claim: the verdict at the base point and what it rests on or what it would take."""
+#: how many "rests on" / "would hold with" entries the overviews (terminal, PDF, HTML table)
+#: list before "... and N more"; each claim's section of the HTML lists them all
+SUMMARY_TOP = 4
+
+
+def verdict_words(at_paper: dict) -> str:
+    """'holds' or 'fails', with ' (fragile)' when the verdict hangs on the metric's choices:
+    the one wording of the terminal summary, the PDF and the HTML."""
+    return ("holds" if at_paper["holds"] else "fails") + (" (fragile)" if at_paper["fragile"] else "")
+
+
+def more_text(n_more: int, where: str = "see the HTML") -> str:
+    """What the overviews say of the entries they leave out ('' when none are)."""
+    return f"... and {n_more} more ({where})" if n_more > 0 else ""
+
+
+def format_summary(doc: dict, top: int = SUMMARY_TOP) -> str:
+    """Per claim: the verdict at the base point and what it rests on or what it would take
+    (the first ``top`` entries, and how many more the HTML lists)."""
     lines = []
+
+    def listed(entries: list[str], none: str) -> str:
+        if not entries:
+            return none
+        # entries left out unsaid read as the whole list (controller.P of claims 3 and 4 was missing)
+        more = more_text(len(entries) - top)
+        return "; ".join(entries[:top] + ([more] if more else []))
+
     for c in doc["claims"]:
-        ok = c["at_paper"]["holds"]
-        lines.append(f"{c['id']}  {'holds' if ok else 'fails'} at the base point  {c['text']}")
-        if ok:
-            rests = c["rests_on"]
-            lines.append("   rests on: " + ("; ".join(
-                f"{r['axis']}" + ("" if r["nearest_flip"] is None else f" (flips at {_fmt(r['nearest_flip'])})")
-                for r in rests[:top]) if rests else "no scanned axis flips it"))
+        lines.append(f"{c['id']}  {verdict_words(c['at_paper'])} at the base point  {c['text']}")
+        if c["at_paper"]["holds"]:
+            lines.append("   rests on: " + listed(
+                [f"{r['axis']}" + ("" if r["nearest_flip"] is None else f" (flips at {_fmt(r['nearest_flip'])})")
+                 for r in c["rests_on"]], "no scanned axis flips it"))
         else:
-            takes = c["what_it_takes"]
-            lines.append("   would hold with: " + ("; ".join(
-                ", ".join(f"{k} = {_fmt(v)}" for k, v in t["set"].items()) for t in takes[:top])
-                if takes else "no scanned change"))
+            lines.append("   would hold with: " + listed(
+                [", ".join(f"{k} = {_fmt(v)}" for k, v in t["set"].items()) for t in c["what_it_takes"]],
+                "no scanned change"))
     lines.append(f"{doc['runs']} distinct runs ({doc['computed']} computed now), {doc['wall_time_s']:.0f} s")
     return "\n".join(lines)
 

@@ -109,7 +109,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.experiments.audit import METRIC_NAMES
+    from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, more_text, verdict_words
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.report.style import styled
 
@@ -148,7 +148,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     text = env.get_template("audit.html.j2").render(
         title="tsnr audit: what each verdict rests on", version=__version__, doc=doc, claims=claims, short=_short,
-        generated=generated_now())
+        generated=generated_now(), verdict_words=verdict_words, more_text=more_text, top=SUMMARY_TOP)
     html.write_text(text)
     written = [html]
     if pdf:
@@ -175,7 +175,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     with styled():
         page = Figure(figsize=pdf.A4_LANDSCAPE)
         page.text(0.04, 0.96, title, fontsize=14, va="top")
-        page.text(0.04, 0.90, format_summary(doc, top=4), fontsize=8, va="top", family="monospace", wrap=True)
+        page.text(0.04, 0.90, format_summary(doc), fontsize=8, va="top", family="monospace", wrap=True)
     pdf.save(page)
     rows, cols = PANELS_PER_PAGE
     for c in doc["claims"]:
