@@ -212,3 +212,43 @@ def test_the_overview_carries_the_fragile_flag_and_counts_what_it_leaves_out(tmp
     first = " ".join(PdfReader(pdf).pages[0].extract_text().split())
     assert "3 holds (fragile) at the base point claim three" in first
     assert "... and 2 more (see the HTML)" in first
+
+
+def _flat_scan():
+    values = [0.09, 0.3, 0.9]
+    return {"axis": "net.substep_safety", "values": values, "holds": [False] * 3, "fragile": [False] * 3,
+            "flips": [], "metric": [{"name": "m", "value": v, "measured": ""} for v in (1.47325, 1.47340, 1.47355)]}
+
+
+def test_scan_plots_tick_the_values_themselves_and_draw_the_threshold():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from tsnr_cli.report.audit import scan_figure
+    from tsnr_cli.report.style import styled
+
+    with styled():
+        fig = scan_figure(_flat_scan(), 0.9, "largest steady-state RMS [m]")
+        FigureCanvasAgg(fig).draw()
+        ax = fig.axes[0]
+        # the ticks read 2.5 ... 4.0 under an offset of 1e-4+1.473
+        assert ax.yaxis.get_offset_text().get_text() == ""
+        assert all(t.get_text().startswith("1.473") for t in ax.get_yticklabels() if t.get_text())
+        assert ax.yaxis.label.get_fontsize() >= 9 and ax.get_yticklabels()[0].get_fontsize() >= 9
+        fig = scan_figure(_flat_scan(), 0.9, "largest steady-state RMS [m]", ("<", 0.1))
+        FigureCanvasAgg(fig).draw()
+        ax = fig.axes[0]
+    # the claim's threshold, labelled, in view with the points
+    (line,) = [ln for ln in ax.get_lines() if list(ln.get_ydata()) == [0.1, 0.1]]
+    assert ax.get_ylim()[0] <= 0.1 and [t.get_text() for t in ax.texts] == ["holds below 0.1"]
+
+
+def test_the_drawn_thresholds_decide_the_verdicts_of_the_scans(small):
+    import operator
+
+    from tsnr_cli.experiments.audit import metric_threshold
+
+    compare = {"<": operator.lt, "<=": operator.le, "=": operator.eq}
+    for c in small["doc"]["claims"]:
+        op, bound = metric_threshold(c["id"])
+        for s in c["scans"]:
+            assert s["holds"] == [compare[op](m["value"], bound) for m in s["metric"]], (c["id"], s["axis"])

@@ -36,6 +36,18 @@ METRIC_NAMES = {1: "violating samples", 2: "largest steady-state RMS [m]", 3: "s
                 8: "largest tracking-RMS ratio dlmpc / other", 9: "centre RMS [m]"}
 
 
+def metric_threshold(claim: int) -> tuple[str, float] | None:
+    """The bound a claim's headline number (Verdict.value) is judged against, as (comparison,
+    value), from the thresholds of :mod:`tsnr_cli.analysis.claims` (None for a claim without
+    one). Claim 6's number counts the orderings that hold (both must); claim 9 also needs 0
+    violating samples."""
+    from tsnr_cli.analysis import claims as cl
+
+    return {1: ("=", 0.0), 2: ("<", cl.SMALL_ERROR_M), 3: ("<=", cl.FEW_SECONDS_S), 4: ("<", 1.0),
+            5: ("<=", cl.SLIGHT_RATIO), 6: ("=", 2.0), 7: ("<", cl.BOUNDED_ERROR_M), 8: ("<", 1.0),
+            9: ("<", cl.SMALL_ERROR_M)}.get(claim)
+
+
 # --------------------------------------------------------------------------- the audit file
 
 

@@ -1,7 +1,8 @@
 """The document of `tsnr audit`: per claim its verdict at the base point, what it rests on or
-what it would take, a small plot per scan (verdict band, flip points), a heatmap per map
-(verdict colour, metric value, base point marked, each cell linked to its result files).
-Draws only what :func:`tsnr_cli.experiments.audit.run_audit` computed."""
+what it would take, a small plot per scan (verdict band, flip points, the claim's threshold),
+a heatmap per map (verdict colour, metric value, base point marked, each cell linked to its
+result files). Draws only what :func:`tsnr_cli.experiments.audit.run_audit` computed and the
+claims' thresholds (:func:`tsnr_cli.experiments.audit.metric_threshold`)."""
 
 from __future__ import annotations
 
@@ -18,13 +19,24 @@ def _is_log(values) -> bool:
     return is_geometric(values)
 
 
-def scan_figure(scan: dict, base, metric_name: str):
+#: the size of a scan plot [in]: near the width of its column in the HTML (three to a row at
+#: PNG_DPI), so its text shows at the size the style gives it; the PDF draws it into a slot
+SCAN_SIZE_IN = (2.6, 3.4)
+THRESHOLD_COLOUR = "#6c3483"
+
+
+def scan_figure(scan: dict, base, metric_name: str, threshold: tuple[str, float] | None = None):
     """The claim's metric against one axis: points coloured by verdict, the axis shaded where
-    the claim holds, dashed lines at the flip points, the base point's value marked."""
+    the claim holds, dashed lines at the flip points, the base point's value marked, and the
+    claim's ``threshold`` (comparison, value) as a labelled horizontal line."""
+    import textwrap
+
+    from matplotlib.ticker import ScalarFormatter
+
     from tsnr_cli.experiments.audit import is_numeric
     from tsnr_cli.report.style import new_figure
 
-    fig = new_figure(2.2, 4.6)
+    fig = new_figure(*SCAN_SIZE_IN)
     ax = fig.subplots()
     values = scan["values"]
     numeric = is_numeric(values)
@@ -52,6 +64,13 @@ def scan_figure(scan: dict, base, metric_name: str):
     for f in scan["flips"]:
         if f["at"] is not None:
             ax.axvline(f["at"], color="#444444", ls="--", lw=0.9)
+    if threshold is not None:
+        op, bound = threshold
+        # axhline widens the view to the bound: the points are seen against what decides them
+        ax.axhline(bound, color=THRESHOLD_COLOUR, ls=":", lw=1.4)
+        words = {"<": "holds below", "<=": "holds at or below", "=": "holds at"}[op]
+        ax.annotate(f"{words} {bound:g}", (1, bound), xycoords=ax.get_yaxis_transform(), xytext=(-3, 3),
+                    textcoords="offset points", ha="right", va="bottom", color=THRESHOLD_COLOUR, fontsize=8.5)
     if numeric:
         ax.axvline(base, color="#0b5cad", lw=1.2, alpha=0.6)
         if _is_log(values):
@@ -61,10 +80,14 @@ def scan_figure(scan: dict, base, metric_name: str):
             # ticks at the scanned values: matplotlib's minor labels overlapped on short spans
             ax.set_xticks(values, [f"{v:g}" for v in values])
             ax.xaxis.set_minor_formatter(NullFormatter())
+        else:
+            ax.xaxis.set_major_formatter(ScalarFormatter(useOffset=False))
     else:
         ax.set_xticks(xs, [str(v) for v in values])
+    # ticks of the values themselves: an offset (1e-4+1.473 over ticks 2.5 ... 4.0) was unreadable
+    ax.yaxis.set_major_formatter(ScalarFormatter(useOffset=False))
     ax.set_xlabel(scan["axis"])
-    ax.set_ylabel(metric_name, fontsize=7)
+    ax.set_ylabel(textwrap.fill(metric_name, 30), fontsize=9)
     return fig
 
 
@@ -85,14 +108,14 @@ def map_figure(m: dict, base_point: dict, metric_name: str):
         for j in range(len(vb)):
             cell = m["metric"][i][j]
             if cell is not None and cell["value"] is not None:
-                ax.text(j, i, f"{cell['value']:.3g}", ha="center", va="center", fontsize=7)
+                ax.text(j, i, f"{cell['value']:.3g}", ha="center", va="center", fontsize=9)
             if va[i] == base_point[a] and vb[j] == base_point[b]:
                 ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, lw=2.2, ec="#0b5cad"))
     ax.set_xticks(range(len(vb)), [f"{v:g}" if isinstance(v, float) else str(v) for v in vb])
     ax.set_yticks(range(len(va)), [f"{v:g}" if isinstance(v, float) else str(v) for v in va])
     ax.set_xlabel(b)
     ax.set_ylabel(a)
-    ax.set_title(metric_name, fontsize=8)
+    ax.set_title(metric_name, fontsize=10)
     return fig
 
 
@@ -109,7 +132,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, more_text, verdict_words
+    from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, metric_threshold, more_text, verdict_words
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.report.style import styled
 
@@ -123,7 +146,8 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
             for s in c["scans"]:
                 entry = {"s": s, "png": None, "cells": []}
                 if not s["skipped"] and s["values"]:
-                    entry["png"], entry["w"], entry["h"] = _png(scan_figure(s, doc["base_point"][s["axis"]], name))
+                    entry["png"], entry["w"], entry["h"] = _png(scan_figure(s, doc["base_point"][s["axis"]], name,
+                                                                            metric_threshold(c["id"])))
                     entry["cells"] = [{"value": _short(v), "holds": h, "fragile": f, "metric": m,
                                        "links": [_link(p, html) for p in files],
                                        "base": v == doc["base_point"][s["axis"]]}
@@ -166,7 +190,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     from matplotlib.figure import Figure
     from matplotlib.layout_engine import ConstrainedLayoutEngine
 
-    from tsnr_cli.experiments.audit import METRIC_NAMES, format_summary
+    from tsnr_cli.experiments.audit import METRIC_NAMES, format_summary, metric_threshold
     from tsnr_cli.report.document import _Pdf
     from tsnr_cli.report.style import drawing_into, styled
 
@@ -180,7 +204,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     rows, cols = PANELS_PER_PAGE
     for c in doc["claims"]:
         name = METRIC_NAMES[c["id"]]
-        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name)) for s in c["scans"]
+        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name, metric_threshold(c["id"]))) for s in c["scans"]
                   if not s["skipped"] and s["values"]]
         panels += [(map_figure, (m, doc["base_point"], name)) for m in c["maps"] if not m["skipped"]]
         for start in range(0, len(panels), rows * cols):
