@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -232,6 +233,13 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
     for axis in ("disturbance.kind", "formation.initial_positions_m.3.0", "disturbance.f1.amplitude_mps2"):
         assert f"Metrics against {axis}" in html
     assert 'data-figure="solver-time"' in html and "8 (8 completed" in html
+    # each caption says what its figure drew (the draws are shared by the two kinds: 2 runs a value)
+    def caption(axis):
+        fig = html[html.index(f"Metrics against {axis}."):]
+        return fig[:fig.index("</figcaption>")]
+
+    assert "band over the 2 runs that share each value" in caption("formation.initial_positions_m.3.0")
+    assert "band over the 4 runs that share each value" in caption("disturbance.kind")
     from tsnr_cli.report.sweep import axis_figure, load_sweep
 
     runs, axes = load_sweep(out)
@@ -260,3 +268,20 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
         assert pdf.stat().st_size > 1000
     code, _, err = cli("report", tmp_path, "-o", tmp_path / "x.html")
     assert code == 2 and "no index.csv" in err
+
+
+def test_the_axis_caption_says_what_the_figure_drew():
+    from tsnr_cli.report.sweep import SweepRun, axis_caption, axis_figure
+
+    def runs(values):
+        return [SweepRun({}, {"a": v}, {"centre_rms_m": 1.0 + i, "formation_rms_m": 1.0, "min_distance_m": 1.0,
+                                        "fallback_count": 0.0}, Path(f"r{i}.h5"), True) for i, v in enumerate(values)]
+
+    many = runs([0.1 * i for i in range(8)])
+    assert axis_caption(many, "a") == ("Each dot is one run; every run has its own value of the axis, "
+                                       "so there is no median or band.")
+    assert not any(ln.get_label() == "median" for ln in axis_figure(many, "a", {}).axes[0].get_lines())
+    shared = runs([0.1 * (i % 7) for i in range(14)])
+    assert "the axis takes 7 distinct values, more than 6 to group by" in axis_caption(shared, "a")
+    assert axis_caption(runs([1, 2, 3]), "a").startswith("One run per value")
+    assert axis_caption(runs([1, 2, 2, 3, 3]), "a").startswith("Median (line) and 5-95 % band over the 1-2 runs")

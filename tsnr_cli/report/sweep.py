@@ -77,13 +77,33 @@ def _varying(runs: list[SweepRun], axes: list[str]) -> list[str]:
     return [a for a in axes if len({json.dumps(r.axes.get(a)) for r in runs}) > 1]
 
 
-def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int], left_out: int = 0):
-    """Each metric against one axis: median and 5-95 % band (categories) or scatter (draws),
-    over ``runs`` (the complete ones; ``left_out`` the others, named in the title)."""
+def _axis_groups(runs: list[SweepRun], axis: str) -> tuple[list, list[str], bool]:
+    """The runs' values of ``axis``, its distinct values (JSON, in order) and whether the
+    figure draws it as a scatter: what :func:`axis_figure` draws and its caption says."""
     values = [r.axes.get(axis) for r in runs]
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
     cats = sorted({json.dumps(v) for v in values}, key=lambda s: (json.loads(s) if numeric else s))
-    scatter = numeric and len(cats) > MAX_CATEGORIES
+    return values, cats, numeric and len(cats) > MAX_CATEGORIES
+
+
+def axis_caption(runs: list[SweepRun], axis: str) -> str:
+    """The caption of :func:`axis_figure`: a scatter, bands over shared values, or one run per value."""
+    values, cats, scatter = _axis_groups(runs, axis)
+    if scatter:
+        spread = ("every run has its own value of the axis" if len(cats) == len(values)
+                  else f"the axis takes {len(cats)} distinct values, more than {MAX_CATEGORIES} to group by")
+        return f"Each dot is one run; {spread}, so there is no median or band."
+    sizes = sorted({sum(json.dumps(v) == c for v in values) for c in cats})
+    if sizes == [1]:
+        return "One run per value (dots, joined by the line); no band, as no two runs share a value."
+    n = f"{sizes[0]}" if len(sizes) == 1 else f"{sizes[0]}-{sizes[-1]}"
+    return f"Median (line) and 5-95 % band over the {n} runs that share each value; dots are single runs."
+
+
+def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int], left_out: int = 0):
+    """Each metric against one axis: median and 5-95 % band (categories) or scatter (draws),
+    over ``runs`` (the complete ones; ``left_out`` the others, named in the title)."""
+    values, cats, scatter = _axis_groups(runs, axis)
     with styled():
         fig = new_figure(2.3 * len(METRICS) + 0.6)
         axs = fig.subplots(len(METRICS), 1, sharex=True)
@@ -182,8 +202,10 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     figures = []
     for axis in [a for a in varying if a not in INDEX_AXES] if ok else []:
         fig = axis_figure(ok, axis, solver_steps, left_out=len(runs) - len(ok))
-        figures.append({"key": f"axis-{len(figures)}", "title": f"Metrics against {axis}", "fig": fig})
-    figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms)})
+        figures.append({"key": f"axis-{len(figures)}", "title": f"Metrics against {axis}", "fig": fig,
+                        "caption": axis_caption(ok, axis)})
+    figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms),
+                    "caption": "Every per-agent solve of every run (wall time around the solver call), log scale."})
     worst = sorted(ok, key=lambda r: -np.nan_to_num(r.metrics["centre_rms_m"], nan=np.inf))[:8]
     generated = generated_now()
     title = title or f"tsnr sweep: {sweep_dir.name}"
