@@ -292,8 +292,8 @@ def _warning(sources: dict, fields: list[str], config_file: str, msg: str) -> st
 
     # each field, and every key set under it (a section's own line is not where its values were set)
     candidates = []
-    for field in fields:
-        loc = tuple(field.split("."))
+    for dotted in fields:
+        loc = tuple(dotted.split("."))
         keys = [loc] + [k for k in sources if len(k) > len(loc) and tuple(k[:len(loc)]) == loc]
         candidates += [(rank(_where(sources, k, "")), -len(k), k) for k in keys]
     _, _, loc = min(candidates, key=lambda c: (c[0], c[1]))  # the nearest, then the deepest key (the first of equals)
