@@ -264,6 +264,10 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
         assert "8 (8 completed, 0 failed or incomplete)" in pages[0] and "page 1" in pages[0]
         assert "Worst runs" in pages[1] and (worst.row.get("label") or worst.row["run"]) in pages[1]
         assert "Metrics against disturbance.kind" in pages[2] and "Solver time" in pages[-1]
+        # each figure page carries the HTML's caption (the PDF had none)
+        flat = [" ".join(page.split()) for page in pages]
+        assert "band over the 4 runs that share each value" in flat[2]
+        assert "Every per-agent solve of every run" in flat[-1]
     else:
         assert pdf.stat().st_size > 1000
     code, _, err = cli("report", tmp_path, "-o", tmp_path / "x.html")

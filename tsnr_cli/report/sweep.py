@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -235,7 +236,14 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
                                 f"{sweep_dir}/index.csv; nothing was simulated for this document.", summary_items)
         doc.tables_pages([worst_table])
         for f in figures:
-            doc.save(f["fig"])
+            fig = f["fig"]
+            # the HTML shows the caption under the image; the PDF page carries it below the
+            # plots (the layout was frozen by the PNG's draw: laid out again with it)
+            fig.set_layout_engine("constrained")
+            # the empty last line keeps the caption off the page's footer line
+            fig.supxlabel("\n".join(textwrap.wrap(f["caption"], int(fig.get_figwidth() * 13))) + "\n ", x=0.01,
+                          ha="left", fontsize=9, color="0.25")
+            doc.save(fig)
         doc.close()
         written["pdf"] = doc.path
     return written
