@@ -12,6 +12,7 @@ import typer
 from typer.core import TyperGroup
 
 from tsnr_cli.errors import TsnrError
+from tsnr_cli.io.paths import output_file
 
 #: click's UsageError (bad option value, unknown option, missing argument): typer vendors
 #: click privately, and its public BadParameter derives from it
@@ -119,27 +120,6 @@ def handles_errors(fn):
             _fail(f"{exc.filename or 'output'}: cannot be written ({exc.strerror or exc})", code=3)
 
     return wrapper
-
-
-def _document_path(out: Path | None, default: Path, option: str = "--out",
-                   suffixes: tuple[str, ...] = (".html", ".htm")) -> Path:
-    """Where a document goes: ``default``, or ``out`` (a directory, existing or without a
-    suffix, gets ``default``'s file name, as ``tsnr run --out`` does), refused before any
-    work when it cannot be a file of one of ``suffixes``."""
-    if out is None:
-        return default
-    out = Path(out)
-    if out.is_dir() or not out.suffix:
-        out = out / default.name
-    if out.suffix.lower() not in suffixes:
-        raise TsnrError(f"{option} {out}: not a {' or '.join(suffixes)} file (valid example: {option} {default})")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise TsnrError(f"{option} {out}: {parent} is a file, not a directory "
-                                f"(valid example: {option} {default})")
-            break
-    return out
 
 
 @app.command()
@@ -432,7 +412,7 @@ def report(
             raise TsnrError(f"--baseline {baseline}: a sweep report has no baseline; it compares result files "
                             f"(example: tsnr report results/a.h5 results/b.h5 --baseline a.h5)")
 
-        target = _document_path(out, Path("reports") / f"{results[0].name}.html")
+        target = output_file(out, Path("reports") / f"{results[0].name}.html")
         written = render_sweep_report(results[0], target, pdf=pdf, title=title, window=window)
     else:
         from tsnr_cli.report import render_report
@@ -441,7 +421,7 @@ def report(
             if p.is_dir():
                 raise TsnrError(f"{p}: a directory can only be reported alone (a sweep directory with index.csv)")
         stem = results[0].stem if len(results) == 1 else "comparison"
-        target = _document_path(out, Path("reports") / f"{stem}.html")
+        target = output_file(out, Path("reports") / f"{stem}.html")
         written = render_report(list(results), target, pdf=pdf, title=title, baseline=baseline, window=window)
     for key in ("html", "pdf"):
         if written.get(key):
@@ -460,7 +440,7 @@ def animate(
     """Animate the tethered net of a stored run."""
     from tsnr_cli.report import animate as make_animation
 
-    target = _document_path(out, Path("reports") / f"{result.stem}-net.gif", suffixes=(".gif", ".mp4"))
+    target = output_file(out, Path("reports") / f"{result.stem}-net.gif", suffixes=(".gif", ".mp4"))
     if quiet:
         bar, progress = None, None
     else:
@@ -687,7 +667,7 @@ def audit(
         raise TsnrError(f"--trajectories {trajectories}: only the screening uses trajectories (example: --screen morris "
                         f"--trajectories {trajectories})")
     trajectories = 4 if trajectories is None else trajectories
-    html = _document_path(html, Path("reports/audit.html"), "--html")  # before the runs, not after them
+    html = output_file(html, Path("reports/audit.html"), "--html")  # before the runs, not after them
     Launcher.check(scheduler, cluster)
     spec = au.load_audit(audit_file)
     log = (lambda msg: typer.echo(msg, err=True))

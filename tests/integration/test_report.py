@@ -223,10 +223,13 @@ def test_output_paths_a_directory_or_refused_before_any_work(stored, cli, tmp_pa
                            (["report", stored["f1"], "--out", tmp_path / "x.pdf"], "not a .html or .htm file"),
                            (["animate", stored["net"], "--out", tmp_path / "x.png"], "not a .gif or .mp4 file"),
                            (["sweep", REPO / "configs/sweeps/seeds_f1.yaml", "--out", blocker, "-q"],
-                            "a file, not a directory")):
+                            "a file, not a directory"),
+                           # the same rule for a run's file: x.txt made a directory x.txt
+                           (["run", REPO / "configs/f1.yaml", "--out", tmp_path / "x.txt"], "not a .h5 or .hdf5 file"),
+                           (["run", REPO / "configs/f1.yaml", "--out", blocker / "x.h5"], "is a file, not a directory")):
         code, _, stderr = cli(*args)
         assert code == 2 and fragment in stderr and len(stderr.strip().splitlines()) == 1, (args, stderr)
-    assert not (tmp_path / "x.pdf").exists()
+    assert not (tmp_path / "x.pdf").exists() and not (tmp_path / "x.txt").exists()
     # a file animate refuses gets its one line and nothing before it (a started progress bar left a blank line)
     import sys
 

@@ -17,17 +17,16 @@ import numpy as np
 from tsnr_cli.config.loading import RunSpec, dump_config
 from tsnr_cli.config.schema import DESIGN_FIELDS
 from tsnr_cli.errors import SimulationError, TsnrError
+from tsnr_cli.io.paths import output_file
 
 
 def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = False) -> Path:
     """Where a run is written: ``--out`` (a directory when several runs), output.path, or results/NAME.h5."""
     name = re.sub(r"[^A-Za-z0-9._+-]+", "_", spec.name)
     if out is not None:
-        out = Path(out)
-        if out.suffix and out.suffix not in (".h5", ".hdf5") and not out.is_dir():  # x.txt made a directory
-            raise TsnrError(f"--out {out}: a result file ends in .h5 (or give a directory); valid example: "
-                            f"--out results/{name}.h5")
-        return out / f"{name}.h5" if multi or out.suffix not in (".h5", ".hdf5") else out
+        if multi:  # one file per run, named after it
+            return Path(out) / f"{name}.h5"
+        return output_file(out, Path("results") / f"{name}.h5", suffixes=(".h5", ".hdf5"))
     if spec.config.output.path:
         p = Path(spec.config.output.path)
         return p.with_name(f"{p.stem}-{spec.label}{p.suffix}") if spec.label else p
