@@ -145,11 +145,16 @@ def _cell(col: Column, value) -> Cell:
     return Cell(col.nan_text if math.isnan(v) else col.fmt.format(v), v)
 
 
+def _simulated_s(res: Result) -> float:
+    """The simulated time a run's file reaches [s]."""
+    return float(res["time"][-1]) if len(res["time"]) else 0.0
+
+
 def comparable_runs(results: Sequence[Result]) -> list[bool]:
     """Which runs best marks compare: the complete runs of the longest simulated time among
     them. An interrupted or shorter run's metrics cover another stretch of time (an
     interrupted run got the best tracking error of a comparison for having stopped early)."""
-    ends = [float(r["time"][-1]) if len(r["time"]) else 0.0 for r in results]
+    ends = [_simulated_s(r) for r in results]
     longest = max((e for e, r in zip(ends, results) if r.complete), default=None)
     return [r.complete and longest is not None and abs(e - longest) <= 1e-9 * max(1.0, longest)
             for e, r in zip(ends, results)]
@@ -209,7 +214,7 @@ def metric_tables(results: Sequence[Result], labels: Sequence[str], window: floa
     ]
     comparable = comparable_runs(results)
     left_out = [f"'{lab}' ({'complete' if r.complete else r.attrs.get('status', 'incomplete')}, "
-                f"{float(r['time'][-1]) if len(r['time']) else 0.0:g} s simulated)"
+                f"{_simulated_s(r):g} s simulated)"
                 for lab, r, ok in zip(labels, results, comparable) if not ok]
     tables = []
     for key, title, cols, notes in specs:
