@@ -71,8 +71,13 @@ app = typer.Typer(
     help="Reproduce and extend observer-embedded distributed Lyapunov MPC for tethered space net robots.",
 )
 
-# flags take no value: metavar="" on their Options keeps typer's help from showing "<bool>" after them
 SET_HELP = "Override a config value, dotted.key=value (value parsed as YAML); repeatable."
+
+
+def _flag(*decls: str, **kw):
+    """An off-by-default flag: it takes no value, so its help shows none (typer's "<bool>"
+    after it read as if it did)."""
+    return typer.Option(False, *decls, metavar="", **kw)
 
 
 def _warn(specs) -> None:
@@ -90,9 +95,9 @@ def _print_version(value: bool) -> None:
 
 
 @app.callback()
-def _options(version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
+def _options(version: bool = _flag("--version", is_eager=True, callback=_print_version,
                                           help="Print tsnr's version, its git commit and whether the compiled "
-                                               "kernels are cached, then exit", metavar="")):
+                                               "kernels are cached, then exit")):
     """Reproduce and extend observer-embedded distributed Lyapunov MPC for tethered space net robots."""
 
 
@@ -128,8 +133,8 @@ def run(
     config: Path = typer.Argument(..., help="Experiment YAML, e.g. configs/f3.yaml"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Result file (or directory when the config declares several runs)"),
-    force: bool = typer.Option(False, "--force", help="Overwrite existing result files", metavar=""),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar", metavar=""),
+    force: bool = _flag("--force", help="Overwrite existing result files"),
+    quiet: bool = _flag("--quiet", "-q", help="No progress bar"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes for a config with several runs"),
 ):
     """Run an experiment (every run it declares) and store each result as HDF5."""
@@ -252,7 +257,7 @@ an editable install the first run does it otherwise, once)."""
 def validate(
     configs: List[Path] = typer.Argument(..., help="One or more experiment YAML files"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),
-    full: bool = typer.Option(False, "--full", help="Print the whole resolved config as YAML", metavar=""),
+    full: bool = _flag("--full", help="Print the whole resolved config as YAML"),
 ):
     """Check configs (schema and whole-scenario checks) and summarise the resolved experiments."""
     from tsnr_cli.config.loading import dump_config, load_study
@@ -297,7 +302,7 @@ def schema():
 @handles_errors
 def show(
     results: List[Path] = typer.Argument(..., help="Result files (.h5)"),
-    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON", metavar=""),
+    json_out: bool = _flag("--json", help="Print the metrics as JSON"),
     window: float = typer.Option(0.3, help="Steady-state window: the last fraction of the run"),
 ):
     """Print what a stored run was, whether it completed, and its headline metrics."""
@@ -358,7 +363,7 @@ def show(
 def check(
     config: Path = typer.Argument(..., help="Experiment YAML"),
     set_: List[str] = typer.Option([], "--set", help=SET_HELP),
-    json_out: bool = typer.Option(False, "--json", help="Print the table as JSON", metavar=""),
+    json_out: bool = _flag("--json", help="Print the table as JSON"),
 ):
     """Theory checks of Theorem 1: Schur radii, its quantities, the ultimate bound, the tightened safe sets."""
     import json
@@ -399,7 +404,7 @@ def check(
 def report(
     results: List[Path] = typer.Argument(..., help="Result files (.h5), or one sweep directory"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file or directory (default reports/NAME.html)"),
-    pdf: bool = typer.Option(False, "--pdf", help="Also write a PDF next to the HTML", metavar=""),
+    pdf: bool = _flag("--pdf", help="Also write a PDF next to the HTML"),
     title: Optional[str] = typer.Option(None, "--title", help="Document title"),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Run that ratios refer to (label or file)"),
     window: float = typer.Option(0.3, help="Steady-state window: the last fraction of each run"),
@@ -435,7 +440,7 @@ def animate(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output .gif (or .mp4 with ffmpeg), or a directory"),
     fps: int = typer.Option(20, min=1, help="Frames per second"),
     max_frames: int = typer.Option(300, "--max-frames", min=1, help="At most this many frames (0.1-0.2 s each)"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar", metavar=""),
+    quiet: bool = _flag("--quiet", "-q", help="No progress bar"),
 ):
     """Animate the tethered net of a stored run."""
     from tsnr_cli.report import animate as make_animation
@@ -473,7 +478,7 @@ def sweep(
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local processes (or LocalCluster workers)"),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"),
     cluster: Optional[str] = typer.Option(None, help="'local': start a Dask LocalCluster with --jobs workers"),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar", metavar=""),
+    quiet: bool = _flag("--quiet", "-q", help="No progress bar"),
 ):
     """Run a sweep (resumable: complete runs of the same config are reused) and write its index.csv."""
     from contextlib import nullcontext
@@ -533,17 +538,17 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
 @app.command()
 @handles_errors
 def reproduce(
-    quick: bool = typer.Option(False, "--quick", help="Shorter runs (same physics, 20 s each) for CI", metavar=""),
+    quick: bool = _flag("--quick", help="Shorter runs (same physics, 20 s each) for CI"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes"),
     out: Path = typer.Option(Path("reports/paper"), "--out", "-o", help="Directory for results and reports"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
-    json_out: bool = typer.Option(False, "--json", help="Print the verdicts as JSON keyed by claim number", metavar=""),
-    no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML/PDF documents", metavar=""),
-    sensitivity: bool = typer.Option(False, "--sensitivity",
-                                     help="Also run the four sensitivity studies (14 runs, N up to 48: 15-65 s)", metavar=""),
-    pdf: bool = typer.Option(False, "--pdf", help="Also write PDF documents", metavar=""),
-    force: bool = typer.Option(False, "--force", help="Rerun runs that are already stored", metavar=""),
-    update_baseline: bool = typer.Option(False, "--update-baseline", help="Record these verdicts as the new baseline", metavar=""),
+    json_out: bool = _flag("--json", help="Print the verdicts as JSON keyed by claim number"),
+    no_report: bool = _flag("--no-report", help="Skip the HTML/PDF documents"),
+    sensitivity: bool = _flag("--sensitivity",
+                                     help="Also run the four sensitivity studies (14 runs, N up to 48: 15-65 s)"),
+    pdf: bool = _flag("--pdf", help="Also write PDF documents"),
+    force: bool = _flag("--force", help="Rerun runs that are already stored"),
+    update_baseline: bool = _flag("--update-baseline", help="Record these verdicts as the new baseline"),
     variant: Optional[str] = typer.Option(
         None, "--variant", help="Judge the claims with this controller variant as the proposed method (e.g. "
         "dlmpc-certified; default output reports/paper-VARIANT); the paper's verdicts are printed beside"),
@@ -641,14 +646,14 @@ def reproduce(
 @handles_errors
 def audit(
     audit_file: Path = typer.Argument(Path("configs/paper/audit.yaml"), help="Audit YAML: claims, set, axes, maps"),
-    quick: bool = typer.Option(False, "--quick", help="Shorter runs (20 s each, same physics), as reproduce --quick", metavar=""),
+    quick: bool = _flag("--quick", help="Shorter runs (20 s each, same physics), as reproduce --quick"),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Local processes (or LocalCluster workers)"),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"),
     cluster: Optional[str] = typer.Option(None, help="'local': start a Dask LocalCluster with --jobs workers"),
     out: Path = typer.Option(Path("results/audit"), "--out", "-o", help="Directory of the audit's runs and audit.json"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
-    json_out: bool = typer.Option(False, "--json", help="Print the JSON document on standard output", metavar=""),
-    pdf: bool = typer.Option(False, "--pdf", help="Also write reports/audit.pdf", metavar=""),
+    json_out: bool = _flag("--json", help="Print the JSON document on standard output"),
+    pdf: bool = _flag("--pdf", help="Also write reports/audit.pdf"),
     html: Path = typer.Option(Path("reports/audit.html"), "--html", help="Where the HTML document goes"),
     screen: Optional[str] = typer.Option(None, "--screen", help="'morris': SALib's Morris screening of the numeric axes"),
     trajectories: Optional[int] = typer.Option(None, "--trajectories", min=2,
