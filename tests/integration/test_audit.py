@@ -49,6 +49,7 @@ def test_the_json_document_has_the_documented_schema(small):
     assert isinstance(doc["runs"], int) and doc["runs"] > 0 and isinstance(doc["wall_time_s"], float)
     for c in doc["claims"]:
         assert isinstance(c["text"], str)
+        assert set(c["threshold"]) == {"comparison", "value"} and isinstance(c["threshold"]["value"], float)
         assert isinstance(c["at_paper"]["holds"], bool) and isinstance(c["at_paper"]["fragile"], bool)
         assert _is_metric(c["at_paper"]["metric"])
         assert [s["axis"] for s in c["scans"]] == ["net.spacecraft_mass_kg", "controller.u_max_mps2"]
@@ -249,6 +250,30 @@ def test_the_drawn_thresholds_decide_the_verdicts_of_the_scans(small):
 
     compare = {"<": operator.lt, "<=": operator.le, "=": operator.eq}
     for c in small["doc"]["claims"]:
-        op, bound = metric_threshold(c["id"])
+        op, bound = c["threshold"]["comparison"], c["threshold"]["value"]
+        assert (op, bound) == metric_threshold(c["id"])
         for s in c["scans"]:
             assert s["holds"] == [compare[op](m["value"], bound) for m in s["metric"]], (c["id"], s["axis"])
+
+
+def test_the_document_draws_the_thresholds_the_audit_stored(small, tmp_path, monkeypatch):
+    """An audit.json keeps what its verdicts were judged against: the plots draw that, not
+    today's constants; a document from before thresholds were stored takes today's."""
+    import copy
+
+    from tsnr_cli.experiments.audit import metric_threshold
+    from tsnr_cli.report import audit as report
+
+    drawn = []
+    real = report.scan_figure
+    monkeypatch.setattr(report, "scan_figure", lambda *a: drawn.append(a[3]) or real(*a))
+    doc = copy.deepcopy(small["doc"])
+    for c in doc["claims"]:
+        c["threshold"]["value"] = 0.123
+    report.write_audit_document(doc, tmp_path / "a.html")
+    assert drawn and set(drawn) == {(c["threshold"]["comparison"], 0.123) for c in doc["claims"]}
+    drawn.clear()
+    for c in doc["claims"]:
+        del c["threshold"]
+    report.write_audit_document(doc, tmp_path / "b.html")
+    assert set(drawn) == {metric_threshold(c["id"]) for c in doc["claims"]}

@@ -48,6 +48,16 @@ def metric_threshold(claim: int) -> tuple[str, float] | None:
             9: ("<", cl.SMALL_ERROR_M)}.get(claim)
 
 
+def stored_threshold(claim: dict) -> tuple[str, float] | None:
+    """The threshold an audit document's claim entry was judged against (``threshold``, as
+    the audit wrote it); documents written before it was stored take today's
+    :func:`metric_threshold`."""
+    if "threshold" not in claim:
+        return metric_threshold(claim["id"])
+    t = claim["threshold"]
+    return None if t is None else (t["comparison"], t["value"])
+
+
 # --------------------------------------------------------------------------- the audit file
 
 
@@ -538,7 +548,9 @@ def run_audit(audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launc
                 entry["metric"] = [[None if isinstance(c, str) else _metric(c) for c in row] for row in cells]
                 entry["files"] = [[[] if isinstance(c, str) else c.runs for c in row] for row in cells]
             maps.append(entry)
+        threshold = metric_threshold(n)
         c = {"id": n, "text": base_v.claim,
+             "threshold": None if threshold is None else {"comparison": threshold[0], "value": threshold[1]},
              "at_paper": {"holds": base_v.reproduced, "fragile": bool(base_v.fragile), "metric": _metric(base_v),
                           "files": base_v.runs},
              "scans": scans, "maps": maps,

@@ -2,7 +2,7 @@
 what it would take, a small plot per scan (verdict band, flip points, the claim's threshold),
 a heatmap per map (verdict colour, metric value, base point marked, each cell linked to its
 result files). Draws only what :func:`tsnr_cli.experiments.audit.run_audit` computed and the
-claims' thresholds (:func:`tsnr_cli.experiments.audit.metric_threshold`)."""
+claims' thresholds as the audit document stored them (:func:`tsnr_cli.experiments.audit.stored_threshold`)."""
 
 from __future__ import annotations
 
@@ -132,7 +132,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, metric_threshold, more_text, verdict_words
+    from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, more_text, stored_threshold, verdict_words
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.report.style import styled
 
@@ -147,7 +147,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
                 entry = {"s": s, "png": None, "cells": []}
                 if not s["skipped"] and s["values"]:
                     entry["png"], entry["w"], entry["h"] = _png(scan_figure(s, doc["base_point"][s["axis"]], name,
-                                                                            metric_threshold(c["id"])))
+                                                                            stored_threshold(c)))
                     entry["cells"] = [{"value": _short(v), "holds": h, "fragile": f, "metric": m,
                                        "links": [_link(p, html) for p in files],
                                        "base": v == doc["base_point"][s["axis"]]}
@@ -190,7 +190,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     from matplotlib.figure import Figure
     from matplotlib.layout_engine import ConstrainedLayoutEngine
 
-    from tsnr_cli.experiments.audit import METRIC_NAMES, format_summary, metric_threshold
+    from tsnr_cli.experiments.audit import METRIC_NAMES, format_summary, stored_threshold
     from tsnr_cli.report.document import _Pdf
     from tsnr_cli.report.style import drawing_into, styled
 
@@ -204,7 +204,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     rows, cols = PANELS_PER_PAGE
     for c in doc["claims"]:
         name = METRIC_NAMES[c["id"]]
-        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name, metric_threshold(c["id"]))) for s in c["scans"]
+        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name, stored_threshold(c))) for s in c["scans"]
                   if not s["skipped"] and s["values"]]
         panels += [(map_figure, (m, doc["base_point"], name)) for m in c["maps"] if not m["skipped"]]
         for start in range(0, len(panels), rows * cols):
