@@ -73,7 +73,7 @@ def make_result(rng, name="run", paths=None, net=False, **config) -> Result:
             "net/elements": np.array(elems), "net/node_position0": grid,
             "net/node_position": grid[None] + rng.normal(0, 0.1, (3, 9, 3)), "net/node_time": np.array([2.0, 4.0, 6.0]),
             "net/cable_nodes": np.array([[0], [2], [8], [6]]), "net/cable_spacecraft": np.arange(4),
-            "net/cable_tension": rng.uniform(0, 5, (K, 4)),
+            "net/cable_tension": rng.uniform(0, 5, (K, 4)), "net/force_on_spacecraft": rng.normal(0, 2, (K, M, 3)),
         })
     attrs = {"name": name, "config_resolved": yaml.safe_dump(_config(**config)), "complete": True, "status": "complete"}
     return Result(f"/tmp/{name}.h5", attrs, data)
@@ -241,6 +241,24 @@ def test_net_snapshot_mesh_is_drawn_from_the_stored_nodes(rng):
     assert [ax.get_title() for ax in fig.axes] == ["t = 0.0 s", "t = 6.0 s"]
     with pytest.raises(ResultFileError, match="no net data"):
         F.net_snapshots(make_result(rng))
+
+
+def test_cable_panels_draw_the_step_mean_force_on_each_cables_spacecraft_and_the_sampled_tension(rng):
+    """A snap shorter than a step falls between the step-end samples of the tension; the
+    step mean of the transmitted force keeps it, so each cable's panel draws both, the
+    force of the spacecraft that cable pulls (cables need not be numbered as spacecraft)."""
+    res = make_result(rng, net=True)
+    res.data["net/cable_spacecraft"] = np.array([2, 0, 3, 1])
+    fig = F.net_tension_figure(res)
+    force = np.linalg.norm(res["net/force_on_spacecraft"], axis=-1)
+    for n, sc in enumerate([2, 0, 3, 1]):
+        ax = fig.axes[n]
+        assert ax.get_title() == f"cable {n + 1} (to S{sc + 1})"
+        solid, dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() in ("-", "--")]
+        assert solid.get_linestyle() == "-" and dashed.get_linestyle() == "--"
+        np.testing.assert_array_equal(solid.get_ydata(), force[:, sc])
+        np.testing.assert_array_equal(dashed.get_ydata(), res["net/cable_tension"][:, n])
+        np.testing.assert_allclose(solid.get_xdata(), res["time"][1:])
 
 
 def test_labels_from_config_differences(rng):

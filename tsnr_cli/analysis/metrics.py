@@ -44,6 +44,17 @@ def estimation_errors(res: Result) -> np.ndarray:
     raise ResultFileError(f"{res.path}: the run has no observer datasets (observer/x_e or observer/x_o)")
 
 
+def cable_loads(res: Result) -> tuple[np.ndarray, np.ndarray]:
+    """Per towing cable, both (K, cables) [N]: the magnitude of the force the net transmits
+    to the cable's spacecraft, averaged over each control step (every snap of the cable
+    shows in it, spread over its step), and the cable's tension at the step end (a sample:
+    a snap shorter than a step can fall between two samples and not show at all)."""
+    tension = np.asarray(res["net/cable_tension"], dtype=float)
+    spacecraft = np.asarray(res.get("net/cable_spacecraft", np.arange(tension.shape[1])), dtype=int)
+    force = np.linalg.norm(np.asarray(res["net/force_on_spacecraft"], dtype=float), axis=-1)
+    return force[:, spacecraft], tension
+
+
 def gamma_of(res: Result) -> float | None:
     """The scalar gamma of A_psi = gamma I, or None when A_psi is not a multiple of I."""
     a_psi = res.config.observer.a_psi

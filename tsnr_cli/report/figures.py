@@ -15,7 +15,7 @@ import numpy as np
 
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.analysis.metrics import (
-    centre_error, closest_approach, disturbance_estimates, estimation_errors, formation_errors, gamma_of,
+    cable_loads, centre_error, closest_approach, disturbance_estimates, estimation_errors, formation_errors, gamma_of,
     reference_centre, steady_window, tracking_errors, violation_mask,
 )
 from tsnr_cli.report.runs import run_labels
@@ -856,7 +856,9 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
     Returns
     -------
     matplotlib.figure.Figure
-        Panels ``cable 1`` .. ``cable 4``: tension [N] against time, one line per run;
+        Panels ``cable 1`` .. ``cable 4`` against time, one colour per run: the force the
+        cable transmits to its spacecraft, mean over each step (solid), and the cable's
+        tension at the step end (dashed) [N], see :func:`~tsnr_cli.analysis.metrics.cable_loads`;
         bottom panel: kinetic (solid) and elastic (dashed) energy of the net [J], log.
     """
     rs, labs = _runs(results, labels)
@@ -871,12 +873,14 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
     axd = fig.subplot_mosaic(mosaic, sharex=True, height_ratios=[1.0] * rows + [1.15])
     sc_of = [None] * n_cables
     for res, lab, k in pairs:
-        tension = np.asarray(res["net/cable_tension"], dtype=float)
+        mean_force, tension = cable_loads(res)
+        # the step mean is over [t_k, t_k + dt], drawn at its end like the step-end sample
         t = _step_time(res, tension.shape[0]) + res.config.simulation.dt_s
         sc = np.asarray(res.get("net/cable_spacecraft", np.arange(n_cables)), dtype=int)
         c = run_colour(k) if len(rs) > 1 else "black"
         for n in range(min(n_cables, tension.shape[1])):
-            axd[f"c{n}"].plot(t, tension[:, n], color=c, lw=1.0, label=lab)
+            axd[f"c{n}"].plot(t, mean_force[:, n], color=c, lw=1.0, label=lab)
+            axd[f"c{n}"].plot(t, tension[:, n], color=c, lw=0.7, ls="--", alpha=0.8)
             sc_of[n] = int(sc[n]) + 1
         energies = []
         for key, ls, name in (("net/energy_kinetic", "-", "kinetic"), ("net/energy_elastic", "--", "elastic")):
@@ -889,12 +893,20 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
     for n in range(n_cables):
         ax = axd[f"c{n}"]
         ax.set_title(f"cable {n + 1} (to S{sc_of[n]})" if sc_of[n] else f"cable {n + 1}")
-        ax.set_ylabel("tension [N]")
+        ax.set_ylabel("force [N]")
         # the half-width panels share t with the full-width one below: label their t too
         ax.xaxis.set_tick_params(labelbottom=True)
+    from matplotlib.lines import Line2D
+
+    axd["c0"].legend([Line2D([], [], color="black", lw=1.0), Line2D([], [], color="black", lw=0.7, ls="--")],
+                     ["on the spacecraft, step mean", "tension at the step end"], loc="upper left")
+    # room between a row's titles and the time labels of the row above
+    if fig.get_layout_engine() is not None:
+        fig.get_layout_engine().set(h_pad=0.08)
     axd["energy"].set_ylabel("net energy [J]")
     axd["energy"].set_xlabel("t [s]")
-    axd["energy"].legend(loc="best", ncols=2 if len(rs) > 1 else 1)
+    if axd["energy"].get_lines():  # files without the energies (or of another writer) draw none
+        axd["energy"].legend(loc="best", ncols=2 if len(rs) > 1 else 1)
     if len(rs) > 1:
         _figure_legend(fig, [axd[f"c{n}"] for n in range(n_cables)])
     return fig
