@@ -171,7 +171,8 @@ def run(
 
     def done(oc):
         if not quiet:
-            typer.echo(f"  {'FAILED ' + oc.error if oc.error else 'done'}: {oc.path}", err=True)
+            what = {"failed": f"FAILED {oc.error}", "copied": f"copy of {oc.copy_of}"}.get(oc.kind, "done")
+            typer.echo(f"  {what}: {oc.path}", err=True)
 
     with Launcher(min(jobs, len(specs))) as launcher:
         results = launch(specs, paths, launcher, on_done=done)
@@ -492,6 +493,12 @@ def sweep(
         _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher)
 
 
+def _counted(counts: dict) -> str:
+    """'38 computed, 2 copied, 0 reused, 0 failed': copied from a stored run of the same physics
+    (the run store, or another run of this sweep), reused from the output directory."""
+    return ", ".join(f"{n} {kind}" for kind, n in counts.items())
+
+
 def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> None:
     from tsnr_cli.config.loading import load_study
     from tsnr_cli.experiments.sweep import index_entry, run_sweep, write_index
@@ -499,7 +506,7 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
     _warn(specs)
     out = out or Path("results") / "sweeps" / sweep_file.stem
-    counts = {"complete": 0, "reused": 0, "failed": 0}
+    counts = {"computed": 0, "copied": 0, "reused": 0, "failed": 0}
     failures = []
     entries = {}  # index rows read as runs finish: with --jobs > 1 while the workers compute
     bar = None
@@ -512,12 +519,12 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
         task = bar.add_task("sweep", total=len(specs), note="")
 
     def on_done(oc):
-        counts["failed" if oc.error else oc.status] += 1
+        counts[oc.kind] += 1
         if oc.error:
             failures.append(oc)
         entries[oc.path] = index_entry(oc)
         if bar is not None:
-            bar.update(task, advance=1, note=f"{counts['complete']} computed, {counts['reused']} reused, {counts['failed']} failed")
+            bar.update(task, advance=1, note=_counted(counts))
 
     from tsnr_cli.experiments.cache import RunStore
 
@@ -527,8 +534,7 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
         if bar is not None:
             bar.stop()
     index = write_index(specs, outcomes, out, entries)
-    typer.echo(f"{len(specs)} runs: {counts['complete']} computed, {counts['reused']} reused, {counts['failed']} failed; "
-               f"index {index}")
+    typer.echo(f"{len(specs)} runs: {_counted(counts)}; index {index}")
     for oc in failures:
         typer.echo(f"  failed: {oc.path.name}: {oc.error}", err=True)
     if failures:

@@ -6,6 +6,7 @@ it with the same run uninterrupted.
 
 import csv
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -267,6 +268,7 @@ def index_rows(path: Path) -> list[dict]:
         row.pop("solve_ms_median")
         row.pop("solve_ms_p95")
         row["status"] = row["status"].replace("reused", "complete")  # what this sweep did with a complete file
+        row.pop("copy_of")  # likewise: whether it copied the run from the session's run store
     return rows
 
 
@@ -322,7 +324,9 @@ def test_sweep_recomputes_truncated_and_corrupted_files(uninterrupted_sweep, tmp
         fh.write(os.urandom(4096))
     res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out), capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert "3 runs: 2 computed, 1 reused, 0 failed" in res.stdout  # the intact file is kept
+    # the intact file is kept; the other two are computed or copied from the run store
+    assert re.search(r"3 runs: (\d) computed, (\d) copied, 1 reused, 0 failed", res.stdout), res.stdout
+    assert sum(map(int, re.search(r"(\d) computed, (\d) copied", res.stdout).groups())) == 2
     assert index_rows(out / "index.csv") == expected
     assert load_result(truncated).complete and load_result(corrupted).complete
 

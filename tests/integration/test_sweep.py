@@ -298,3 +298,22 @@ def test_the_axis_caption_says_what_the_figure_drew():
     assert "the axis takes 7 distinct values, more than 6 to group by" in axis_caption(shared, "a")
     assert axis_caption(runs([1, 2, 3]), "a").startswith("One run per value")
     assert axis_caption(runs([1, 2, 2, 3, 3]), "a").startswith("Median (line) and 5-95 % band over the 1-2 runs")
+
+
+def test_runs_copied_from_the_run_store_are_counted_and_indexed_as_copies(sweep_file, tmp_path, cli, monkeypatch):
+    """A second sweep of the same physics into a new directory copies every run from the
+    store: it says so, and each index row names the file it copies (they were counted as
+    computed)."""
+    path = sweep_file()
+    monkeypatch.setenv("TSNR_STORE", str(tmp_path / "store"))
+    code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "a")
+    assert code == 0 and "8 runs: 8 computed, 0 copied, 0 reused, 0 failed" in out, out
+    code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "b")
+    assert code == 0 and "8 runs: 0 computed, 8 copied, 0 reused, 0 failed" in out, out
+    with open(tmp_path / "a" / "index.csv") as fh:
+        assert [row["copy_of"] for row in csv.DictReader(fh)] == [""] * 8
+    with open(tmp_path / "b" / "index.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert all(row["status"] == "complete" and Path(row["copy_of"]).is_file() for row in rows)
+    for row in rows:
+        assert np.array_equal(load_result(tmp_path / "b" / row["file"])["state"], load_result(row["copy_of"])["state"])

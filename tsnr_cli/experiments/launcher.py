@@ -241,6 +241,15 @@ class Outcome:
     error: str | None = None
     copy_of: Path | None = None  # stored as a copy of this file (same physics)
 
+    @property
+    def kind(self) -> str:
+        """computed, copied (from a stored run of the same physics), reused or failed."""
+        if self.error is not None:
+            return "failed"
+        if self.status == "reused":
+            return "reused"
+        return "computed" if self.copy_of is None else "copied"
+
 
 @dataclass
 class Plan:

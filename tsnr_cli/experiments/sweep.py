@@ -92,9 +92,10 @@ def write_index(specs, outcomes: list, out_dir: Path, entries: dict | None = Non
     path = Path(out_dir) / INDEX_FILE
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["run", "label", *axes, "status", *INDEX_METRICS, "file", "config_hash"])
+        w.writerow(["run", "label", *axes, "status", *INDEX_METRICS, "file", "config_hash", "copy_of"])
         for spec, oc in zip(specs, outcomes):
             status, metrics = entries.get(oc.path) or index_entry(oc)
             w.writerow([spec.name, spec.label, *(_cell(spec.overrides.get(k)) for k in axes), status,
-                        *(metrics.get(m, "") for m in INDEX_METRICS), oc.path.name, config_hash(spec)])
+                        *(metrics.get(m, "") for m in INDEX_METRICS), oc.path.name, config_hash(spec),
+                        "" if oc.copy_of is None else str(oc.copy_of)])
     return path
