@@ -169,9 +169,9 @@ def test_sweep_report_leaves_failed_runs_out_of_the_scans(configs_dir, tmp_path,
 
     drawn = []
 
-    def axis_figure(runs, axis, solver_steps, left_out=0):
+    def axis_figure(runs, axis, left_out=0):
         drawn.append(([r.row["label"] for r in runs], left_out))
-        return real(runs, axis, solver_steps, left_out)
+        return real(runs, axis, left_out)
 
     real = sweep_report.axis_figure
     monkeypatch.setattr(sweep_report, "axis_figure", axis_figure)
@@ -191,7 +191,7 @@ def test_sweep_report_leaves_failed_runs_out_of_the_scans(configs_dir, tmp_path,
     assert drawn == [(["amplitude_mps2-0.005", "amplitude_mps2-0.004"], 1)]
     runs, _ = sweep_report.load_sweep(out)
     ok = [r for r in runs if r.ok]
-    fig = real(ok, "disturbance.f1.amplitude_mps2", {}, left_out=1)
+    fig = real(ok, "disturbance.f1.amplitude_mps2", left_out=1)
     assert fig._suptitle.get_text() == "Metrics against disturbance.f1.amplitude_mps2 (2 runs; 1 failed or incomplete left out)"
     median = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "median"][0]
     assert np.allclose(sorted(median.get_ydata()), sorted(r.metrics["centre_rms_m"] for r in ok))
@@ -243,7 +243,7 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
     from tsnr_cli.report.sweep import axis_figure, load_sweep
 
     runs, axes = load_sweep(out)
-    fig = axis_figure(runs, "disturbance.kind", {})
+    fig = axis_figure(runs, "disturbance.kind")
     median_line = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "median"][0]
     expect = [np.median([r.metrics["centre_rms_m"] for r in runs if r.axes["disturbance.kind"] == k]) for k in ("f1", "f2")]
     assert np.allclose(median_line.get_ydata(), expect)
@@ -288,12 +288,12 @@ def test_the_axis_caption_says_what_the_figure_drew():
 
     def runs(values):
         return [SweepRun({}, {"a": v}, {"centre_rms_m": 1.0 + i, "formation_rms_m": 1.0, "min_distance_m": 1.0,
-                                        "fallback_count": 0.0}, Path(f"r{i}.h5"), True) for i, v in enumerate(values)]
+                                        "fallback_share": 0.0}, Path(f"r{i}.h5"), True) for i, v in enumerate(values)]
 
     many = runs([0.1 * i for i in range(8)])
     assert axis_caption(many, "a") == ("Each dot is one run; every run has its own value of the axis, "
                                        "so there is no median or band.")
-    assert not any(ln.get_label() == "median" for ln in axis_figure(many, "a", {}).axes[0].get_lines())
+    assert not any(ln.get_label() == "median" for ln in axis_figure(many, "a").axes[0].get_lines())
     shared = runs([0.1 * (i % 7) for i in range(14)])
     assert "the axis takes 7 distinct values, more than 6 to group by" in axis_caption(shared, "a")
     assert axis_caption(runs([1, 2, 3]), "a").startswith("One run per value")

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tsnr_cli.analysis.metrics import violation_mask
+from tsnr_cli.analysis.metrics import at_input_bound, violation_mask
 from tsnr_cli.io.results import Result
 
 
@@ -100,8 +100,7 @@ def safety_only_feasible(res: Result, k: int, i: int) -> tuple[bool, str]:
 def diagnose(res: Result, check_safety: bool = True) -> Diagnosis:
     """The first departure from the optimal path and what constrained it."""
     path = np.asarray(res["solver/path"]) if "solver/path" in res else None
-    u_max = res.config.controller.u_max_mps2
-    sat = float(np.mean(np.any(np.abs(res["input"]) >= u_max * (1 - 1e-9), axis=-1)))
+    sat = float(np.mean(at_input_bound(res).any(axis=-1)))
     viol = np.nonzero(violation_mask(res).any(axis=1))[0]
     first_viol = float(res["time"][viol[0]]) if viol.size else None
     if path is None or res.is_auxiliary:

@@ -107,6 +107,22 @@ def violation_mask(res: Result) -> np.ndarray:
 
 
 
+def at_input_bound(res: Result) -> np.ndarray:
+    """Which applied input components sit at the box, |u| >= u_max (to 1e-9 relative): (K, M, 3)."""
+    return np.abs(np.asarray(res["input"], dtype=float)) >= res.config.controller.u_max_mps2 * (1 - 1e-9)
+
+
+def solve_time_stats(wall_s) -> dict:
+    """Median, 95th percentile and largest of solver wall times given in seconds, in ms (NaN
+    when there are none), and their count: of one run (:func:`summary`) or pooled over many
+    (the sweep report)."""
+    w = np.asarray(wall_s, dtype=float)
+    if not w.size:
+        return {"n": 0, "median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {"n": int(w.size), "median": float(np.median(w) * 1e3), "p95": float(np.percentile(w, 95) * 1e3),
+            "max": float(w.max() * 1e3)}
+
+
 def check_window(fraction: float) -> float:
     """``fraction`` if it is a steady-state window, the last part of a run: 0 < fraction <= 1.
 
@@ -194,14 +210,17 @@ def _summary(res: Result, window: float, settle_tol_m: float) -> dict:
         wall = np.asarray(res["solver/wall_time_s"], dtype=float)
         path = np.asarray(res["solver/path"])
         by_design = res.is_auxiliary  # uhat is the law: nothing falls back
+        times = solve_time_stats(wall)
+        fallbacks = 0 if by_design else int(np.count_nonzero(path != "optimal"))
         out.update({
-            "solve_ms_median": float(np.median(wall) * 1e3) if wall.size else float("nan"),
-            "solve_ms_p95": float(np.percentile(wall, 95) * 1e3) if wall.size else float("nan"),
-            "solve_ms_max": float(wall.max() * 1e3) if wall.size else float("nan"),
+            "solve_ms_median": times["median"],
+            "solve_ms_p95": times["p95"],
+            "solve_ms_max": times["max"],
             "optimal_count": int(np.count_nonzero(path == "optimal")),
             "relaxed_count": int(np.count_nonzero(path == "relaxed")),
             "auxiliary_count": int(np.count_nonzero(path == "auxiliary")),
-            "fallback_count": 0 if by_design else int(np.count_nonzero(path != "optimal")),
+            "fallback_count": fallbacks,
+            "fallback_share": fallbacks / path.size if path.size else float("nan"),
             "solver_violation_max": float(np.nanmax(res["solver/violation"])) if res["solver/violation"].size else 0.0,
         })
     return out

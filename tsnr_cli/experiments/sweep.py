@@ -56,7 +56,8 @@ def run_sweep(specs, out_dir: Path, jobs: int = 1, scheduler: str | None = None,
 #: the steady-state window of the index's metrics (the last fraction of each run)
 INDEX_WINDOW = 0.3
 INDEX_METRICS = ("centre_rms_m", "formation_rms_m", "tracking_rms_m", "min_distance_m", "max_distance_m",
-                 "violation_samples", "fuel_total_mps", "solve_ms_median", "solve_ms_p95", "fallback_count")
+                 "violation_samples", "fuel_total_mps", "solve_ms_median", "solve_ms_p95", "fallback_count",
+                 "fallback_share")
 
 
 def _cell(value) -> str:

@@ -93,10 +93,6 @@ def _missing(rs: list[Result], ok: Callable[[Result], bool], what: str) -> str |
     return None
 
 
-def _variant(res: Result) -> str:
-    return res.config.controller.variant
-
-
 FIGURES: list[FigureSpec] = [
     FigureSpec("trajectories", "3D formation trajectories", "figs 3, 14",
                "Paths of the spacecraft (solid, ○ start, □ end), their references τ_i (dotted), the reference of the "
@@ -710,7 +706,7 @@ def _coverage_note(spec: FigureSpec, results: list[Result], labels: list[str]) -
         if missing:
             notes.append(f" Not in this figure (no data): {', '.join(missing)}.")
     if spec.key == "solver":
-        aux = [lab for r, lab in zip(results, labels) if _variant(r) == "auxiliary"]
+        aux = [lab for r, lab in zip(results, labels) if r.is_auxiliary]
         if aux and len(aux) < len(results):
             notes.append(f" No fallback row for the auxiliary variant (uhat by design): {', '.join(aux)}.")
     if spec.key == "safety":

@@ -15,7 +15,7 @@ import numpy as np
 
 from tsnr_cli.errors import ResultFileError
 from tsnr_cli.analysis.metrics import (
-    cable_loads, centre_error, closest_approach, disturbance_estimates, estimation_errors, formation_errors, gamma_of,
+    at_input_bound, cable_loads, centre_error, closest_approach, disturbance_estimates, estimation_errors, formation_errors, gamma_of,
     reference_centre, steady_window, tracking_errors, violation_mask,
 )
 from tsnr_cli.report.runs import run_labels
@@ -660,7 +660,7 @@ def _input_panels(axs, res: Result, per_axis_labels: bool) -> float:
             ax.set_title(f"u_{AXIS_NAMES[a]}", fontsize=9)
     if not (np.isfinite(u_max) and u.size):
         return float("nan")
-    return float(np.mean(np.abs(u) >= u_max * (1 - 1e-9)))
+    return float(np.mean(at_input_bound(res)))
 
 
 @with_style

@@ -19,14 +19,13 @@ def _sweep_runs(study):
     from tsnr_cli.report.sweep import SweepRun
     from tsnr_cli.io.results import load_result
 
-    runs, steps = [], {}
+    runs = []
     for spec, path in zip(study.specs, study.paths):
         res = load_result(path)
         s = summary(res)
         runs.append(SweepRun({"run": spec.name, "label": spec.label, "fallback_count": s.get("fallback_count", "")},
                              dict(spec.overrides), s, path, res.complete))
-        steps[path] = res.n_steps * res.n_agents
-    return runs, steps
+    return runs
 
 
 def figure_document(args):
@@ -155,18 +154,17 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
             break
     sens = []
     for st in sensitivity:
-        runs, steps = _sweep_runs(st)
+        runs = _sweep_runs(st)
         axes = [a for a in dict.fromkeys(k for s in st.specs for k in s.overrides)
                 if len({repr(s.overrides.get(a)) for s in st.specs}) > 1]
         figs = []
         if len(axes) == 1:
-            b64, w, h = _png(axis_figure(runs, axes[0], steps))
+            b64, w, h = _png(axis_figure(runs, axes[0]))
             figs.append({"png": b64, "w": w, "h": h, "title": f"Metrics against {axes[0]}"})
         rows = []
         for r in runs:
-            n = steps.get(r.path) or 1
             rows.append({"label": r.row["label"], "metrics": r.metrics,
-                         "fallback_share": (r.metrics.get("fallback_count", 0) or 0) / n})
+                         "fallback_share": r.metrics.get("fallback_share", 0.0)})
         sens.append({"title": st.specs[0].config.description or st.config.stem, "file": st.config.name,
                      "axes": axes, "rows": rows, "figures": figs})
     from tsnr_cli.experiments.audit import audit_link

@@ -56,6 +56,8 @@ def _parse_axis(text: str):
 
 
 def load_sweep(sweep_dir: Path) -> tuple[list[SweepRun], list[str]]:
+    from tsnr_cli.experiments.sweep import INDEX_METRICS
+
     index = Path(sweep_dir) / "index.csv"
     if not index.exists():
         raise ResultFileError(f"{sweep_dir}: no index.csv; this is not a sweep directory (run `tsnr sweep SWEEP.yaml` first)")
@@ -66,9 +68,7 @@ def load_sweep(sweep_dir: Path) -> tuple[list[SweepRun], list[str]]:
     axes = fields[2:fields.index("status")] if "status" in fields else []
     runs = []
     for row in rows:
-        m = {k: _num(row.get(k, "")) for k in ("centre_rms_m", "formation_rms_m", "tracking_rms_m", "min_distance_m",
-                                                "max_distance_m", "violation_samples", "fuel_total_mps", "solve_ms_median",
-                                                "fallback_count")}
+        m = {k: _num(row[k]) for k in INDEX_METRICS if row.get(k, "") != ""}
         runs.append(SweepRun(row, {a: _parse_axis(row[a]) for a in axes if row.get(a, "") != ""}, m,
                              Path(sweep_dir) / row["file"], row["status"] in ("complete", "reused")))
     return runs, axes
@@ -101,7 +101,7 @@ def axis_caption(runs: list[SweepRun], axis: str) -> str:
     return f"Median (line) and 5-95 % band over the {n} runs that share each value; dots are single runs."
 
 
-def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int], left_out: int = 0):
+def axis_figure(runs: list[SweepRun], axis: str, left_out: int = 0):
     """Each metric against one axis: median and 5-95 % band (categories) or scatter (draws),
     over ``runs`` (the complete ones; ``left_out`` the others, named in the title)."""
     values, cats, scatter = _axis_groups(runs, axis)
@@ -109,7 +109,7 @@ def axis_figure(runs: list[SweepRun], axis: str, solver_steps: dict[Path, int], 
         fig = new_figure(2.3 * len(METRICS) + 0.6)
         axs = fig.subplots(len(METRICS), 1, sharex=True)
         for ax, (key, label, log) in zip(axs, METRICS):
-            y = np.array([_metric(r, key, solver_steps) for r in runs])
+            y = np.array([r.metrics.get(key, float("nan")) for r in runs])
             if scatter:
                 x = np.array(values, dtype=float)
                 ax.plot(x, y, "o", ms=3.5, color=run_colour(0), alpha=0.7, label="one run")
@@ -139,13 +139,6 @@ def _fmt(value) -> str:
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
-def _metric(run: SweepRun, key: str, solver_steps: dict[Path, int]) -> float:
-    if key == "fallback_share":
-        n = solver_steps.get(run.path)
-        return run.metrics["fallback_count"] / n if n else float("nan")
-    return run.metrics.get(key, float("nan"))
-
-
 def solver_time_figure(times_ms: np.ndarray):
     with styled():
         fig = new_figure(3.2)
@@ -171,8 +164,8 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli import __version__
-    from tsnr_cli.analysis.metrics import check_window, summary
-    from tsnr_cli.experiments.sweep import INDEX_WINDOW
+    from tsnr_cli.analysis.metrics import check_window, solve_time_stats, summary
+    from tsnr_cli.experiments.sweep import INDEX_METRICS, INDEX_WINDOW
     from tsnr_cli.io.results import load_result
     from tsnr_cli.report.document import _png, generated_now
 
@@ -181,37 +174,35 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     runs, axes = load_sweep(sweep_dir)
     if not runs:
         raise ResultFileError(f"{sweep_dir}/index.csv lists no runs")
-    solver_steps: dict[Path, int] = {}
-    times = []
+    walls = []
     for r in runs:
         if r.path.exists():
             try:
                 res = load_result(r.path)
             except ResultFileError:
                 continue
-            if window != INDEX_WINDOW:  # the index's metrics are of its own window
+            # the index's metrics are of its own window; an index from before a metric was
+            # added lacks it
+            if window != INDEX_WINDOW or any(k not in r.metrics for k in INDEX_METRICS):
                 s = summary(res, window)
-                r.metrics.update({k: s[k] for k in r.metrics if k in s})
+                r.metrics.update({k: s[k] for k in INDEX_METRICS if k in s})
             if "solver/wall_time_s" in res:
-                w = np.asarray(res["solver/wall_time_s"], dtype=float)
-                solver_steps[r.path] = w.size
-                times.append(w.ravel() * 1e3)
-    times_ms = np.concatenate(times) if times else np.zeros(0)
+                walls.append(np.asarray(res["solver/wall_time_s"], dtype=float).ravel())
+    wall_s = np.concatenate(walls) if walls else np.zeros(0)
     varying = _varying(runs, axes)
     # a failed or cut-short run's metrics cover only the steps it stored: not a point of the scans
     ok = [r for r in runs if r.ok]
     figures = []
     for axis in [a for a in varying if a not in INDEX_AXES] if ok else []:
-        fig = axis_figure(ok, axis, solver_steps, left_out=len(runs) - len(ok))
+        fig = axis_figure(ok, axis, left_out=len(runs) - len(ok))
         figures.append({"key": f"axis-{len(figures)}", "title": f"Metrics against {axis}", "fig": fig,
                         "caption": axis_caption(ok, axis)})
-    figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(times_ms),
+    figures.append({"key": "solver-time", "title": "Solver time distribution", "fig": solver_time_figure(wall_s * 1e3),
                     "caption": "Every per-agent solve of every run (wall time around the solver call), log scale."})
     worst = sorted(ok, key=lambda r: -np.nan_to_num(r.metrics["centre_rms_m"], nan=np.inf))[:8]
     generated = generated_now()
     title = title or f"tsnr sweep: {sweep_dir.name}"
-    solver = ({"n": times_ms.size, "median": float(np.median(times_ms)), "p95": float(np.percentile(times_ms, 95)),
-               "max": float(times_ms.max())} if times_ms.size else None)
+    solver = solve_time_stats(wall_s) if wall_s.size else None
     summary_items = _summary_items(runs, ok, varying, axes, solver, window)
     worst_table = _worst_table(worst, varying)
     out_html = Path(out_html)
