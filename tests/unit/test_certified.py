@@ -15,6 +15,7 @@ from tsnr_cli.model.dynamics import discretise
 from tsnr_cli.model.observer import Observer
 from tsnr_cli.model.theory import (auxiliary_error_matrices, designed_lyapunov_weights, observer_error_matrices,
                              observer_estimate_map, theorem1, unsaturated_level_set)
+from tsnr_cli.model.design import auxiliary_gain, input_weight_matrix
 
 A, B = discretise(7.2388e-5, 0.1)
 OBS = (0.5 * np.eye(6), 0.1 * np.eye(6), -0.75 * np.eye(6), -A)  # SPEC 5 paper values
@@ -22,11 +23,11 @@ K_CERT = np.hstack([0.01 * np.eye(3), 0.2 * np.eye(3)])  # w = 0.1 rad/s, zeta =
 
 
 def test_bandwidth_fields_give_the_papers_gain_with_the_default_damping():
-    k = ControllerConfig(aux_bandwidth_radps=math.sqrt(9.4)).gain()
+    k = auxiliary_gain(ControllerConfig(aux_bandwidth_radps=math.sqrt(9.4)))
     np.testing.assert_allclose(k, np.hstack([9.4 * np.eye(3), 10.4 * np.eye(3)]), rtol=1e-14, atol=0)
     # the rounded 3.066 rad/s is the paper's gain to 4 digits
-    np.testing.assert_allclose(ControllerConfig(aux_bandwidth_radps=3.066).gain()[:, :3], 9.4 * np.eye(3), rtol=1e-4)
-    k = ControllerConfig(aux_bandwidth_radps=0.2, aux_damping=0.7).gain()
+    np.testing.assert_allclose(auxiliary_gain(ControllerConfig(aux_bandwidth_radps=3.066))[:, :3], 9.4 * np.eye(3), rtol=1e-4)
+    k = auxiliary_gain(ControllerConfig(aux_bandwidth_radps=0.2, aux_damping=0.7))
     assert k[0, 0] == pytest.approx(0.04) and k[0, 3] == pytest.approx(0.28) and k[1, 0] == 0.0
 
 
@@ -35,17 +36,17 @@ def test_certified_preset_fields_and_their_overrides():
     assert c.resolved_flags() == (True, "worst_case", "observer")
     assert c.embedding_mode() == "horizon"
     assert [c.design(k) for k in DESIGN_FIELDS] == ["dare", "deviation", "theorem1", "estimate", "bandwidth"]
-    np.testing.assert_allclose(c.gain(), K_CERT, rtol=1e-14)
+    np.testing.assert_allclose(auxiliary_gain(c), K_CERT, rtol=1e-14)
     # a full dump (stored config, api.run) reads back as the same design
     again = ControllerConfig.model_validate(c.model_dump(mode="json"))
-    assert again == c and np.array_equal(again.gain(), c.gain())
+    assert again == c and np.array_equal(auxiliary_gain(again), auxiliary_gain(c))
     # R = (lambda_max Q + lambda_max P) / w^4 = 10 / 0.1^4
-    np.testing.assert_allclose(c.input_weight_matrix(), 1e5 * np.eye(3), rtol=1e-12)
-    np.testing.assert_allclose(ControllerConfig(variant="dlmpc-certified", input_weight="given").input_weight_matrix(),
+    np.testing.assert_allclose(input_weight_matrix(c), 1e5 * np.eye(3), rtol=1e-12)
+    np.testing.assert_allclose(input_weight_matrix(ControllerConfig(variant="dlmpc-certified", input_weight="given")),
                                np.eye(3))
     # each ingredient switches off alone; the paper's variants keep the paper's problem
     c = ControllerConfig(variant="dlmpc-certified", embedding="first", terminal_cost="none", gain_position=2.0)
-    assert c.embedding_mode() == "first" and c.design("terminal_cost") == "none" and c.gain()[0, 0] == 2.0
+    assert c.embedding_mode() == "first" and c.design("terminal_cost") == "none" and auxiliary_gain(c)[0, 0] == 2.0
     p = ControllerConfig()
     assert p.embedding_mode() == "first" and [p.design(k) for k in DESIGN_FIELDS] == [
         "none", "absolute", "given", "none", "given"]

@@ -5,6 +5,7 @@ import pytest
 import yaml
 
 from tsnr_cli.config.loading import dump_config, load_study
+from tsnr_cli.model.design import auxiliary_gain
 
 
 @pytest.mark.skipif(not hasattr(yaml, "CSafeDumper"), reason="PyYAML without libyaml: only one emitter")
@@ -39,5 +40,5 @@ def test_a_resolved_config_validates_again_to_the_same_experiment(configs_dir, t
             (twin,) = load_study(again)
             assert dump_config(twin.config) == dump_config(spec.config), spec.name
             assert physics_key(twin) == physics_key(spec), spec.name
-            assert (twin.config.controller.gain() == spec.config.controller.gain()).all(), spec.name
+            assert (auxiliary_gain(twin.config.controller) == auxiliary_gain(spec.config.controller)).all(), spec.name
     assert checked >= 40

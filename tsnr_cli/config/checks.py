@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tsnr_cli.model.communication import neighbour_pairs
+from tsnr_cli.model.design import auxiliary_gain
 from tsnr_cli.config.schema import PAPER_DAMPING, PAPER_GAIN, ExperimentConfig, as_matrix
 from tsnr_cli.model.disturbances import axis_bound
 from tsnr_cli.model.observer import observer_matrices
@@ -121,7 +122,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if rad >= 1.0:
         return "observer.a_psi", (f"the observer error matrix A_chi is not Schur (spectral radius {rad:.6g} >= 1); "
                                   "valid example: a_psi: 0.5 with c_psi: -0.75 and d_psi: '-A'")
-    rad = spectral_radius(auxiliary_error_matrices(a_d, b_d, c.gain())[0])
+    rad = spectral_radius(auxiliary_error_matrices(a_d, b_d, auxiliary_gain(c))[0])
     if rad >= 1.0:
         # an example that holds at this dt_s: the paper's K where it does, else the widest
         # bandwidth design (K_p = w^2, K_v = 2 zeta w) of a few that does

@@ -324,27 +324,6 @@ class ControllerConfig(Strict):
             return value
         return DESIGN_PRESETS.get(self.variant, DESIGN_PRESETS["paper"])[name]
 
-    def gain(self) -> np.ndarray:
-        if self.gain_matrix is not None:
-            return np.asarray(self.gain_matrix, dtype=float)
-        w, zeta = self.aux_bandwidth_radps, self.aux_damping
-        if w is None and self.variant == "dlmpc-certified" and not self.explicit_gain_fields():
-            w, zeta = CERTIFIED_BANDWIDTH_RADPS, CERTIFIED_DAMPING if zeta is None else zeta
-        if w is not None:
-            zeta = PAPER_DAMPING if zeta is None else zeta
-            return np.hstack([w * w * np.eye(3), 2.0 * zeta * w * np.eye(3)])
-        kp = PAPER_GAIN[0] if self.gain_position is None else self.gain_position
-        kv = PAPER_GAIN[1] if self.gain_velocity is None else self.gain_velocity
-        return np.hstack([kp * np.eye(3), kv * np.eye(3)])
-
-    def input_weight_matrix(self) -> np.ndarray:
-        """R as given, or from the auxiliary bandwidth (``input_weight: bandwidth``)."""
-        if self.design("input_weight") == "given":
-            return as_matrix(self.R, 3)
-        w2 = float(np.mean(np.diag(self.gain()[:, :3])))  # K_p = w^2
-        lam = float(np.linalg.eigvalsh(as_matrix(self.Q, 6))[-1] + np.linalg.eigvalsh(as_matrix(self.P, 6))[-1])
-        return lam / w2**2 * np.eye(3)
-
     def explicit_gain_fields(self) -> list[str]:
         """The gain fields the config gives itself (not null)."""
         return [k for k in ("gain_position", "gain_velocity", "gain_matrix") if getattr(self, k) is not None]

@@ -878,13 +878,14 @@ def check_to_dict(results: Sequence[Theorem1Result], agent_labels: Sequence,
 
 def lyapunov_weights(cfg, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Q_e, Q_chi): as given, or designed for Theorem 1 (``controller.lyapunov_weights``)."""
+    from tsnr_cli.model.design import auxiliary_gain
     from tsnr_cli.config.schema import as_matrix
     from tsnr_cli.model.observer import observer_matrices
 
     c = cfg.controller
     if c.design("lyapunov_weights") == "given":
         return as_matrix(c.Q_e, 6), as_matrix(c.Q_chi, 12)
-    q_e, q_chi, _ = designed_lyapunov_weights(a, b, c.gain(), *observer_matrices(cfg, a), compensated(cfg))
+    q_e, q_chi, _ = designed_lyapunov_weights(a, b, auxiliary_gain(c), *observer_matrices(cfg, a), compensated(cfg))
     return q_e, q_chi
 
 
@@ -895,19 +896,21 @@ def compensated(cfg) -> bool:
 
 def theorem1_results(cfg) -> list:
     """Theorem 1 quantities (SPEC 11) of every agent; all agents share the paper's matrices."""
+    from tsnr_cli.model.design import auxiliary_gain
     from tsnr_cli.model.disturbances import design_bound
     from tsnr_cli.model.dynamics import discretise
 
     from tsnr_cli.model.observer import observer_matrices
 
     a, b = discretise(cfg.simulation.orbit_rate_radps, cfg.simulation.dt_s)
-    res = theorem1(a, b, cfg.controller.gain(), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
+    res = theorem1(a, b, auxiliary_gain(cfg.controller), *observer_matrices(cfg, a), *lyapunov_weights(cfg, a, b),
                    design_bound(cfg.disturbance, cfg.n_agents), compensated(cfg))
     return [res] * cfg.n_agents
 
 
 def saturation_level_set(cfg, rho: float):
     """The auxiliary law's unsaturated level set of V along this run's reference (``tsnr check``)."""
+    from tsnr_cli.model.design import auxiliary_gain
     from tsnr_cli.model.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
 
     sim = cfg.simulation
@@ -917,7 +920,7 @@ def saturation_level_set(cfg, rho: float):
     tau = reference_states(build_reference(cfg), np.asarray(cfg.formation.offsets_m, dtype=float), times)
     u_n = reference_inputs(a, b, tau)
     e0 = tau[0] - initial_state(cfg)
-    k = cfg.controller.gain()
+    k = auxiliary_gain(cfg.controller)
     chi_gain = np.hstack([k, np.zeros((3, 6))])
     if compensated(cfg):
         from tsnr_cli.model.observer import observer_matrices

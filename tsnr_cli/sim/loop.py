@@ -19,6 +19,7 @@ import numpy as np
 from tsnr_cli.model.communication import neighbour_pairs, neighbours_of
 from tsnr_cli.config.schema import ExperimentConfig, as_matrix
 from tsnr_cli.control.base import AuxiliaryController, auxiliary_input
+from tsnr_cli.model.design import auxiliary_gain, input_weight_matrix
 from tsnr_cli.model.disturbances import Disturbance, build_disturbance, design_bound
 from tsnr_cli.model.dynamics import build_reference, discretise, initial_state, reference_inputs, reference_states
 from tsnr_cli.errors import SimulationError
@@ -65,7 +66,7 @@ def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
     c, s = cfg.controller, cfg.safety
     embedding, contraction, _ = c.resolved_flags()
     return MPCSettings(
-        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=c.input_weight_matrix(), P=as_matrix(c.P, 6), Q_e=q_e,
+        horizon=c.horizon, Q=as_matrix(c.Q, 6), R=input_weight_matrix(c), P=as_matrix(c.P, 6), Q_e=q_e,
         u_max=c.u_max_mps2, r_min=s.r_min_m, r_max=s.r_max_m, embedding=embedding, contraction=contraction,
         fbar=design_bound(cfg.disturbance, cfg.n_agents), on_infeasible=c.on_infeasible,
         relax_penalty=c.relax_penalty, embedding_horizon=c.embedding_mode() == "horizon",
@@ -82,7 +83,7 @@ DEFAULT_SOLVER = "ipm"
 def build_controllers(cfg: ExperimentConfig, a, b, rho, q_e):
     c = cfg.controller
     embedding, contraction, _ = c.resolved_flags()
-    k_gain = c.gain()
+    k_gain = auxiliary_gain(c)
     if c.variant == "auxiliary":
         return [AuxiliaryController(a, b, k_gain, c.u_max_mps2, embedding) for _ in range(cfg.n_agents)]
     from tsnr_cli.control.dlmpc import DLMPCController
@@ -169,7 +170,7 @@ def build_scenario(cfg: ExperimentConfig) -> Scenario:
         mailbox = Mailbox(a, x0, horizon, cfg.communication.delay_steps, cfg.communication.drop_probability,
                           drop_seed, links)
     return Scenario(
-        cfg, a, b, cfg.controller.gain(), q_e, q_chi, n_steps, horizon, tau, u_n, x0, disturbance, plant, observer,
+        cfg, a, b, auxiliary_gain(cfg.controller), q_e, q_chi, n_steps, horizon, tau, u_n, x0, disturbance, plant, observer,
         controllers, mailbox,
         [neighbours_of(cfg.topology.adjacency, i) for i in range(cfg.n_agents)],
         neighbour_pairs(cfg.topology.adjacency), aux_state == "observer", embedding,
