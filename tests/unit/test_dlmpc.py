@@ -429,3 +429,19 @@ def test_step_sequence_tries_every_mode_once(c_on, forced, relax):
     assert kern.decide(kern.MODE_RELAX, False, False) == kern.STOP
     assert kern.decide(kern.MODE_RELAX, True, False) == kern.KEEP_RELAXED
     assert kern.decide(kern.MODE_HARD, True, False) == kern.NEXT
+
+
+def test_solver_names_are_resolved_in_the_back_end_registry_alone():
+    """auto is the default back-end, and what a back-end can solve is its own property: the
+    config check asks the registry instead of testing a solver's name."""
+    from pathlib import Path
+
+    from tsnr_cli import load_config
+    from tsnr_cli.control.dlmpc_backends import BACKENDS, DEFAULT_SOLVER, backend_class
+    from tsnr_cli.errors import ConfigError
+
+    assert backend_class("auto") is BACKENDS[DEFAULT_SOLVER] and backend_class("clarabel") is BACKENDS["clarabel"]
+    assert [n for n, cls in BACKENDS.items() if cls.paper_problem_only] == ["ipopt"]
+    with pytest.raises(ConfigError, match="ipopt is the reference of the paper's problem only"):
+        load_config(Path(__file__).parents[2] / "configs" / "base.yaml",
+                    {"controller.variant": "dlmpc-certified", "controller.solver": "ipopt"})

@@ -103,9 +103,12 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     paper_only = [k for k, v in (("embedding", c.embedding_mode() == "horizon"),
                                  ("terminal_cost", c.design("terminal_cost") != "none"),
                                  ("input_cost", c.design("input_cost") != "absolute")) if v]
-    if c.solver == "ipopt" and paper_only and c.variant != "auxiliary":
-        return "controller.solver", (f"ipopt is the reference of the paper's problem only, not of this variant's "
-                                     f"{', '.join(paper_only)}; valid example: solver: ipm (or clarabel)")
+    if paper_only and c.variant != "auxiliary":
+        from tsnr_cli.control.dlmpc_backends import backend_class
+
+        if backend_class(c.solver).paper_problem_only:
+            return "controller.solver", (f"{c.solver} is the reference of the paper's problem only, not of this "
+                                         f"variant's {', '.join(paper_only)}; valid example: solver: ipm (or clarabel)")
     if c.aux_damping is not None and c.aux_bandwidth_radps is None:
         return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):

@@ -43,7 +43,7 @@ import numpy as np
 
 from tsnr_cli.control import dlmpc_kernels as kern
 from tsnr_cli.control.base import StepSolution, auxiliary_rollout
-from tsnr_cli.control.dlmpc_backends import BACKENDS
+from tsnr_cli.control.dlmpc_backends import backend_class
 from tsnr_cli.control.dlmpc_problem import AgentProblem, Attempt, MPCSettings, StepProblem
 
 __all__ = ["DLMPCController", "MPCSettings"]
@@ -69,7 +69,7 @@ class DLMPCController:
         self.zeta_map = (None if zeta_map is None or not settings.embedding_horizon
                          else np.asarray(zeta_map, dtype=float))
         self.problem = AgentProblem(a, b, k_gain, settings, a_i0, neighbour_weights, rho, d_ij)
-        self.backend = BACKENDS[settings.solver](self.problem)
+        self.backend = backend_class(settings.solver)(self.problem)
         self._prev_u = None
         self._last_raw = None
 

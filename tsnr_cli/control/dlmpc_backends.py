@@ -173,6 +173,15 @@ class IpmBackend(ConicBackend):
 #: the back-ends by the name ``MPCSettings.solver`` gives (the config schema's
 #: ``controller.solver`` lists the same names, plus ``auto``; a unit test checks they agree)
 BACKENDS: dict[str, type[Backend]] = {"ipm": IpmBackend, "clarabel": ClarabelBackend, "ipopt": IpoptBackend}
+#: the back-end ``controller.solver: auto`` selects: the fastest that matches the IPOPT
+#: reference on every benchmark instance (benchmarks/bench_solver.py)
+DEFAULT_SOLVER = "ipm"
+
+
+def backend_class(solver: str) -> type[Backend]:
+    """The back-end a solver name (``MPCSettings.solver``, ``controller.solver``) stands for;
+    ``auto`` is :data:`DEFAULT_SOLVER`."""
+    return BACKENDS[DEFAULT_SOLVER if solver == "auto" else solver]
 
 
 @functools.lru_cache(maxsize=None)

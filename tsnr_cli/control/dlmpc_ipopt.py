@@ -21,6 +21,8 @@ from tsnr_cli.control.dlmpc_problem import MODE_NAMES, AgentProblem, Attempt, Ba
 class IpoptBackend(Backend):
     """``ipopt``: the reference solver of one agent's :class:`AgentProblem`."""
 
+    paper_problem_only = True  # the plain SPEC formulas
+
     def __init__(self, problem: AgentProblem):
         import casadi as ca
 

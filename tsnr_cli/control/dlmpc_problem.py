@@ -96,7 +96,7 @@ class MPCSettings:
     embedding_horizon: bool = False
     terminal_cost: bool = False
     input_deviation: bool = False
-    solver: str = "ipm"
+    solver: str = "auto"
     tol: float = 1e-10
     max_iter: int = 60
 
@@ -316,6 +316,9 @@ class Backend(ABC):
 
     #: the numba kernels (:func:`tsnr_cli.kernel_compile.signatures` names) a step calls
     compiled_kernels: tuple[str, ...] = ()
+    #: whether it solves only the paper's problem (SPEC 7), not the certified design's
+    #: additions (embedding over the horizon, terminal cost, input-deviation cost)
+    paper_problem_only: bool = False
 
     def __init__(self, problem: AgentProblem):
         self.problem = problem

@@ -71,13 +71,8 @@ def mpc_settings(cfg: ExperimentConfig, q_e: np.ndarray):
         fbar=design_bound(cfg.disturbance, cfg.n_agents), on_infeasible=c.on_infeasible,
         relax_penalty=c.relax_penalty, embedding_horizon=c.embedding_mode() == "horizon",
         terminal_cost=c.design("terminal_cost") == "dare", input_deviation=c.design("input_cost") == "deviation",
-        solver=DEFAULT_SOLVER if c.solver == "auto" else c.solver,
+        solver=c.solver,
     )
-
-
-#: the back-end ``controller.solver: auto`` selects: the fastest that matches the IPOPT
-#: reference on every benchmark instance (benchmarks/bench_solver.py)
-DEFAULT_SOLVER = "ipm"
 
 
 def build_controllers(cfg: ExperimentConfig, a, b, rho, q_e):
