@@ -4,7 +4,7 @@ The Python API (see :mod:`tsnr_cli.api`): ``load_config``, ``load_study``, ``run
 ``open_result``, imported on first use so that ``tsnr --help`` stays fast.
 """
 
-__version__ = "0.1.0"
+from tsnr_cli.about import __version__
 
 _API = ("load_config", "load_study", "run", "open_result")
 __all__ = ["__version__", *_API]

@@ -1,11 +1,18 @@
-"""What ``tsnr --version`` prints: the version, the source commit, the kernel cache."""
+"""The version and the source commit of the code tsnr runs (``tsnr --version``, every
+run's provenance).
+
+A bottom-layer module that imports nothing of tsnr_cli: the package root
+(``tsnr_cli/__init__.py``, the public API at the top of the layers) and every module that
+records the version take it from here, so that none imports the package root.
+"""
 
 from __future__ import annotations
 
 import subprocess
 from pathlib import Path
 
-from tsnr_cli import __version__
+#: the one place the version is written (``tsnr_cli.__version__``, pyproject.toml's ``version``)
+__version__ = "0.1.0"
 
 PACKAGE = Path(__file__).resolve().parent
 #: written into the built package by ``build_hook.py`` (a wheel has no git history)
@@ -42,19 +49,3 @@ def source_commit() -> str | None:
         return None
     head, dirty, where = found
     return f"{head} ({where}{', with local changes' if dirty else ''})"
-
-
-def version_text() -> str:
-    """The lines of ``tsnr --version``."""
-    from tsnr_cli.kernel_compile import FIRST_COMPILE_S, cache_status
-
-    commit = source_commit()
-    missing, total, where = cache_status()
-    if not missing:
-        kernels = f"compiled kernels: cached for this install ({total} of {total}, {where})"
-    else:
-        kernels = (f"compiled kernels: {total - len(missing)} of {total} cached ({where}); not cached: "
-                   f"{', '.join(missing)}; the first run that needs them compiles them once (a net run usually "
-                   f"{FIRST_COMPILE_S[0]}-{FIRST_COMPILE_S[1]} s), or `tsnr warmup` now")
-    return "\n".join([f"tsnr {__version__}", f"git commit: {commit or 'unknown (not built from a git checkout)'}",
-                      kernels])

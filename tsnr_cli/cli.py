@@ -86,10 +86,26 @@ def _warn(specs) -> None:
         typer.echo(f"tsnr: warning: {note}", err=True)
 
 
+def version_text() -> str:
+    """The lines of ``tsnr --version``: the version and commit (:mod:`tsnr_cli.about`) and
+    the kernel cache (:mod:`tsnr_cli.kernel_compile`, a layer above ``about``)."""
+    from tsnr_cli.about import __version__, source_commit
+    from tsnr_cli.kernel_compile import FIRST_COMPILE_S, cache_status
+
+    commit = source_commit()
+    missing, total, where = cache_status()
+    if not missing:
+        kernels = f"compiled kernels: cached for this install ({total} of {total}, {where})"
+    else:
+        kernels = (f"compiled kernels: {total - len(missing)} of {total} cached ({where}); not cached: "
+                   f"{', '.join(missing)}; the first run that needs them compiles them once (a net run usually "
+                   f"{FIRST_COMPILE_S[0]}-{FIRST_COMPILE_S[1]} s), or `tsnr warmup` now")
+    return "\n".join([f"tsnr {__version__}", f"git commit: {commit or 'unknown (not built from a git checkout)'}",
+                      kernels])
+
+
 def _print_version(value: bool) -> None:
     if value:
-        from tsnr_cli.about import version_text
-
         typer.echo(version_text())
         raise typer.Exit()
 

@@ -31,6 +31,8 @@ HELPER_KERNELS = ("conic_ipm.solve", "net_kernel.advance_grid", "net_kernel.elem
 #: compiled by this process in :func:`warm_up`, in the order a run calls them
 MAIN_KERNELS = ("base.rollout_into", "dlmpc_kernels.fast_step", "disturbances.continuous_accel")
 
+#: where each kernel lives, imported on first use (``tests/unit/test_layers.py`` reads these
+#: names: this module sits in the layer above model/, plants/ and control/)
 _MODULES = {"conic_ipm": "tsnr_cli.control.conic_ipm", "net_kernel": "tsnr_cli.plants.net_kernel",
             "dlmpc_kernels": "tsnr_cli.control.dlmpc_kernels", "base": "tsnr_cli.control.base",
             "disturbances": "tsnr_cli.model.disturbances"}

@@ -78,7 +78,7 @@ def test_the_helper_fills_the_cache_and_the_run_loads_from_it(tmp_path):
 
 
 def test_version_reports_an_empty_cache(tmp_path):
-    out = _python("from tsnr_cli.about import version_text; print(version_text())", NUMBA_CACHE_DIR=str(tmp_path))
+    out = _python("from tsnr_cli.cli import version_text; print(version_text())", NUMBA_CACHE_DIR=str(tmp_path))
     lines = out.strip().splitlines()
     assert lines[0].startswith("tsnr 0.")
     assert lines[1].startswith("git commit: ")

@@ -567,7 +567,7 @@ def run_audit(audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launc
 
 def code_id() -> dict:
     """The code an audit ran: tsnr's version and git commit ('-dirty' with local changes)."""
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
     from tsnr_cli.io.results import provenance
 
     return {"tsnr_version": __version__, "git_commit": provenance()["git_commit"]}

@@ -85,7 +85,7 @@ def result_layout(sc, static: dict) -> dict:
 
 
 def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
     from tsnr_cli.errors import ResultWriteError
     from tsnr_cli.sim.loop import build_scenario, run_loop, static_records
     from tsnr_cli.io.results import RunWriter, provenance

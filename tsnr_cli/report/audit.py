@@ -131,7 +131,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     """Write the audit's HTML (and PDF next to it); return the files written."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
     from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, more_text, stored_threshold, verdict_words
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.report.style import styled

@@ -719,7 +719,7 @@ def _coverage_note(spec: FigureSpec, results: list[Result], labels: list[str]) -
 def _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs) -> str:
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
 
     env = Environment(loader=PackageLoader("tsnr_cli", "report/templates"), autoescape=select_autoescape(["html", "j2"]),
                       trim_blocks=True, lstrip_blocks=True)

@@ -93,7 +93,7 @@ def _baseline_lines(changes, notes, mode, beside) -> list[tuple[str, str]]:
 def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Path:
     """The summary's verdicts as a PDF: a first page, then the claims (claim, measured,
     threshold, verdict); the diagnoses and sensitivity studies are in the HTML only."""
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
     from tsnr_cli.report.document import _Pdf, generated_now
     from tsnr_cli.report.tables import Cell, Column, Table
 
@@ -128,7 +128,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     """The summary document: verdicts, diagnoses of the claims that fail, sensitivity studies."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
     from tsnr_cli.analysis.diagnosis import diagnose
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.io.results import load_result

@@ -163,7 +163,7 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
     """Write the HTML (and optionally PDF) report of a sweep directory."""
     from jinja2 import Environment, PackageLoader, select_autoescape
 
-    from tsnr_cli import __version__
+    from tsnr_cli.about import __version__
     from tsnr_cli.analysis.metrics import check_window, solve_time_stats, summary
     from tsnr_cli.experiments.sweep import INDEX_METRICS, INDEX_WINDOW
     from tsnr_cli.io.results import load_result
