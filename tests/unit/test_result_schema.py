@@ -1,6 +1,7 @@
 """The result schema is the one declaration of every dataset: the writer lays files out
 from it, the reader, the README's table and every dataset name the code reads come from it."""
 
+import ast
 import re
 from pathlib import Path
 
@@ -16,16 +17,85 @@ def test_the_readme_table_is_the_schema():
     assert markdown_table() in (REPO / "README.md").read_text()
 
 
+#: the schema's groups: a string literal "GROUP/word" anywhere in tsnr_cli names a dataset
+GROUPS = sorted({p.split("/")[0] for p in BY_PATH if "/" in p})
+GROUP_PATH = re.compile(rf"(?:{'|'.join(GROUPS)})/\w+")
+#: the name every module gives a loaded result (``res``, ``res0``): a string key it is read
+#: with names a dataset, so a misspelt root name (``res["stat"]``) is caught there too; under
+#: other names a root name cannot be told from a plain word (``r`` is a result in
+#: document.py's lambdas, a row of sensitivity indices in experiments/audit.py)
+RESULT_NAME = re.compile(r"res\d*")
+
+
+def _string(node) -> str | None:
+    return node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else None
+
+
+def _container(node) -> str | None:
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def dataset_names_in(source: str) -> list[tuple[int, str]]:
+    """(line, name) of every dataset name in a module's source: each string literal that is
+    a path in one of the schema's groups (wherever it stands: a subscript, ``in``, a tuple,
+    a dict key, a record the plant returns), and each string key a result (:data:`RESULT_NAME`)
+    is read with: ``res[KEY]``, ``res.get(KEY)``, ``KEY in res`` / ``not in res``."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if (name := _string(node)) is not None and GROUP_PATH.fullmatch(name):
+            found.append((node.lineno, name))
+        key = None
+        if isinstance(node, ast.Subscript) and RESULT_NAME.fullmatch(_container(node.value) or ""):
+            key = _string(node.slice)
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "get"
+              and RESULT_NAME.fullmatch(_container(node.func.value) or "") and node.args):
+            key = _string(node.args[0])
+        elif (isinstance(node, ast.Compare) and len(node.ops) == 1 and isinstance(node.ops[0], (ast.In, ast.NotIn))
+              and RESULT_NAME.fullmatch(_container(node.comparators[0]) or "")):
+            key = _string(node.left)
+        if key is not None and not GROUP_PATH.fullmatch(key):
+            found.append((node.lineno, key))
+    return found
+
+
+def test_the_dataset_name_finder_sees_every_form():
+    source = ("x = r['observer/x_e']\nok = 'net/node_time' in r or 'solver/pathh' not in res\n"
+              "K = ('time', 'model/B')\nrec = {'plant/rk4_substeps': 1}\nf'{res[\"net/elements\"]}'\n"
+              "a = res['stat']; b = res0.get('refrence'); c = 'lyapunov' in res\n"
+              "d = cfg['state']; e = 'net/' + name; g = 'model/disturbances.py'\n")
+    assert sorted(n for _, n in dataset_names_in(source)) == sorted(
+        ["observer/x_e", "net/node_time", "solver/pathh", "model/B", "plant/rk4_substeps", "net/elements", "stat",
+         "refrence", "lyapunov"])
+
+
 def test_every_dataset_name_the_code_reads_is_declared():
-    # res["state"], res.get("net/node_time"), "observer/x_e" in res, load_result(..., keys) tuples
-    pattern = re.compile(r"""(?:\w+\[|\.get\(|in\s+\w*|KEYS = \(|,\s*)["']((?:observer|solver|net|model|plant)/[\w]+|"""
-                         r"""time|state|reference|input|input_aux|disturbance|distance|distance_pairs|lyapunov|"""
-                         r"""prediction|offsets|adjacency|fbar)["']""")
-    used = set()
-    for path in (REPO / "tsnr_cli").rglob("*.py"):
-        used |= set(pattern.findall(path.read_text()))
-    assert len(used) > 30
-    assert sorted(used - set(BY_PATH)) == []
+    # every literal a misspelling would hide in: res["state"], res.get("net/node_time"),
+    # "observer/x_e" in r (a figure's "is it stored?"), load_result(..., keys) tuples, the
+    # plant's records; templates too (none names a dataset today)
+    used, undeclared = set(), []
+    for path in sorted((REPO / "tsnr_cli").rglob("*")):
+        if path.suffix == ".py":
+            names = dataset_names_in(path.read_text())
+        elif path.suffix in (".j2", ".html", ".css"):
+            text = path.read_text()
+            names = [(text.count("\n", 0, m.start()) + 1, m.group(1))
+                     for m in re.finditer(rf"""["']({GROUP_PATH.pattern})["']""", text)]
+        else:
+            continue
+        for line, name in names:
+            used.add(name)
+            if name not in BY_PATH:
+                undeclared.append(f"{path.relative_to(REPO)}:{line}: {name!r}")
+    assert {"observer/x_e", "net/cable_tension", "solver/wall_time_s", "state", "time"} <= used
+    assert len(used) > 45
+    assert undeclared == [], "not declared in tsnr_cli/io/schema.py:\n" + "\n".join(undeclared)
+
+
+def test_the_dataset_name_tuples_are_declared():
+    from tsnr_cli.analysis.metrics import SUMMARY_KEYS
+    from tsnr_cli.io.results import SAMPLE_KEYS
+
+    assert sorted(set(SUMMARY_KEYS + SAMPLE_KEYS) - set(BY_PATH)) == []
 
 
 def test_coordinate_datasets_take_no_dataset_name():
