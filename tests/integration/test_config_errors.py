@@ -244,3 +244,22 @@ def test_a_warning_points_at_what_the_user_set(tmp_path, configs_dir, cli):
     assert code == 0 and err.startswith(f"tsnr: warning: {path}:5: controller.u_max_mps2: the disturbance's own bound")
     code, _, err = cli("validate", configs_dir / "f3.yaml", "--set", "controller.u_max_mps2=0.001")
     assert code == 0 and err.startswith("tsnr: warning: --set controller.u_max_mps2=0.001: controller.u_max_mps2: ")
+
+
+def test_a_set_of_a_field_the_study_varies_is_refused_and_its_axis_can_be_set_instead(configs_dir, cli):
+    """--set controller.variant=dmpc on a grid over the variant made four dmpc runs named after
+    four variants; the grid's own axis is what to change, and a dotted axis name under grid is
+    one key (it used to be split into nested sections)."""
+    code, out, err = cli("validate", configs_dir / "compare.yaml", "--set", "controller.variant=dmpc")
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert "varies controller.variant between its runs (grid)" in err
+    assert "valid example: --set 'grid.controller.variant=[...]'" in err
+    code, out, err = cli("validate", configs_dir / "compare.yaml", "--set", "grid.controller.variant=[dmpc, auxiliary]")
+    assert code == 0, err
+    assert ["compare-variant-dmpc", "compare-variant-auxiliary"] == [
+        line.split()[2].rstrip(":") for line in out.strip().splitlines()]
+    code, out, err = cli("validate", configs_dir / "sweeps" / "seeds_f1.yaml", "--set", "simulation.seed=3")
+    assert code == 2 and "(monte_carlo, vary_seed)" in err and "monte_carlo.seed=3" in err
+    # a field no run sets is an ordinary override
+    code, out, err = cli("validate", configs_dir / "compare.yaml", "--set", "controller.horizon=4")
+    assert code == 0 and out.count("N=4") == 4

@@ -167,6 +167,24 @@ def _parse_path(dotted: str) -> tuple:
     return tuple(int(p) if p.isdigit() else p for p in parts)
 
 
+def _override_path(dotted: str) -> tuple:
+    """The path a ``--set`` key sets; under a study's ``grid``, ``zip`` and
+    ``monte_carlo.draws`` the rest of the key is one axis, itself a dotted field name
+    (``grid.controller.u_max_mps2`` sets the grid's axis ``controller.u_max_mps2``)."""
+    path = _parse_path(dotted)
+    parts = dotted.split(".")
+    if parts[0] in ("grid", "zip") and len(parts) > 1:
+        return (parts[0], ".".join(parts[1:]))
+    if parts[:2] == ["monte_carlo", "draws"] and len(parts) > 2:
+        return ("monte_carlo", "draws", ".".join(parts[2:]))
+    return path
+
+
+def fields_overlap(a: str, b: str) -> bool:
+    """Whether setting dotted field ``a`` changes dotted field ``b`` or the other way round."""
+    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
+
+
 def set_dotted(data: dict, path: tuple, value: Any, origin: str) -> None:
     """Set ``data[path]``, creating mappings on the way; list items by integer index."""
     node = data
@@ -211,7 +229,7 @@ def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str = "--
     data = copy.deepcopy(raw.data)
     sources = dict(raw.sources)
     for key, value in overrides.items():
-        path = _parse_path(key)
+        path = _override_path(key)
         where = f"{origin} {key}={value!r}" if origin == "--set" else origin
         set_dotted(data, path, value, where)
         for k in [k for k in sources if k[: len(path)] == path]:
@@ -506,13 +524,16 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
 
 def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
-               origin: str = "--set", raw: RawConfig | None = None) -> list[RunSpec]:
+               origin: str = "--set", raw: RawConfig | None = None, axes_overridable: bool = False) -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last.
 
     ``overrides``: ``--set`` texts (``"a.b=value"``, the value read as YAML) or a mapping
     from dotted keys to values; ``origin``: where error messages say they came from
     (``--set key=value``, or a ``file:line`` of the file that asked for them); ``raw``: the
-    file as :func:`load_raw` read it, for a caller that expands it many times."""
+    file as :func:`load_raw` read it, for a caller that expands it many times;
+    ``axes_overridable``: let ``overrides`` set a field the study varies between its runs
+    (refused otherwise: every run would get that value under a name saying another; the
+    audit, which keeps such fields out of a claim's scans itself, validates with it)."""
     from tsnr_cli.config.checks import scenario_warnings
 
     path = Path(path)
@@ -526,8 +547,11 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
     cli = {k: v for k, v in cli.items() if k not in study_sets}
     if study_sets:
         raw = apply_overrides(raw, study_sets)
+    runs = _study_runs(raw, str(path))
+    if not axes_overridable:
+        _refuse_study_axes(runs, raw, cli, path)
     specs = []
-    for label, sets in _study_runs(raw, str(path)):
+    for label, sets in runs:
         run_origin = f"{path}: runs[{label}]" if label else "--set"
         r = apply_overrides(raw, sets, origin=run_origin) if sets else raw
         r = apply_overrides(r, cli, origin=origin) if cli else r
@@ -539,6 +563,30 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
         notes = [_warning(r.sources, fields.split(","), str(path), msg) for fields, msg in scenario_warnings(cfg)]
         specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts, notes))
     return specs
+
+
+def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path) -> None:
+    """A ``--set`` of a field the study varies between its runs would give every run that
+    one value under names that say otherwise: refused, pointing at the study's own axis."""
+    axes = list(dict.fromkeys(k for _, sets in runs for k in sets))
+    for key, value in cli.items():
+        for axis in axes:
+            if not fields_overlap(key, axis):
+                continue
+            data = raw.data
+            if axis in (data.get("grid") or {}):
+                where, example = "grid", f"grid.{axis}=[...]"
+            elif axis in (data.get("zip") or {}):
+                where, example = "zip", f"zip.{axis}=[...]"
+            elif axis == "simulation.seed" and (data.get("monte_carlo") or {}).get("vary_seed"):
+                where, example = "monte_carlo, vary_seed", "monte_carlo.seed=3"
+            elif axis in ((data.get("monte_carlo") or {}).get("draws") or {}):
+                where, example = "monte_carlo", f"monte_carlo.draws.{axis}={{uniform: [0, 1]}}"
+            else:
+                where, example = "runs", "runs=[{name: mine, set: {...}}]"
+            raise ConfigError(f"--set {key}={value!r}: {path} varies {axis} between its runs ({where}), so one value for all of "
+                              f"them would leave each run named after a value it does not use; change the study's "
+                              f"own axis instead (valid example: --set '{example}'), or run a config without it")
 
 
 def load_experiment(path: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:

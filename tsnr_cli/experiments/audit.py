@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from tsnr_cli.errors import ConfigError, TsnrError
+from tsnr_cli.config.loading import fields_overlap
 
 DEFAULT_FILE = Path("configs/paper/audit.yaml")
 DEFAULT_OUT = Path("results/audit")
@@ -312,10 +313,6 @@ def _get(dump: dict, dotted: str):
     return node
 
 
-def _overlaps(a: str, b: str) -> bool:
-    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
-
-
 class Audit:
     """The runs an audit needs, planned and run round by round on one launcher.
 
@@ -339,7 +336,7 @@ class Audit:
         self.varied = {n: sorted({k for s in load_study(f, {}) for k in s.overrides}) for n, f in self.files.items()}
         for key, w in audit.set_where.items():
             for n in audit.claims:
-                if any(_overlaps(key, v) for v in self.varied[n]):
+                if any(fields_overlap(key, v) for v in self.varied[n]):
                     raise ConfigError(f"{w}: set.{key}: claim {n}'s figure config ({self.files[n].name}) varies "
                                       f"this field to tell its runs apart; leave it out of set or the claim out of claims")
         self._raw = {}                         # figure config -> its file as read once
@@ -369,18 +366,20 @@ class Audit:
             self._raw[file] = load_raw(file)
         raw = self._raw[file]
         try:
-            return load_study(file, {**self.common, **self.audit.set, **point}, raw=raw)
+            return load_study(file, {**self.common, **self.audit.set, **point}, raw=raw, axes_overridable=True)
         except ConfigError:
             # again key by key, so that the message names the audit file's line of the refused value
             for key, value in self.audit.set.items():
-                load_study(file, {**self.common, key: value}, origin=self.audit.set_where[key], raw=raw)
+                load_study(file, {**self.common, key: value}, origin=self.audit.set_where[key], raw=raw,
+                           axes_overridable=True)
             for key, value in point.items():
-                load_study(file, {**self.common, **self.audit.set, key: value}, origin=where[key], raw=raw)
+                load_study(file, {**self.common, **self.audit.set, key: value}, origin=where[key], raw=raw,
+                           axes_overridable=True)
             raise
 
     def skip_reason(self, claim: int, axis: str) -> str | None:
         for v in self.varied[claim]:
-            if _overlaps(axis, v):
+            if fields_overlap(axis, v):
                 return (f"claim {claim}'s figure config ({self.files[claim].name}) varies {v} to tell its runs "
                         f"apart, so it cannot be scanned for this claim")
         return None
