@@ -263,3 +263,19 @@ def test_a_set_of_a_field_the_study_varies_is_refused_and_its_axis_can_be_set_in
     # a field no run sets is an ordinary override
     code, out, err = cli("validate", configs_dir / "compare.yaml", "--set", "controller.horizon=4")
     assert code == 0 and out.count("N=4") == 4
+
+
+@pytest.mark.parametrize("setting, field", [("controller.horizon=yes", "controller.horizon"),
+                                            ("controller.u_max_mps2=on", "controller.u_max_mps2"),
+                                            ("simulation.duration_s=true", "simulation.duration_s"),
+                                            ("formation.initial_positions_m.0=[0, true, 1]", "formation.initial_positions_m")])
+def test_a_yes_no_value_is_not_taken_as_a_number(configs_dir, cli, setting, field):
+    """YAML reads yes/on/true as booleans, which pydantic took as 1: horizon: yes ran with N = 1."""
+    code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", setting)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert f"{field}: a yes/no value where a number is expected" in err and "valid example" in err
+
+
+def test_yes_no_values_stay_booleans_where_a_flag_is_expected(configs_dir, cli):
+    code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "output.record_prediction=yes")
+    assert code == 0, err

@@ -8,17 +8,35 @@ are errors everywhere (``extra="forbid"``). Cross-field checks that need the dyn
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal, Union, get_args
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+def _admits_bool(annotation) -> bool:
+    return annotation is bool or any(_admits_bool(a) for a in get_args(annotation))
+
+
+def _holds_bool(value) -> bool:
+    return isinstance(value, bool) or (isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value))
 
 
 class Strict(BaseModel):
     # allow_inf_nan: .inf or .nan in a config reached the simulation and failed there (or ran on)
     model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_boolean_numbers(cls, value, info: ValidationInfo):
+        # YAML reads yes/no/on/off/true/false as booleans, and pydantic took them as 1 and 0:
+        # `horizon: yes` ran with N = 1, `u_max_mps2: yes` with 1 m/s^2
+        if _holds_bool(value) and not _admits_bool(cls.model_fields[info.field_name].annotation):
+            raise ValueError("a yes/no value where a number is expected (YAML reads yes, no, on, off, true and "
+                             "false as booleans)")
+        return value
 
 
 # --------------------------------------------------------------------------- matrices
