@@ -279,3 +279,10 @@ def test_a_yes_no_value_is_not_taken_as_a_number(configs_dir, cli, setting, fiel
 def test_yes_no_values_stay_booleans_where_a_flag_is_expected(configs_dir, cli):
     code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "output.record_prediction=yes")
     assert code == 0, err
+
+
+def test_an_unknown_section_from_set_is_blamed_on_the_set(configs_dir, cli):
+    """It was blamed on the config file, which has no such section."""
+    code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "controler.horizon=5")
+    assert code == 2 and err.strip() == ("tsnr: error: --set controler.horizon=5: controler: unknown key; "
+                                         "did you mean 'controller'?")

@@ -293,11 +293,17 @@ def _example(loc: tuple) -> str:
 
 
 def _where(sources: dict, loc: tuple, fallback: str) -> str:
+    """Where the value at ``loc`` was set: its own source or its nearest section's; a section
+    no file has (``controler`` of ``--set controler.horizon=5``) is where its entries came from."""
     for n in range(len(loc), 0, -1):
         src = sources.get(tuple(loc[:n]))
         if src is not None:
             file, line = src
             return f"{file}:{line}" if line else file
+    inside = [src for path, src in sources.items() if loc and path[:len(loc)] == tuple(loc)]
+    if inside:
+        file, line = inside[0]
+        return f"{file}:{line}" if line else file
     return fallback
 
 
