@@ -521,7 +521,10 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
 
     specs = load_study(sweep_file, set_)  # every run is validated before anything runs
     _warn(specs)
-    out = out or Path("results") / "sweeps" / sweep_file.stem
+    from tsnr_cli.io.paths import output_dir
+
+    default = Path("results") / "sweeps" / sweep_file.stem
+    out = output_dir(out, default, "a sweep's runs and index") if out is not None else default
     counts = {"computed": 0, "copied": 0, "reused": 0, "failed": 0}
     failures = []
     entries = {}  # index rows read as runs finish: with --jobs > 1 while the workers compute

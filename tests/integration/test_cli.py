@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def test_help_imports_no_heavy_library():
     code = ("import sys; from typer.testing import CliRunner; from tsnr_cli.cli import app; "
@@ -41,3 +43,25 @@ def test_every_shipped_config_validates(cli, configs_dir):
     code, out, err = cli("validate", *files)
     assert code == 0, err
     assert len(load_audit(configs_dir / "paper" / "audit.yaml").axes) >= 13
+
+
+@pytest.mark.parametrize("make, out, says", [
+    (None, "study.txt", "named like a .txt file, but the runs of a config that declares several go into a directory"),
+    ("file", "existing.txt", "a file; the runs of a config that declares several go into a directory"),
+    ("file", "existing.txt/runs", "existing.txt is a file, not a directory"),
+])
+def test_a_study_refuses_an_out_that_is_no_directory_before_any_run(configs_dir, tmp_path, cli, monkeypatch,
+                                                                     make, out, says):
+    """-o study.txt made a directory study.txt; -o an existing file failed every run one by one."""
+    monkeypatch.chdir(tmp_path)
+    if make == "file":
+        (tmp_path / "existing.txt").write_text("")
+    code, stdout, err = cli("run", configs_dir / "compare.yaml", "-q", "-o", out)
+    assert code == 2 and stdout == "" and says in err and "valid example: --out results/compare" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["existing.txt"] if make else [])
+
+
+def test_a_sweep_refuses_an_out_named_like_a_file(configs_dir, tmp_path, cli, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli("sweep", configs_dir / "sweeps" / "seeds_f1.yaml", "-q", "-o", "x.h5")
+    assert code == 2 and "valid example: --out results/sweeps/seeds_f1" in err and not (tmp_path / "x.h5").exists()

@@ -17,7 +17,7 @@ import numpy as np
 from tsnr_cli.config.loading import RunSpec, dump_config
 from tsnr_cli.config.schema import DESIGN_FIELDS
 from tsnr_cli.errors import SimulationError, TsnrError
-from tsnr_cli.io.paths import output_file
+from tsnr_cli.io.paths import output_dir, output_file
 
 
 def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = False) -> Path:
@@ -25,7 +25,8 @@ def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = Fals
     name = re.sub(r"[^A-Za-z0-9._+-]+", "_", spec.name)
     if out is not None:
         if multi:  # one file per run, named after it
-            return Path(out) / f"{name}.h5"
+            return output_dir(out, Path("results") / (Path(spec.config_file).stem or "study"),
+                              "the runs of a config that declares several") / f"{name}.h5"
         return output_file(out, Path("results") / f"{name}.h5", suffixes=(".h5", ".hdf5"))
     if spec.config.output.path:
         p = Path(spec.config.output.path)

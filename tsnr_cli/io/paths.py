@@ -26,3 +26,25 @@ def output_file(out: str | Path | None, default: Path, option: str = "--out",
                 raise TsnrError(f"{option} {out}: {parent} is a file, not a directory (valid example: {option} {default})")
             break
     return out
+
+
+#: suffixes of the files tsnr reads or writes: a directory of several outputs named like one
+#: of these (``run compare.yaml -o study.txt``) is a mistake, not a choice
+FILE_SUFFIXES = (".h5", ".hdf5", ".html", ".htm", ".pdf", ".txt", ".csv", ".json", ".yaml", ".yml", ".nc", ".gif", ".mp4")
+
+
+def output_dir(out: str | Path, example: Path, what: str, option: str = "--out") -> Path:
+    """``out`` as the directory of several outputs (``what``, e.g. "the 4 runs"), refused before
+    any work when it is a file, lies under one, or is named like a file."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise TsnrError(f"{option} {out}: a file; {what} go into a directory (valid example: {option} {example})")
+    if not out.exists() and out.suffix.lower() in FILE_SUFFIXES:
+        raise TsnrError(f"{option} {out}: named like a {out.suffix} file, but {what} go into a directory "
+                        f"(valid example: {option} {example})")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise TsnrError(f"{option} {out}: {parent} is a file, not a directory (valid example: {option} {example})")
+            break
+    return out
