@@ -300,7 +300,13 @@ def test_best_marks_leave_out_an_interrupted_run(rng):
     acc = {t.key: t for t in metric_tables(rs, run_labels(rs), window=0.3, baseline=0)}["accuracy"]
     others = [k for k in range(3) if k != stopped]
     assert acc.best_rows("centre_rms_m") == [min(others, key=lambda k: centre[k])]
-    assert any("compares only the complete runs" in n and "interrupted" in n for n in acc.notes)
+    assert any("compare only the complete runs" in n and "interrupted" in n for n in acc.notes)
+    # nor a ratio to the baseline: it printed (×0.176) for the stopped run
+    j = [c.key for c in acc.columns].index("centre_rms_m")
+    assert [acc.rows[k][j].ratio is None for k in range(3)] == [k == stopped for k in range(3)]
+    rs[0].attrs.update(complete=False, status="interrupted")  # a baseline cut short: no ratios at all
+    acc = {t.key: t for t in metric_tables(rs, run_labels(rs), window=0.3, baseline=0)}["accuracy"]
+    assert all(row[j].ratio is None for row in acc.rows)
 
 
 def test_baseline_is_found_by_label_or_file_name(rng, runs):

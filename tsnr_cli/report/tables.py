@@ -170,10 +170,12 @@ def _mark(table: Table, baseline: int | None, comparable: Sequence[bool]) -> Non
             best = min(finite) if col.better == "min" else max(finite)
             for c, ok in zip(cells, comparable):
                 c.best = ok and c.value is not None and c.value == best
-        if baseline is not None:
+        if baseline is not None and comparable[baseline]:
+            # a ratio of metrics over different stretches of time says nothing
             ref = cells[baseline].value
-            for c in cells:
-                if c.value is not None and ref is not None and math.isfinite(c.value) and ref != 0 and math.isfinite(ref):
+            for c, ok in zip(cells, comparable):
+                if (ok and c.value is not None and ref is not None and math.isfinite(c.value) and ref != 0
+                        and math.isfinite(ref)):
                     c.ratio = c.value / ref
 
 
@@ -225,7 +227,7 @@ def metric_tables(results: Sequence[Result], labels: Sequence[str], window: floa
             table.notes.append(f"Best value per column in bold (★); (×r) is the ratio to the baseline run "
                                f"'{labels[table.baseline]}'.")
             if left_out:
-                table.notes.append("★ compares only the complete runs of the longest simulated time; not "
+                table.notes.append("★ and (×r) compare only the complete runs of the longest simulated time; not "
                                    + ", ".join(left_out) + ": their metrics cover another stretch of time.")
         tables.append(table)
     return tables
