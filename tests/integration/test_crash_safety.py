@@ -379,3 +379,21 @@ def test_a_file_laid_out_in_place_equals_one_written_from_the_layout_image(confi
             assert [len(d) for d in a.dims] == [len(d) for d in b.dims], key
             if key not in skip:
                 assert a.dtype == b.dtype and np.array_equal(a[()], b[()]), key
+
+
+def test_a_run_stopped_while_its_file_is_created_leaves_no_empty_file(configs_dir, tmp_path, monkeypatch):
+    """The file's layout is written beside it and renamed into place: a kill within the first
+    50 ms left a 0-byte result that the next run refused to overwrite."""
+    from tsnr_cli.io import results
+
+    def stopped(*args):
+        raise KeyboardInterrupt  # what SIGINT or a kill does between creating the file and writing it
+
+    monkeypatch.setattr(results, "_image", stopped)
+    spec = load_study(configs_dir / "f1.yaml", AUX + ["simulation.duration_s=0.2"])[0]
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, tmp_path / "r.h5", force=True)
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    execute(spec, tmp_path / "r.h5")  # nothing to refuse
+    assert load_result(tmp_path / "r.h5").complete

@@ -333,8 +333,16 @@ class RunWriter:
                 # a reader that opens it before _fill finds what it would find a moment later:
                 # a run that is running and has no sample yet (the layout holds the attributes
                 # readers rely on); filling the image in memory instead costs 6 ms in copies
-                with open(self.path, "wb") as fh:
-                    fh.write(_image(tuple(layout.items()), tuple(shapes.items())))
+                # written beside and renamed into place: a kill in between leaves no file,
+                # never an empty one (it left 0 bytes when killed within some 50 ms)
+                part = self.path.with_name(f".{self.path.name}.part")
+                try:
+                    with open(part, "wb") as fh:
+                        fh.write(_image(tuple(layout.items()), tuple(shapes.items())))
+                    os.replace(part, self.path)
+                except BaseException:
+                    part.unlink(missing_ok=True)
+                    raise
                 self.file = h5py.File(self.path, "r+")
             else:
                 self.file = h5py.File(self.path, "w")
