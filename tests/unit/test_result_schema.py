@@ -156,3 +156,38 @@ def test_files_carry_the_axis_labels_and_xarray_reads_them(configs_dir, tmp_path
     # every axis has one name in every reader: the node records' too (netCDF names it after its scale)
     assert net["node_position"].dims == ds["net/node_position"].dims == ("node_time", "node", "axis")
     np.testing.assert_array_equal(net["node_position"].values, res["net/node_position"])
+
+
+def test_a_schema_1_file_is_cut_to_its_steps_in_every_run_axis_dataset(tmp_path):
+    # a schema-1 file whose steps_done attribute counts fewer steps than its datasets hold (a
+    # run stopped between writing its records and counting them): the reader takes every
+    # dataset's kind from the schema, net/* included (a hand-written list once missed them)
+    import shutil
+
+    import h5py
+
+    from tsnr_cli import open_result
+    from tsnr_cli.io.schema import run_length
+
+    golden = REPO / "tests" / "regression" / "golden" / "auxiliary_f2_net.h5"
+    path = tmp_path / "cut.h5"
+    shutil.copyfile(golden, path)
+    with h5py.File(path, "r+") as f:
+        assert f.attrs["schema_version"] == 1 and f.attrs["steps_done"] == 20
+        f.attrs["steps_done"] = 10
+    res, full = open_result(path), open_result(golden)
+    assert res.n_steps == 10
+    kinds = {}
+    for key, arr in res.data.items():
+        spec = BY_PATH[key]
+        if spec.kind != "static":
+            kinds.setdefault(spec.kind, set()).add(key)
+            assert len(arr) == run_length(spec.kind, 10, 5), key   # the golden run recorded nodes every 5 steps
+            np.testing.assert_array_equal(arr, full[key][: len(arr)], err_msg=key)
+    assert {"net/cable_tension", "net/force_on_spacecraft", "net/energy_kinetic", "net/energy_elastic"} <= kinds["step"]
+    assert {"time", "state", "observer/x_e"} <= kinds["sample"] and "net/node_time" in kinds["node_sample"]
+    assert res["net/node_time"][-1] <= res["time"][-1]
+    xr = pytest.importorskip("xarray")
+    ds = res.to_xarray()
+    assert isinstance(ds, xr.Dataset) and ds.sizes["step"] == 10 and ds.sizes["time"] == 11 and ds.sizes["node_time"] == 2
+    assert ds["net/cable_tension"].dims == ("step", "agent")

@@ -470,6 +470,12 @@ class RunWriter:
 # --------------------------------------------------------------------------- reading
 
 
+#: the datasets every result holds (a file without one is damaged or no tsnr result), and
+#: those whose shapes :class:`Result` checks against the schema on creation
+REQUIRED = ("time", "state", "reference", "input", "distance")
+SHAPE_CHECKED = ("state", "reference", "input")
+
+
 @dataclass
 class Result:
     """A stored run in memory. Shapes are checked on creation."""
@@ -479,18 +485,19 @@ class Result:
     data: dict[str, np.ndarray] = field(repr=False)
 
     def __post_init__(self):
-        for key in ("time", "state", "reference", "input", "distance"):
+        for key in REQUIRED:
             if key not in self.data:
                 raise ResultFileError(f"{self.path}: dataset {key!r} is missing; the file is damaged or not a tsnr result")
         k1 = self.data["time"].shape[0]
-        m = self.data["state"].shape[1] if self.data["state"].ndim == 3 else -1
-        expect = {"state": (k1, m, 6), "reference": (k1, m, 6)}
-        for key, shape in expect.items():
-            if self.data[key].shape != shape:
-                raise ResultFileError(f"{self.path}: dataset {key!r} has shape {self.data[key].shape}, expected {shape}")
-        k = self.data["input"].shape[0]
-        if k not in (k1 - 1, k1) or self.data["input"].shape[1:] != (m, 3):
-            raise ResultFileError(f"{self.path}: dataset 'input' has shape {self.data['input'].shape}, expected ({k1 - 1}, {m}, 3)")
+        state = self.data["state"]
+        sizes = {"M": state.shape[1] if state.ndim == 1 + len(BY_PATH["state"].shape) else -1}
+        for key in SHAPE_CHECKED:
+            spec, shape = BY_PATH[key], self.data[key].shape
+            expect = (run_length(spec.kind, k1 - 1), *(sizes.get(s, s) for s in spec.shape))
+            # a schema-1 file may hold as many steps as samples (its last sample not written)
+            lengths = (expect[0], k1) if spec.kind == "step" else (expect[0],)
+            if len(shape) != len(expect) or shape[0] not in lengths or shape[1:] != expect[1:]:
+                raise ResultFileError(f"{self.path}: dataset {key!r} has shape {shape}, expected {expect}")
 
     # convenient views -------------------------------------------------------
     @property
@@ -596,7 +603,8 @@ def read_attrs(path: str | Path) -> dict:
 
 
 def load_result(path: str | Path, keys=None) -> Result:
-    """Read a result file, truncating per-sample datasets to the steps actually done.
+    """Read a result file, truncating every run-axis dataset (per sample, per step, per node
+    record: their kinds in :mod:`tsnr_cli.io.schema`) to the steps actually done.
 
     ``keys``: read only these datasets (those the file lacks are left out), e.g.
     :data:`tsnr_cli.analysis.metrics.SUMMARY_KEYS`; by default every dataset. Reading a dataset costs
@@ -650,15 +658,14 @@ def load_result(path: str | Path, keys=None) -> Result:
     if steps < 0:
         raise ResultFileError(f"{path}: the run was stopped before its first sample was stored "
                               f"(status {attrs.get('status')!r}); there is nothing to read")
+    record_every = None
     for key in list(data):
-        arr = data[key]
-        spec = BY_PATH.get(key)
-        if version >= 2 and spec is not None and spec.kind != "static":
-            data[key] = arr[: run_length(spec.kind, steps, int(attrs.get("record_every", 1)))]
-        elif version < 2 and key in SAMPLE_KEYS:
-            data[key] = arr[: steps + 1]
-        elif version < 2 and arr.ndim and arr.shape[0] > steps and _is_step_key(key):
-            data[key] = arr[:steps]
+        spec = BY_PATH.get(key)  # every name a file of either version holds is declared there
+        if spec is None or spec.kind == "static":
+            continue
+        if spec.kind == "node_sample" and record_every is None:
+            record_every = _record_every(attrs)
+        data[key] = data[key][: run_length(spec.kind, steps, record_every or 1)]
     data.pop(STEPS_DONE, None)
     attrs["steps_done"] = steps
     return Result(path, attrs, data)
@@ -687,12 +694,18 @@ def _steps_kept(data: dict, attrs: dict, version: int) -> int:
     return min(data["input"].shape[0], int(attrs.get("steps_done", 0))) if "input" in data else 0
 
 
-# schema version 1 (growing datasets): what the reader truncates
-SAMPLE_KEYS = ("time", "state", "reference", "distance", "observer/x_o", "observer/x_e", "observer/psi")
+def _record_every(attrs: dict) -> int:
+    """Control steps per net node record: the root attribute, which schema-1 files lack (their
+    stored config says it), else the config's default of 1."""
+    if "record_every" in attrs:
+        return int(attrs["record_every"])
+    import yaml
 
-
-def _is_step_key(key: str) -> bool:
-    return key in ("input", "input_aux", "disturbance", "lyapunov", "prediction", "observer/zeta") or key.startswith("solver/")
+    try:
+        raw = yaml.load(attrs.get("config_resolved") or "{}", Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+        return int(raw["net"]["record_every"])
+    except (yaml.YAMLError, KeyError, TypeError, ValueError):
+        return 1
 
 
 def _attr(value):
