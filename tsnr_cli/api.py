@@ -5,18 +5,21 @@
     res = open_result(run(cfg, "results/f3-20s.h5"))
 
 The same validation, messages and result files as the command line: a bad config raises
-:class:`~tsnr_cli.errors.ConfigError` with the message ``tsnr`` would print.
+:class:`~tsnr_cli.errors.ConfigError` with the message ``tsnr`` would print, a doubtful one
+warns a :class:`~tsnr_cli.errors.ConfigWarning` with the text ``tsnr`` prints after
+``tsnr: warning:``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import sys
+import warnings
 import weakref
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tsnr_cli.errors import ConfigError
+from tsnr_cli.errors import ConfigError, ConfigWarning
 
 if TYPE_CHECKING:
     from tsnr_cli.config.loading import RunSpec
@@ -31,23 +34,41 @@ _ORIGIN: dict[int, tuple] = {}
 def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> list[RunSpec]:
     """Every validated run a config file declares (``runs`` / ``zip`` / ``grid`` /
     ``monte_carlo``), ``overrides`` (dotted key -> value, like ``--set``) applied to each.
-    A run's config is ``spec.config``; ``run(spec, path)`` runs it."""
+    A run's config is ``spec.config``; ``run(spec, path)`` runs it. Doubtful choices warn a
+    :class:`ConfigWarning` each, as ``tsnr`` prints them."""
+    specs = _load_specs(path, overrides)
+    _warn(specs)
+    return specs
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentConfig:
+    """The validated config of a single-run config file, ``overrides`` (dotted key ->
+    value, like ``--set``) applied; raises ConfigError as the command line would report it,
+    and warns a :class:`ConfigWarning` for each of its warnings.
+    A file declaring several runs is refused: :func:`load_study` returns them all."""
+    specs = _load_specs(path, overrides)
+    if len(specs) != 1:
+        raise ConfigError(f"{path}: declares {len(specs)} runs; load_study() returns each of them")
+    _warn(specs)
+    spec = specs[0]
+    _ORIGIN[id(spec.config)] = (weakref.ref(spec.config), dataclasses.replace(spec, config=None))
+    weakref.finalize(spec.config, _ORIGIN.pop, id(spec.config), None)
+    return spec.config
+
+
+def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> list[RunSpec]:
     from tsnr_cli.config.loading import load_study as _load
 
     return _load(path, overrides or {})
 
 
-def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentConfig:
-    """The validated config of a single-run config file, ``overrides`` (dotted key ->
-    value, like ``--set``) applied; raises ConfigError as the command line would report it.
-    A file declaring several runs is refused: :func:`load_study` returns them all."""
-    specs = load_study(path, overrides)
-    if len(specs) != 1:
-        raise ConfigError(f"{path}: declares {len(specs)} runs; load_study() returns each of them")
-    spec = specs[0]
-    _ORIGIN[id(spec.config)] = (weakref.ref(spec.config), dataclasses.replace(spec, config=None))
-    weakref.finalize(spec.config, _ORIGIN.pop, id(spec.config), None)
-    return spec.config
+def _warn(specs: list[RunSpec]) -> None:
+    """The warnings ``tsnr`` prints for ``specs`` (each distinct one once), as ConfigWarnings
+    attributed to the line that called load_config or load_study."""
+    from tsnr_cli.config.loading import distinct_warnings
+
+    for note in distinct_warnings(specs):
+        warnings.warn(note, ConfigWarning, stacklevel=3)  # _warn, load_*, its caller
 
 
 def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = False) -> Path:

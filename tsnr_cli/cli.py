@@ -81,8 +81,10 @@ def _flag(*decls: str, **kw):
 
 
 def _warn(specs) -> None:
-    """Each distinct config warning once, one line on stderr."""
-    for note in dict.fromkeys(n for spec in specs for n in spec.warnings):
+    """Each distinct config warning once, one line on stderr (the API warns the same texts)."""
+    from tsnr_cli.config.loading import distinct_warnings
+
+    for note in distinct_warnings(specs):
         typer.echo(f"tsnr: warning: {note}", err=True)
 
 

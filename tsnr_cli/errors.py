@@ -23,6 +23,13 @@ class ConfigError(TsnrError, ValueError):
         self.field = field
 
 
+class ConfigWarning(UserWarning):
+    """A valid but doubtful config choice (the run goes on): what ``tsnr`` prints after
+    ``tsnr: warning:``, which the Python API emits through :func:`warnings.warn` (shown once
+    per calling line by Python's default filter; ``warnings.simplefilter("ignore",
+    ConfigWarning)`` silences them)."""
+
+
 class ResultFileError(TsnrError, ValueError):
     """A result file is missing, damaged or not written by tsnr."""
 

@@ -1,6 +1,8 @@
 """The public Python API (tsnr_cli.load_config / load_study / run / open_result): the same
 validation, messages and result files as the command line."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -62,6 +64,26 @@ def test_api_errors_are_the_cli_messages(configs_dir):
         load_config(configs_dir / "compare.yaml")
     specs = load_study(configs_dir / "compare.yaml", {"simulation.duration_s": 1.0})
     assert [s.config.controller.variant for s in specs] == ["dlmpc", "dlmpc-nominal", "dmpc", "auxiliary"]
+
+
+def test_config_warnings_reach_python_as_the_cli_prints_them(configs_dir, cli):
+    from tsnr_cli import ConfigWarning
+
+    tight = {"controller.u_max_mps2": 0.001}   # below the disturbance's own bound: valid, doubtful
+    with pytest.warns(ConfigWarning, match=r"controller\.u_max_mps2: the disturbance's own bound per axis .* exceeds "
+                                           r"the input bound controller\.u_max_mps2 = 0\.001 m/s\^2") as caught:
+        cfg = load_config(configs_dir / "f1.yaml", tight)
+    assert cfg.controller.u_max_mps2 == 0.001 and issubclass(ConfigWarning, UserWarning)
+    assert len(caught) == 1 and caught[0].filename == __file__   # attributed to the caller's line
+    # the words tsnr prints after its prefix, from the same place
+    code, _, err = cli("validate", configs_dir / "f1.yaml", "--set", "controller.u_max_mps2=0.001")
+    assert code == 0 and f"tsnr: warning: {caught[0].message}\n" in err
+    with pytest.warns(ConfigWarning, match="exceeds the input bound"):
+        load_study(configs_dir / "f1.yaml", tight)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # a clean config warns nothing
+        load_config(configs_dir / "f1.yaml")
+        load_study(configs_dir / "compare.yaml", {"simulation.duration_s": 1.0})
 
 
 def test_the_package_imports_the_api_lazily():

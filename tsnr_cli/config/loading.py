@@ -595,6 +595,12 @@ def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, 
                               f"own axis instead (valid example: --set '{example}'), or run a config without it")
 
 
+def distinct_warnings(specs: list[RunSpec]) -> list[str]:
+    """Each distinct warning of ``specs`` once, in order: the lines ``tsnr`` prints after
+    ``tsnr: warning:`` and the texts of the Python API's ConfigWarning."""
+    return list(dict.fromkeys(n for spec in specs for n in spec.warnings))
+
+
 def load_experiment(path: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:
     """The single experiment of a config file (the first run when it declares several)."""
     return load_study(path, overrides)[0].config
