@@ -93,9 +93,9 @@ def test_every_dataset_name_the_code_reads_is_declared():
 
 def test_the_dataset_name_tuples_are_declared():
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS
-    from tsnr_cli.io.results import SAMPLE_KEYS
+    from tsnr_cli.io.results import REQUIRED, SHAPE_CHECKED
 
-    assert sorted(set(SUMMARY_KEYS + SAMPLE_KEYS) - set(BY_PATH)) == []
+    assert sorted((set(SUMMARY_KEYS) | set(REQUIRED) | set(SHAPE_CHECKED)) - set(BY_PATH)) == []
 
 
 def test_coordinate_datasets_take_no_dataset_name():
