@@ -286,3 +286,13 @@ def test_an_unknown_section_from_set_is_blamed_on_the_set(configs_dir, cli):
     code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "controler.horizon=5")
     assert code == 2 and err.strip() == ("tsnr: error: --set controler.horizon=5: controler: unknown key; "
                                          "did you mean 'controller'?")
+
+
+def test_collinear_spacecraft_on_the_net_plant_name_the_positions_and_a_valid_example(configs_dir, tmp_path, cli):
+    cfg = tmp_path / "line.yaml"
+    cfg.write_text(f"extends: {configs_dir / 'f3.yaml'}\nformation:\n"
+                   "  initial_positions_m: [[0,0,0],[0,12,0],[0,24,0],[0,36,0]]\n")
+    code, out, err = cli("validate", cfg)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"{cfg}:3: formation.initial_positions_m:" in err and "[0.0, 36.0, 0.0]]" in err
+    assert "valid example: initial_positions_m: [[0, -6, 5]" in err

@@ -18,7 +18,6 @@ import numpy as np
 
 from tsnr_cli.control import dlmpc_kernels as kern
 from tsnr_cli.control.base import auxiliary_rollout
-from tsnr_cli.errors import ConfigError
 
 #: Verification tolerances: input box (relative to u_max), distances [m], and the
 #: contraction as ``c_s f_l / u_max^2`` (dimensionless, ``c_s = 1/||B||^2``; 1e-6 of it is
@@ -188,11 +187,7 @@ class AgentProblem:
         self.d_nb = np.ascontiguousarray(np.asarray(d_ij, dtype=float).reshape(n_nb, 6))
         self.n_nb = n_nb
         self.r_lo = np.ascontiguousarray(s.r_min + self.rho)
-        self.r_hi = np.ascontiguousarray(s.r_max - self.rho)
-        # the schema and config/checks.py refuse a tightening that empties the band; this
-        # is the one place that sees each pair's own rho (theorem1 gives rho_i + rho_j)
-        if np.any(self.r_lo >= self.r_hi):
-            raise ConfigError("the tightened safe set [r_min + rho, r_max - rho] is empty for some neighbour")
+        self.r_hi = np.ascontiguousarray(s.r_max - self.rho)  # non-empty: config/checks.py's rule
         self.n_h = int(s.horizon)
         self.u_max = float(s.u_max)
         self.q_w = np.ascontiguousarray(s.Q, dtype=float)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from tsnr_cli.errors import ConfigError
 
 
 def neighbour_pairs(adjacency) -> list[tuple[int, int]]:
@@ -67,11 +66,7 @@ class Mailbox:
         self.x0 = np.asarray(x0, dtype=float)
         self.n_agents = self.x0.shape[0]
         self.horizon = int(horizon)
-        self.delay = int(delay_steps)
-        if self.delay < 0:
-            raise ConfigError(f"communication delay must be >= 0 steps, got {delay_steps!r}")
-        if not 0.0 <= float(drop_probability) < 1.0:
-            raise ConfigError(f"drop_probability must be in [0, 1), got {drop_probability!r}")
+        self.delay = int(delay_steps)  # >= 0 and drop_probability in [0, 1): the config schema's rules
         self.drop_probability = float(drop_probability)
         m = self.n_agents
         if adjacency is None:

@@ -344,8 +344,10 @@ def _formation_plane(sc_pos: np.ndarray):
     _, sv, vt = np.linalg.svd(sc_pos - centre)
     if sv[0] == 0.0 or sv[1] <= 1e-9 * sv[0]:
         raise ConfigError(
-            "net plant: the initial spacecraft positions are collinear or coincident, so the "
-            "plane of the formation (where the net starts) is undefined", "formation.initial_positions_m")
+            f"net plant: the initial spacecraft positions {np.round(sc_pos, 6).tolist()} are collinear or "
+            "coincident, so the plane of the formation (where the net starts) is undefined; valid example: "
+            "initial_positions_m: [[0, -6, 5], [0, -5, -5.5], [0, 6, -5], [0.5, 5, 5]] (the paper's)",
+            "formation.initial_positions_m")
     e1, e2 = vt[0], vt[1]
     normal = np.cross(e1, e2)
     return centre, e1, e2, normal / np.linalg.norm(normal)
