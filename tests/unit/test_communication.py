@@ -105,10 +105,15 @@ def test_no_drop_draws_nothing():
     assert mb._rng.bit_generator.state == state
 
 
-@pytest.mark.parametrize("kw", [{"delay_steps": -1}, {"drop_probability": 1.0}, {"drop_probability": -0.1}])
-def test_invalid_settings_refused(kw):
-    with pytest.raises(ConfigError):
-        Mailbox(A2, X0, N, **kw)
+@pytest.mark.parametrize("key, value", [("delay_steps", -1), ("drop_probability", 1.0), ("drop_probability", -0.1)])
+def test_invalid_settings_refused(key, value):
+    """By the config schema, the one place of the rule (the mailbox repeated it)."""
+    from pathlib import Path
+
+    from tsnr_cli import load_config
+
+    with pytest.raises(ConfigError, match=f"communication.{key}"):
+        load_config(Path(__file__).parents[2] / "configs" / "f1.yaml", {f"communication.{key}": value})
 
 
 @pytest.mark.parametrize("delay, drop", [(0, 0.0), (1, 0.4)])
