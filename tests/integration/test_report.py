@@ -163,6 +163,32 @@ def test_animation_of_the_net(stored, tmp_path):
         animate(stored["f1"], tmp_path / "x.gif")
 
 
+def test_max_frames_is_a_bound_the_first_and_last_snapshot_kept(stored, cli, tmp_path):
+    """--max-frames N wrote N + 1 frames when the stored samples did not fit (5 -> 6, 1 -> 2)."""
+    from PIL import Image
+
+    for n_stored in range(1, 60):
+        for max_frames in range(1, 70):
+            idx = frame_indices(n_stored, max_frames)
+            assert 1 <= len(idx) <= max_frames and np.all(np.diff(idx) > 0), (n_stored, max_frames, idx)
+            assert idx[0] >= 0 and idx[-1] == n_stored - 1, (n_stored, max_frames, idx)
+            if max_frames >= 2:
+                assert idx[0] == 0, (n_stored, max_frames, idx)
+            if n_stored <= max_frames:
+                assert len(idx) == n_stored
+            elif max_frames >= 2:  # evenly strided: one stride throughout, the last gap no longer than it
+                gaps = np.diff(idx)
+                assert np.all(gaps[:-1] == gaps[0]) and gaps[-1] <= gaps[0], (n_stored, max_frames, idx)
+    assert list(frame_indices(101, 5)) == [0, 25, 50, 75, 100] and list(frame_indices(101, 1)) == [100]
+    # the net run stores 5 snapshots: 1 and 2 frames asked for gave 2 and 3
+    for max_frames in (1, 2, 3):
+        gif = tmp_path / f"max{max_frames}.gif"
+        code, _, err = cli("animate", stored["net"], "--max-frames", max_frames, "-o", gif, "-q")
+        assert code == 0, err
+        with Image.open(gif) as im:
+            assert im.n_frames == max_frames, (max_frames, im.n_frames)
+
+
 def test_a_run_stopped_after_its_initial_sample_still_reports(tmp_path, monkeypatch):
     # interrupted before its first step: every figure with nothing to draw, and no warning
     # (the fallback panel set equal x limits, which matplotlib warns about; warnings are errors here)

@@ -14,10 +14,19 @@ from tsnr_cli.io.results import load_result
 
 
 def frame_indices(n_stored: int, max_frames: int) -> np.ndarray:
-    """Stored samples an animation shows: every ``ceil(n / max_frames)``-th, the last included."""
+    """Stored samples an animation shows: at most ``max_frames`` (at least 1), all of them
+    when they fit, else every ``ceil((n - 1) / (max_frames - 1))``-th from the first, the
+    last stored sample included (one frame: the last, where the run ended)."""
     if n_stored <= 0:
         return np.zeros(0, dtype=int)
-    stride = max(1, math.ceil(n_stored / max(1, max_frames)))
+    max_frames = max(1, max_frames)
+    if n_stored <= max_frames:
+        return np.arange(n_stored)
+    if max_frames == 1:
+        return np.array([n_stored - 1])
+    # with this stride the strided samples and the last are at most max_frames (the first
+    # max_frames - 1 strides reach the last sample or beyond it)
+    stride = math.ceil((n_stored - 1) / (max_frames - 1))
     idx = np.arange(0, n_stored, stride)
     return idx if idx[-1] == n_stored - 1 else np.append(idx, n_stored - 1)
 
@@ -35,7 +44,8 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300, progres
     fps : int
         Frames per second.
     max_frames : int
-        At most this many frames: the stored net samples are strided to fit.
+        At most this many frames (at least 1): the stored net samples, strided to fit,
+        the first and the last kept (:func:`frame_indices`).
     progress : callable, optional
         ``progress(done, total)`` after each frame (a frame takes 0.1-0.2 s to draw).
 
