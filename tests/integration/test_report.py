@@ -189,6 +189,40 @@ def test_max_frames_is_a_bound_the_first_and_last_snapshot_kept(stored, cli, tmp
             assert im.n_frames == max_frames, (max_frames, im.n_frames)
 
 
+def test_animation_of_an_incomplete_run_says_so(stored, tmp_path, monkeypatch):
+    """Every frame of an interrupted (or killed) run's animation is titled as the report
+    marks the run: it said only 'f3: net and spacecraft, t = 1.0 s'."""
+    from matplotlib.animation import PillowWriter
+
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.experiments.run import execute
+    from tsnr_cli.sim import loop
+
+    run_loop, asked = loop._run_loop, []
+
+    def stop_after_10(sc, sink, progress, should_stop):
+        return run_loop(sc, sink, progress, lambda: asked.append(1) or len(asked) > 10)
+
+    monkeypatch.setattr(loop, "_run_loop", stop_after_10)
+    (spec,) = load_study(REPO / "configs" / "f3.yaml", ["simulation.duration_s=2", "controller.variant=auxiliary",
+                                                        "net.record_every=5", "output.record_prediction=false"])
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, tmp_path / "stopped.h5")
+    titles, grab = [], PillowWriter.grab_frame
+
+    def grab_frame(self, **kw):
+        titles.append(self.fig.axes[0].get_title())
+        return grab(self, **kw)
+
+    monkeypatch.setattr(PillowWriter, "grab_frame", grab_frame)
+    animate(tmp_path / "stopped.h5", tmp_path / "stopped.gif")
+    assert titles and all(t.endswith("(incomplete: interrupted after 10 steps)") for t in titles), titles
+    assert titles[-1].startswith("f3: net and spacecraft, t = 1.0 s")
+    titles.clear()
+    animate(stored["net"], tmp_path / "complete.gif")
+    assert titles and not any("incomplete" in t for t in titles), titles
+
+
 def test_a_run_stopped_after_its_initial_sample_still_reports(tmp_path, monkeypatch):
     # interrupted before its first step: every figure with nothing to draw, and no warning
     # (the fallback panel set equal x limits, which matplotlib warns about; warnings are errors here)

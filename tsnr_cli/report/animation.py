@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
 from tsnr_cli.report.figures import _net_frames, _sample_index, draw_net, net_view
-from tsnr_cli.report.runs import ReportError, run_name
+from tsnr_cli.report.runs import ReportError, run_name, stopped_after
 from tsnr_cli.report.style import RC, agent_colour
 from tsnr_cli.io.results import load_result
 
@@ -32,7 +33,9 @@ def frame_indices(n_stored: int, max_frames: int) -> np.ndarray:
 
 
 def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300, progress=None) -> Path:
-    """Animate the net of a stored run: mesh, nodes, towing cables and spacecraft.
+    """Animate the net of a stored run: mesh, nodes, towing cables and spacecraft; each
+    frame of a run that did not complete says so under its title, as the report does
+    (``(incomplete: killed while running after 276 steps)``).
 
     Parameters
     ----------
@@ -93,6 +96,9 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300, progres
         half = max(half, float((pts.max(axis=0) - pts.min(axis=0)).max()) / 2)
     half *= 1.08
     name = run_name(res)
+    # a run that did not complete is marked on every frame, as the report marks it; on a
+    # line of its own, since a failed run's status is a whole message (shortened here)
+    note = "" if res.complete else "\n" + textwrap.shorten(f"(incomplete: {stopped_after(res)})", 110, placeholder=" …)")
 
     rc = {**RC, "savefig.bbox": None}  # every frame must have the same size
     with mpl.rc_context(rc):
@@ -110,7 +116,7 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300, progres
                     trail[np.any(np.abs(trail - mid) > half, axis=1)] = np.nan
                     ax.plot(*trail.T, color=agent_colour(i), lw=0.8, alpha=0.55)
                 net_view(ax, mid, half, labelpad=2)
-                ax.set_title(f"{name}: net and spacecraft, t = {times[s]:.1f} s", fontsize=10)
+                ax.set_title(f"{name}: net and spacecraft, t = {times[s]:.1f} s{note}", fontsize=10)
                 ax.legend(loc="upper left", fontsize=7.5, ncols=2, frameon=False)
                 writer.grab_frame()
                 if progress is not None:

@@ -205,6 +205,12 @@ def resolve_baseline(baseline: str | None, results: Sequence[Result], labels: Se
     raise ReportError(f"baseline {baseline!r} is none of the runs; give a label or file name: {choices}")
 
 
+def stopped_after(res: Result) -> str:
+    """How a run that did not complete ended, as the report's tables say it: its status and
+    the steps it stored (``killed while running after 276 steps``)."""
+    return f"{res.attrs.get('status', 'unknown')} after {res.n_steps} steps"
+
+
 @dataclass(frozen=True)
 class Provenance:
     """What the HTML and PDF print about where a run came from."""

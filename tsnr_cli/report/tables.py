@@ -12,6 +12,7 @@ from typing import Callable, Sequence
 
 from tsnr_cli.analysis.metrics import summary
 from tsnr_cli.io.results import Result
+from tsnr_cli.report.runs import stopped_after
 
 
 @dataclass(frozen=True)
@@ -97,10 +98,9 @@ def _fallbacks(s: dict, res: Result):
 
 
 def _completion(s: dict, res: Result) -> str:
-    status = str(res.attrs.get("status", "unknown"))
     if res.complete:
         return f"complete ({s['steps']} steps)"
-    return f"{status} after {s['steps']} steps"
+    return stopped_after(res)
 
 
 def _fuel_each(s: dict, res: Result) -> str:
