@@ -320,61 +320,76 @@ def schema():
 @app.command()
 @handles_errors
 def show(
-    results: List[Path] = typer.Argument(..., help="Result files (.h5)"),
-    json_out: bool = _flag("--json", help="Print the metrics as JSON"),
+    results: List[Path] = typer.Argument(..., help="Result files (.h5); each one that cannot be read gets its one-line "
+                                                   "error on stderr, the others are shown, and the exit status is 2"),
+    json_out: bool = _flag("--json", help="Print the metrics as JSON (of the files that could be read)"),
     window: float = typer.Option(0.3, help="Steady-state window: the last fraction of the run"),
 ):
-    """Print what a stored run was, whether it completed, and its headline metrics."""
+    """Print what each stored run was, whether it completed, and its headline metrics."""
     import json
-    import math
 
-    from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
+    from tsnr_cli.analysis.metrics import SUMMARY_KEYS, check_window, summary
+    from tsnr_cli.errors import ResultFileError
     from tsnr_cli.io.results import load_result
 
-    out = {}
+    check_window(window)  # a bad option is refused once, before any file
+    out, failed = {}, 0
     for path in results:
-        res = load_result(path, SUMMARY_KEYS)
-        s = summary(res, window)
+        try:
+            res = load_result(path, SUMMARY_KEYS)
+            s = summary(res, window)
+        except ResultFileError as exc:  # this file's one line; the files after it are still shown
+            typer.echo(f"tsnr: error: {exc}", err=True)
+            failed += 1
+            continue
         out[str(path)] = {"name": res.attrs.get("name"), "status": res.attrs.get("status"), **s}
-        if json_out:
-            continue
-        a = res.attrs
-        wall = a.get("wall_time_s")  # written when the run closes its file: none when it was killed
-        typer.echo(f"{path}: {a.get('name')}  [{a.get('status')}]  {res.n_steps} steps")
-        typer.echo(f"  variant {a.get('variant')}, plant {a.get('plant')}, seed {a.get('seed')}, "
-                   f"started {a.get('started')}, wall {'-' if wall is None else f'{wall:.2f} s'}, "
-                   f"commit {a.get('git_commit') or '-'}")
-        if a.get("computed_as"):
-            typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
-        if str(a.get("status", "")).startswith("failed"):
-            finite = all(math.isfinite(v) for v in s.values() if isinstance(v, float))
-            typer.echo(f"  the run failed; the metrics below cover the {res.n_steps} steps stored before it" if finite
-                       else f"  the run failed; its {res.n_steps} stored steps hold values too large for metrics")
-            if not finite:
-                continue
-        if res.n_steps == 0:  # stopped after the initial sample: no step to take metrics over
-            typer.echo("  no control step stored, only the initial sample: nothing to measure")
-            continue
-        typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
-        if len(res.pairs) == 0:  # a leader-only topology or one spacecraft: the metrics are undefined, not nan
-            typer.echo("  formation error and neighbour distance: none, the topology has no neighbour pairs")
-        else:
-            typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
-            typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
-                       f"violations {s['violation_samples']} samples (largest {s['violation_max_m']:.4g} m)")
-        typer.echo(f"  fuel (delta-v)   total {s['fuel_total_mps']:.4g} m/s   per spacecraft "
-                   + ", ".join(f"{v:.4g}" for v in s["fuel_mps"]))
-        if "solve_ms_median" in s:
-            typer.echo(f"  solver wall time median {s['solve_ms_median']:.3f} ms   p95 {s['solve_ms_p95']:.3f} ms   "
-                       f"max {s['solve_ms_max']:.3f} ms")
-            typer.echo(f"  paths: optimal {s['optimal_count']}, relaxed {s['relaxed_count']}, auxiliary {s['auxiliary_count']} "
-                       f"(fallbacks {s['fallback_count']}); largest constraint violation {s['solver_violation_max']:.3g} "
-                       "(input box m/s², distance m or scaled contraction)")
+        if not json_out:
+            _print_run(path, res, s, window)
     if json_out:
         from tsnr_cli.jsonable import json_ready
 
         # an undefined metric (never settled, no solve) is null: strict JSON has no NaN
         typer.echo(json.dumps(json_ready(out), indent=2, allow_nan=False))
+    if failed:
+        raise typer.Exit(2)
+
+
+def _print_run(path: Path, res, s: dict, window: float) -> None:
+    """`tsnr show`'s lines for one run: what it was, how it ended, its metrics ``s``."""
+    import math
+
+    a = res.attrs
+    wall = a.get("wall_time_s")  # written when the run closes its file: none when it was killed
+    typer.echo(f"{path}: {a.get('name')}  [{a.get('status')}]  {res.n_steps} steps")
+    typer.echo(f"  variant {a.get('variant')}, plant {a.get('plant')}, seed {a.get('seed')}, "
+               f"started {a.get('started')}, wall {'-' if wall is None else f'{wall:.2f} s'}, "
+               f"commit {a.get('git_commit') or '-'}")
+    if a.get("computed_as"):
+        typer.echo(f"  a copy of {a.get('computed_as')} (same physics, computed once; its own names and config)")
+    if str(a.get("status", "")).startswith("failed"):
+        finite = all(math.isfinite(v) for v in s.values() if isinstance(v, float))
+        typer.echo(f"  the run failed; the metrics below cover the {res.n_steps} steps stored before it" if finite
+                   else f"  the run failed; its {res.n_steps} stored steps hold values too large for metrics")
+        if not finite:
+            return
+    if res.n_steps == 0:  # stopped after the initial sample: no step to take metrics over
+        typer.echo("  no control step stored, only the initial sample: nothing to measure")
+        return
+    typer.echo(f"  centre error     RMS {s['centre_rms_m']:.4g} m   max {s['centre_max_m']:.4g} m   (last {window:.0%})")
+    if len(res.pairs) == 0:  # a leader-only topology or one spacecraft: the metrics are undefined, not nan
+        typer.echo("  formation error and neighbour distance: none, the topology has no neighbour pairs")
+    else:
+        typer.echo(f"  formation error  RMS {s['formation_rms_m']:.4g} m   max {s['formation_max_m']:.4g} m")
+        typer.echo(f"  neighbour distance  min {s['min_distance_m']:.4f} m   max {s['max_distance_m']:.4f} m   "
+                   f"violations {s['violation_samples']} samples (largest {s['violation_max_m']:.4g} m)")
+    typer.echo(f"  fuel (delta-v)   total {s['fuel_total_mps']:.4g} m/s   per spacecraft "
+               + ", ".join(f"{v:.4g}" for v in s["fuel_mps"]))
+    if "solve_ms_median" in s:
+        typer.echo(f"  solver wall time median {s['solve_ms_median']:.3f} ms   p95 {s['solve_ms_p95']:.3f} ms   "
+                   f"max {s['solve_ms_max']:.3f} ms")
+        typer.echo(f"  paths: optimal {s['optimal_count']}, relaxed {s['relaxed_count']}, auxiliary {s['auxiliary_count']} "
+                   f"(fallbacks {s['fallback_count']}); largest constraint violation {s['solver_violation_max']:.3g} "
+                   "(input box m/s², distance m or scaled contraction)")
 
 
 @app.command()

@@ -1,10 +1,25 @@
-"""The command line itself: fast start, schema, validate summaries."""
+"""The command line itself: fast start, schema, validate summaries, show of several files."""
 
 import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    """A short stored run (auxiliary variant on the discrete plant, 2 s)."""
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.experiments.run import execute
+
+    (spec,) = load_study(REPO / "configs" / "f1.yaml", ["simulation.duration_s=2", "controller.variant=auxiliary",
+                                                        "simulation.plant=discrete", "output.record_prediction=false"])
+    return execute(spec, tmp_path_factory.mktemp("show") / "f1.h5")
 
 
 def test_help_imports_no_heavy_library():
@@ -65,3 +80,34 @@ def test_a_sweep_refuses_an_out_named_like_a_file(configs_dir, tmp_path, cli, mo
     monkeypatch.chdir(tmp_path)
     code, _, err = cli("sweep", configs_dir / "sweeps" / "seeds_f1.yaml", "-q", "-o", "x.h5")
     assert code == 2 and "valid example: --out results/sweeps/seeds_f1" in err and not (tmp_path / "x.h5").exists()
+
+
+def test_show_of_several_files_shows_every_readable_one(result, cli, tmp_path):
+    """An unreadable file stopped `tsnr show` at it: the files after it were not shown, and
+    with --json nothing was printed at all."""
+    again = tmp_path / "again.h5"
+    shutil.copy(result, again)
+    (tmp_path / "foreign.h5").write_bytes(b"not an hdf5 file")
+    bad = [tmp_path / "missing.h5", tmp_path / "foreign.h5", REPO / "configs" / "f3.yaml"]
+    lines = []
+    for path in bad:  # each gives its one line alone
+        code, out, err = cli("show", path)
+        assert code == 2 and out == "" and err.count("\n") == 1 and err.startswith("tsnr: error: "), err
+        lines.append(err)
+    code, out, err = cli("show", bad[0], result, bad[1], again, bad[2])
+    assert code == 2 and err == "".join(lines)
+    assert out.count("[complete]") == 2 and f"{result}: " in out and f"{again}: " in out
+    assert out.count("centre error") == 2
+    code, out, err = cli("show", bad[0], result, bad[1], again, bad[2], "--json")
+    assert code == 2 and err == "".join(lines)
+    runs = json.loads(out)
+    assert list(runs) == [str(result), str(again)] and runs[str(result)] == runs[str(again)]
+    assert runs[str(result)]["status"] == "complete"
+    # every file readable: exit status 0; none: the JSON of none
+    code, out, _ = cli("show", result, again, "--json")
+    assert code == 0 and list(json.loads(out)) == [str(result), str(again)]
+    code, out, err = cli("show", bad[0], "--json")
+    assert code == 2 and json.loads(out) == {} and err == lines[0]
+    # a bad option is refused once, not once per file
+    code, out, err = cli("show", result, again, "--window", "0")
+    assert code == 2 and out == "" and err.count("\n") == 1 and "window = 0.0" in err
