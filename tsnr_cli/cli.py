@@ -320,9 +320,12 @@ def schema():
 @app.command()
 @handles_errors
 def show(
+    ctx: typer.Context,
     results: List[Path] = typer.Argument(..., help="Result files (.h5); each one that cannot be read gets its one-line "
                                                    "error on stderr, the others are shown, and the exit status is 2"),
     json_out: bool = _flag("--json", help="Print the metrics as JSON (of the files that could be read)"),
+    config_out: bool = _flag("--config", help="Print only the run's stored resolved config (YAML, as `tsnr run` "
+                                              "resolved it), to save and run again; of one file"),
     window: float = typer.Option(0.3, help="Steady-state window: the last fraction of the run"),
 ):
     """Print what each stored run was, whether it completed, and its headline metrics."""
@@ -332,6 +335,9 @@ def show(
     from tsnr_cli.errors import ResultFileError
     from tsnr_cli.io.results import load_result
 
+    if config_out:
+        _print_config(results, json_out, ctx.get_parameter_source("window").name != "DEFAULT")
+        return
     check_window(window)  # a bad option is refused once, before any file
     out, failed = {}, 0
     for path in results:
@@ -352,6 +358,27 @@ def show(
         typer.echo(json.dumps(json_ready(out), indent=2, allow_nan=False))
     if failed:
         raise typer.Exit(2)
+
+
+def _print_config(results: List[Path], json_out: bool, window_given: bool) -> None:
+    """`tsnr show FILE --config`: the file attribute ``config_resolved`` as it is stored (the
+    YAML `tsnr run` resolved and ran, every field), and nothing else, so that it can be
+    redirected to a file and run again."""
+    from tsnr_cli.io.results import load_result
+
+    if len(results) != 1:
+        raise TsnrError(f"--config prints the config of one run; give one result file, not {len(results)} "
+                        f"(e.g. tsnr show {results[0]} --config > again.yaml)")
+    for flag, given in (("--json", json_out), ("--window", window_given)):
+        if given:
+            raise TsnrError(f"{flag}: --config prints only the stored config; leave {flag} out "
+                            f"(e.g. tsnr show {results[0]} --config > again.yaml)")
+    res = load_result(results[0], ("time", "state", "reference", "input", "distance"))
+    text = res.attrs.get("config_resolved")
+    if not isinstance(text, str) or not text.strip():
+        raise TsnrError(f"{results[0]}: no resolved config stored (file attribute config_resolved); "
+                        "the file was not written by `tsnr run`")
+    typer.echo(text, nl=not text.endswith("\n"))
 
 
 def _print_run(path: Path, res, s: dict, window: float) -> None:

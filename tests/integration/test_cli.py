@@ -111,3 +111,30 @@ def test_show_of_several_files_shows_every_readable_one(result, cli, tmp_path):
     # a bad option is refused once, not once per file
     code, out, err = cli("show", result, again, "--window", "0")
     assert code == 2 and out == "" and err.count("\n") == 1 and "window = 0.0" in err
+
+
+def test_show_config_prints_the_stored_config_to_run_again(result, cli, tmp_path):
+    """The report's provenance says the resolved config is in the file, as `tsnr show`
+    gives it, but `tsnr show` never printed it."""
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.io.results import load_result
+
+    stored = load_result(result)
+    code, out, err = cli("show", result, "--config")
+    assert code == 0 and err == "" and out == stored.attrs["config_resolved"]
+    # `tsnr show r.h5 --config > again.yaml && tsnr validate again.yaml`, through a real shell redirect
+    again = tmp_path / "again.yaml"
+    with again.open("w") as f:
+        subprocess.run([sys.executable, "-m", "tsnr_cli.cli", "show", str(result), "--config"], stdout=f, check=True)
+    assert again.read_text() == stored.attrs["config_resolved"]
+    code, out, err = cli("validate", again)
+    assert code == 0 and out.startswith(f"{again}: ok  {stored.attrs['name']}: "), err
+    (spec,) = load_study(again)
+    assert spec.config == stored.config
+    # what it cannot do is refused in one line, before anything is printed
+    for args, fragment in (((result, result, "--config"), "one result file"),
+                           ((result, "--config", "--json"), "--json"),
+                           ((result, "--config", "--window", "0.5"), "--window"),
+                           ((tmp_path / "missing.h5", "--config"), "no such result file")):
+        code, out, err = cli("show", *args)
+        assert code == 2 and out == "" and err.count("\n") == 1 and fragment in err, (args, err)

@@ -137,6 +137,8 @@ def test_pdf_pages_carry_every_figure(stored, tmp_path, monkeypatch):
         # axis labels with units are text in the PDF: vector graphics, not a pasted image
         assert any(unit in texts[k] for unit in ("[s]", "[m]", "[ms]", "[N]")), texts[k]
     assert any("Tracking accuracy" in t for t in texts[1:3])
+    # the provenance page names the command that prints a run's resolved config
+    assert "`tsnr show FILE --config`" in " ".join(texts[-1].split()), texts[-1]
 
 
 def test_animation_of_the_net(stored, tmp_path):

@@ -471,7 +471,8 @@ class _Pdf:
                         yy -= ROW * len(lines)
                     y = yy - 0.02
                 fig.text(0.04, 0.04, "The resolved config of each run is in the HTML report and in the file attribute "
-                                     "config_resolved (tsnr show FILE).", fontsize=8.5, color="0.35")
+                                     "config_resolved: `tsnr show FILE --config` prints it, to run again.",
+                         fontsize=8.5, color="0.35")
                 self.save(fig)
 
 
