@@ -62,7 +62,7 @@ def test_every_shipped_config_validates(cli, configs_dir):
 
 @pytest.mark.parametrize("make, out, says", [
     (None, "study.txt", "named like a .txt file, but the runs of a config that declares several go into a directory"),
-    ("file", "existing.txt", "a file; the runs of a config that declares several go into a directory"),
+    ("file", "existing.txt", "a file, not a directory; the runs of a config that declares several go into a"),
     ("file", "existing.txt/runs", "existing.txt is a file, not a directory"),
 ])
 def test_a_study_refuses_an_out_that_is_no_directory_before_any_run(configs_dir, tmp_path, cli, monkeypatch,

@@ -38,7 +38,8 @@ def output_dir(out: str | Path, example: Path, what: str, option: str = "--out")
     any work when it is a file, lies under one, or is named like a file."""
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise TsnrError(f"{option} {out}: a file; {what} go into a directory (valid example: {option} {example})")
+        raise TsnrError(f"{option} {out}: a file, not a directory; {what} go into a directory "
+                        f"(valid example: {option} {example})")
     if not out.exists() and out.suffix.lower() in FILE_SUFFIXES:
         raise TsnrError(f"{option} {out}: named like a {out.suffix} file, but {what} go into a directory "
                         f"(valid example: {option} {example})")
