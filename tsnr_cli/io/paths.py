@@ -20,10 +20,15 @@ def output_file(out: str | Path | None, default: Path, option: str = "--out",
         out = out / default.name
     if out.suffix.lower() not in suffixes:
         raise TsnrError(f"{option} {out}: not a {' or '.join(suffixes)} file (valid example: {option} {default})")
+    return _not_under_a_file(out, f"valid example: {option} {default}", option)
+
+
+def _not_under_a_file(out: Path, example: str, option: str) -> Path:
+    """``out``, refused when a directory it would go in is a file."""
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise TsnrError(f"{option} {out}: {parent} is a file, not a directory (valid example: {option} {default})")
+                raise TsnrError(f"{option} {out}: {parent} is a file, not a directory ({example})")
             break
     return out
 
@@ -43,9 +48,4 @@ def output_dir(out: str | Path, example: Path, what: str, option: str = "--out")
     if not out.exists() and out.suffix.lower() in FILE_SUFFIXES:
         raise TsnrError(f"{option} {out}: named like a {out.suffix} file, but {what} go into a directory "
                         f"(valid example: {option} {example})")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise TsnrError(f"{option} {out}: {parent} is a file, not a directory (valid example: {option} {example})")
-            break
-    return out
+    return _not_under_a_file(out, f"valid example: {option} {example}", option)
