@@ -16,8 +16,8 @@ from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Fie
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
-def _admits_bool(annotation) -> bool:
-    return annotation is bool or any(_admits_bool(a) for a in get_args(annotation))
+def _admits(annotation, types: tuple) -> bool:
+    return annotation in types or any(_admits(a, types) for a in get_args(annotation))
 
 
 def _holds_bool(value) -> bool:
@@ -33,7 +33,9 @@ class Strict(BaseModel):
     def _no_boolean_numbers(cls, value, info: ValidationInfo):
         # YAML reads yes/no/on/off/true/false as booleans, and pydantic took them as 1 and 0:
         # `horizon: yes` ran with N = 1, `u_max_mps2: yes` with 1 m/s^2
-        if _holds_bool(value) and not _admits_bool(cls.model_fields[info.field_name].annotation):
+        # (a field of names that also takes yes/no, like controller.contraction: off, keeps it)
+        annotation = cls.model_fields[info.field_name].annotation
+        if _holds_bool(value) and _admits(annotation, (int, float)) and not _admits(annotation, (bool,)):
             raise ValueError("a yes/no value where a number is expected (YAML reads yes, no, on, off, true and "
                              "false as booleans)")
         return value
