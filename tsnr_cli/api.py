@@ -26,9 +26,35 @@ if TYPE_CHECKING:
     from tsnr_cli.config.schema import ExperimentConfig
     from tsnr_cli.io.results import Result
 
-#: id of a loaded config -> (a weak reference to it, the spec it was loaded as), so that
-#: run() records the file, its text and the overrides asked for; the entry goes with the config
-_ORIGIN: dict[int, tuple] = {}
+#: where a config that is no file's comes from, in the result's ``config_file``
+PYTHON = "<python>"
+
+
+@dataclasses.dataclass
+class _Origin:
+    """What the API knows of a config it made: run() records ``spec`` (the file, its texts and
+    the overrides asked for) while the config's data are still ``data``."""
+
+    ref: weakref.ref
+    spec: RunSpec  # with config=None
+    data: dict  # the config's data when it was made (config_data): a change in place shows
+
+
+#: id of a config load_config or load_study made -> its origin; the entry goes with the config
+_ORIGIN: dict[int, _Origin] = {}
+
+
+def _register(spec: RunSpec) -> None:
+    from tsnr_cli.config.loading import config_data
+
+    cfg = spec.config
+    _ORIGIN[id(cfg)] = _Origin(weakref.ref(cfg), dataclasses.replace(spec, config=None), config_data(cfg))
+    weakref.finalize(cfg, _ORIGIN.pop, id(cfg), None)
+
+
+def _origin(cfg) -> _Origin | None:
+    origin = _ORIGIN.get(id(cfg))
+    return origin if origin is not None and origin.ref() is cfg else None
 
 
 def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> list[RunSpec]:
@@ -38,6 +64,8 @@ def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> lis
     :class:`ConfigWarning` each, as ``tsnr`` prints them."""
     specs = _load_specs(path, overrides)
     _warn(specs)
+    for spec in specs:
+        _register(spec)
     return specs
 
 
@@ -50,10 +78,8 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Ex
     if len(specs) != 1:
         raise ConfigError(f"{path}: declares {len(specs)} runs; load_study() returns each of them")
     _warn(specs)
-    spec = specs[0]
-    _ORIGIN[id(spec.config)] = (weakref.ref(spec.config), dataclasses.replace(spec, config=None))
-    weakref.finalize(spec.config, _ORIGIN.pop, id(spec.config), None)
-    return spec.config
+    _register(specs[0])
+    return specs[0].config
 
 
 def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> list[RunSpec]:
@@ -62,33 +88,47 @@ def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> list[RunS
     return _load(path, overrides or {})
 
 
-def _warn(specs: list[RunSpec]) -> None:
+def _warn(specs: list[RunSpec], stacklevel: int = 3) -> None:
     """The warnings ``tsnr`` prints for ``specs`` (each distinct one once), as ConfigWarnings
-    attributed to the line that called load_config or load_study."""
+    attributed to the line that called the API (``stacklevel``: 3 from load_config and load_study)."""
     from tsnr_cli.config.loading import distinct_warnings
 
     for note in distinct_warnings(specs):
-        warnings.warn(note, ConfigWarning, stacklevel=3)  # _warn, load_*, its caller
+        warnings.warn(note, ConfigWarning, stacklevel=stacklevel)  # _warn, load_*, its caller
 
 
 def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = False) -> Path:
     """Run one experiment into the HDF5 file ``out_path`` (refused if it exists, unless
-    ``force``) and return its path. ``cfg``: a config from :func:`load_config`, one changed
-    with ``cfg.model_copy(update=...)``, or a spec from :func:`load_study`."""
-    from tsnr_cli.config.loading import RawConfig, validate
+    ``force``) and return its path. ``cfg``: a config from :func:`load_config` or a spec from
+    :func:`load_study`, as loaded or changed in Python. It is validated as a file is, before
+    any file is written (a change in place or by ``model_copy`` is checked by nothing else).
+
+    What the file records of where the config came from: its file, the file's texts and the
+    overrides asked for while the config is as it was loaded; once it was changed in Python,
+    ``config_file`` ``<python>`` and no overrides (``config_sources`` keeps the texts of the
+    files it was loaded from). ``config_resolved`` is always the config run."""
     from tsnr_cli.config.loading import RunSpec as _Spec
     from tsnr_cli.experiments.run import execute
 
-    ref, meta = _ORIGIN.get(id(cfg), (lambda: None, None))
-    if isinstance(cfg, _Spec):
-        spec = cfg
-    elif ref() is cfg:
-        spec = dataclasses.replace(meta, config=cfg)
-    else:  # built or changed in Python: model_copy does not validate, so check it as a file
-        cfg = validate(RawConfig(cfg.model_dump(mode="json")), "<python>", name=cfg.name or "run")
-        spec = _Spec(cfg.name, "", {}, cfg, "<python>", {})
+    spec = _checked_spec(cfg.config if isinstance(cfg, _Spec) else cfg)
     _say_if_compiling()
     return execute(spec, Path(out_path), force)
+
+
+def _checked_spec(cfg: ExperimentConfig) -> RunSpec:
+    """``cfg`` validated as a file is (the schema, then the scenario's checks; its warnings
+    warned), as the spec its run records: the one it was loaded as while unchanged since."""
+    from tsnr_cli.config.loading import RawConfig, RunSpec as _Spec, config_data, config_warnings, validate
+
+    data = config_data(cfg)
+    checked = validate(RawConfig(data), PYTHON, name=cfg.name or "run")
+    origin = _origin(cfg)
+    if origin is not None and data == origin.data:  # as loaded: already validated, and warned of
+        return dataclasses.replace(origin.spec, config=checked)
+    spec = _Spec(checked.name, "", {}, checked, PYTHON, origin.spec.texts if origin else {},
+                 config_warnings(checked, {}, PYTHON))
+    _warn([spec], stacklevel=4)  # _warn, _checked_spec, run, its caller
+    return spec
 
 
 def _say_if_compiling() -> None:

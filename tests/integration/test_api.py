@@ -1,6 +1,7 @@
 """The public Python API (tsnr_cli.load_config / load_study / run / open_result): the same
 validation, messages and result files as the command line."""
 
+import json
 import warnings
 
 import numpy as np
@@ -96,3 +97,38 @@ def test_the_package_imports_the_api_lazily():
     assert out.stdout.split() == ["False", "False", "True"]
     with pytest.raises(AttributeError):
         tsnr_cli.no_such_function
+
+
+def test_a_loaded_config_changed_in_place_is_validated_and_recorded_as_changed(configs_dir, tmp_path):
+    """Changed in place, a loaded config is checked as a file is before any file is written,
+    and its file says it was changed in Python rather than the overrides it was loaded with."""
+    cfg = load_config(configs_dir / "f3.yaml", SHORT)
+    bad = [("simulation", "duration_s", 0.55, r"simulation\.duration_s: 0\.55 s is not a multiple of dt_s = 0\.1 s; "
+                                              r"valid example: duration_s: 0\.6"),
+           ("controller", "horizon", 0, r"controller\.horizon: Input should be greater than or equal to 1 \(got 0\); "
+                                        r"valid example: horizon: 6"),
+           ("net", "spacecraft_mass_kg", -5.0, r"net\.spacecraft_mass_kg: Input should be greater than 0 \(got -5\.0\); "
+                                               r"valid example: spacecraft_mass_kg: 20\.0"),
+           ("controller", "u_max_mps2", float("nan"), r"controller\.u_max_mps2: Input should be a finite number "
+                                                      r"\(got nan\); valid example: u_max_mps2: 0\.02")]
+    for section, key, value, message in bad:
+        before = getattr(getattr(cfg, section), key)
+        setattr(getattr(cfg, section), key, value)
+        with pytest.raises(ConfigError, match=f"^<python>: {message}$"):
+            run(cfg, tmp_path / f"{key}.h5")
+        assert not (tmp_path / f"{key}.h5").exists()
+        setattr(getattr(cfg, section), key, before)
+    # set back, it is the config as loaded: recorded with its file and overrides
+    assert open_result(run(cfg, tmp_path / "as-loaded.h5")).overrides == SHORT
+    cfg.simulation.duration_s = 1.0
+    res = open_result(run(cfg, tmp_path / "changed.h5"))
+    assert res.n_steps == 10 and res.config.simulation.duration_s == 1.0
+    # no overrides that contradict the config it ran; the files it came from are kept
+    assert res.attrs["config_file"] == "<python>" and res.overrides == {}
+    assert any(name.endswith("f3.yaml") for name in json.loads(res.attrs["config_sources"]))
+    # and warned of as a file would be
+    from tsnr_cli import ConfigWarning
+
+    cfg.controller.u_max_mps2 = 0.0001
+    with pytest.warns(ConfigWarning, match=r"^<python>: controller\.u_max_mps2: the disturbance's own bound"):
+        run(cfg, tmp_path / "doubtful.h5")

@@ -540,8 +540,6 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
     ``axes_overridable``: let ``overrides`` set a field the study varies between its runs
     (refused otherwise: every run would get that value under a name saying another; the
     audit, which keeps such fields out of a claim's scans itself, validates with it)."""
-    from tsnr_cli.config.checks import scenario_warnings
-
     path = Path(path)
     raw = load_raw(path) if raw is None else raw
     if file_kind(raw.data) == "audit":
@@ -566,9 +564,24 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
         cfg = validate(r, str(path), name=name)
         if name is not None:
             cfg = cfg.model_copy(update={"name": name})
-        notes = [_warning(r.sources, fields.split(","), str(path), msg) for fields, msg in scenario_warnings(cfg)]
-        specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts, notes))
+        specs.append(RunSpec(cfg.name, label, {**sets, **cli}, cfg, str(path), raw.texts,
+                             config_warnings(cfg, r.sources, str(path))))
     return specs
+
+
+def config_warnings(cfg: ExperimentConfig, sources: dict, config_file: str) -> list[str]:
+    """The lines ``tsnr`` warns of a valid config (:func:`~tsnr_cli.config.checks.scenario_warnings`),
+    each at the place where the user set its field (``sources``; ``config_file`` otherwise)."""
+    from tsnr_cli.config.checks import scenario_warnings
+
+    return [_warning(sources, fields.split(","), config_file, msg) for fields, msg in scenario_warnings(cfg)]
+
+
+def config_data(cfg: ExperimentConfig) -> dict:
+    """The data of a config object as a file would hold them (every field; sections as
+    mappings), to validate it as a file: a config changed in Python (in place, or by
+    ``model_copy``, neither of which validates) is checked by nothing else."""
+    return cfg.model_dump(mode="python")
 
 
 def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path) -> None:
