@@ -1,8 +1,9 @@
 """The Python API: what ``tsnr run`` and ``tsnr show`` do, for scripts and notebooks.
 
-    from tsnr_cli import load_config, run, open_result
+    from tsnr_cli import load_config, with_changes, run, open_result
     cfg = load_config("configs/f3.yaml", {"simulation.duration_s": 20})
     res = open_result(run(cfg, "results/f3-20s.h5"))
+    heavy = with_changes(cfg, {"net.spacecraft_mass_kg": 60})
 
 The same validation, messages and result files as the command line: a bad config raises
 :class:`~tsnr_cli.errors.ConfigError` with the message ``tsnr`` would print, a doubtful one
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 from tsnr_cli.errors import ConfigError, ConfigWarning
 
 if TYPE_CHECKING:
-    from tsnr_cli.config.loading import RunSpec
+    from tsnr_cli.config.loading import RawConfig, RunSpec
     from tsnr_cli.config.schema import ExperimentConfig
     from tsnr_cli.io.results import Result
 
@@ -38,17 +39,21 @@ class _Origin:
     ref: weakref.ref
     spec: RunSpec  # with config=None
     data: dict  # the config's data when it was made (config_data): a change in place shows
+    raw: RawConfig | None  # its file as read (None: made in Python), which with_changes loads again
+    asked: dict  # the overrides it was loaded with (dotted key -> value), which with_changes extends
 
 
-#: id of a config load_config or load_study made -> its origin; the entry goes with the config
+#: id of a config load_config, load_study or with_changes made -> its origin; the entry goes
+#: with the config
 _ORIGIN: dict[int, _Origin] = {}
 
 
-def _register(spec: RunSpec) -> None:
+def _register(spec: RunSpec, raw: RawConfig | None, asked: dict) -> None:
     from tsnr_cli.config.loading import config_data
 
     cfg = spec.config
-    _ORIGIN[id(cfg)] = _Origin(weakref.ref(cfg), dataclasses.replace(spec, config=None), config_data(cfg))
+    _ORIGIN[id(cfg)] = _Origin(weakref.ref(cfg), dataclasses.replace(spec, config=None), config_data(cfg), raw,
+                               dict(asked))
     weakref.finalize(cfg, _ORIGIN.pop, id(cfg), None)
 
 
@@ -62,10 +67,10 @@ def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> lis
     ``monte_carlo``), ``overrides`` (dotted key -> value, like ``--set``) applied to each.
     A run's config is ``spec.config``; ``run(spec, path)`` runs it. Doubtful choices warn a
     :class:`ConfigWarning` each, as ``tsnr`` prints them."""
-    specs = _load_specs(path, overrides)
+    specs, raw = _load_specs(path, overrides)
     _warn(specs)
     for spec in specs:
-        _register(spec)
+        _register(spec, raw, overrides or {})
     return specs
 
 
@@ -74,18 +79,57 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Ex
     value, like ``--set``) applied; raises ConfigError as the command line would report it,
     and warns a :class:`ConfigWarning` for each of its warnings.
     A file declaring several runs is refused: :func:`load_study` returns them all."""
-    specs = _load_specs(path, overrides)
+    specs, raw = _load_specs(path, overrides)
     if len(specs) != 1:
         raise ConfigError(f"{path}: declares {len(specs)} runs; load_study() returns each of them")
     _warn(specs)
-    _register(specs[0])
+    _register(specs[0], raw, overrides or {})
     return specs[0].config
 
 
-def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> list[RunSpec]:
+def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> tuple[list[RunSpec], RawConfig]:
+    from tsnr_cli.config.loading import load_raw, load_study as _load
+
+    raw = load_raw(path)
+    return _load(path, overrides or {}, raw=raw), raw
+
+
+def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentConfig:
+    """A new config: ``cfg`` with ``changes`` applied (dotted key -> value, as load_config's
+    overrides and ``--set``: ``{"net.spacecraft_mass_kg": 60}``; list items by index), validated
+    as load_config validates its overrides, with the same ConfigError messages and
+    ConfigWarnings; ``cfg`` itself is left as it is. Of a config as load_config or load_study
+    made it, the result is that file loaded with its overrides and these, and its run records
+    them (as ``tsnr run FILE --set ...`` would); of any other, these changes of its fields,
+    recorded as made in Python (``config_file`` ``<python>``)."""
+    from tsnr_cli.config.loading import (
+        STUDY_KEYS, RawConfig as _Raw, RunSpec as _Spec, apply_overrides, config_data, config_warnings, validate,
+    )
     from tsnr_cli.config.loading import load_study as _load
 
-    return _load(path, overrides or {})
+    example = "valid example: with_changes(cfg, {'simulation.duration_s': 20})"
+    if not isinstance(changes, dict) or not all(isinstance(k, str) for k in changes):
+        raise ConfigError(f"with_changes: changes must map dotted keys to values, got {changes!r}; {example}")
+    for key, value in changes.items():
+        if key.split(".")[0] in STUDY_KEYS:
+            raise ConfigError(f"--set {key}={value!r}: {key.split('.')[0]} declares several runs, and with_changes "
+                              f"changes the fields of one; {example} (a study belongs in a config file: load_study)")
+    data = config_data(cfg)
+    origin = _origin(cfg)
+    if origin is not None and origin.raw is not None and data == origin.data:
+        # the file loaded again, later keys after earlier ones (a key given again moves to the end)
+        asked = {**{k: v for k, v in origin.asked.items() if k not in changes}, **changes}
+        spec, = _load(origin.spec.config_file, asked, raw=origin.raw, label=origin.spec.label)
+        raw = origin.raw
+    else:
+        changed = apply_overrides(_Raw(data), changes)
+        checked = validate(changed, PYTHON, name=cfg.name or "run")
+        spec = _Spec(checked.name, "", {}, checked, PYTHON, origin.spec.texts if origin else {},
+                     config_warnings(checked, changed.sources, PYTHON))
+        raw, asked = None, {}
+    _warn([spec])
+    _register(spec, raw, asked)
+    return spec.config
 
 
 def _warn(specs: list[RunSpec], stacklevel: int = 3) -> None:
@@ -94,19 +138,22 @@ def _warn(specs: list[RunSpec], stacklevel: int = 3) -> None:
     from tsnr_cli.config.loading import distinct_warnings
 
     for note in distinct_warnings(specs):
-        warnings.warn(note, ConfigWarning, stacklevel=stacklevel)  # _warn, load_*, its caller
+        warnings.warn(note, ConfigWarning, stacklevel=stacklevel)
 
 
 def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = False) -> Path:
     """Run one experiment into the HDF5 file ``out_path`` (refused if it exists, unless
     ``force``) and return its path. ``cfg``: a config from :func:`load_config` or a spec from
-    :func:`load_study`, as loaded or changed in Python. It is validated as a file is, before
-    any file is written (a change in place or by ``model_copy`` is checked by nothing else).
+    :func:`load_study`, as loaded or changed in Python (:func:`with_changes` is the validated
+    way). It is validated as a file is, before any file is written (a change in place or by
+    ``model_copy`` is checked by nothing else): a name that is no field, or a plain mapping
+    where a section belongs, is refused as well.
 
     What the file records of where the config came from: its file, the file's texts and the
-    overrides asked for while the config is as it was loaded; once it was changed in Python,
-    ``config_file`` ``<python>`` and no overrides (``config_sources`` keeps the texts of the
-    files it was loaded from). ``config_resolved`` is always the config run."""
+    overrides asked for while the config is as load_config, load_study or with_changes made
+    it; once it was changed in Python otherwise, ``config_file`` ``<python>`` and no
+    overrides (``config_sources`` keeps the texts of the files it was loaded from).
+    ``config_resolved`` is always the config run."""
     from tsnr_cli.config.loading import RunSpec as _Spec
     from tsnr_cli.experiments.run import execute
 

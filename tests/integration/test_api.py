@@ -132,3 +132,52 @@ def test_a_loaded_config_changed_in_place_is_validated_and_recorded_as_changed(c
     cfg.controller.u_max_mps2 = 0.0001
     with pytest.warns(ConfigWarning, match=r"^<python>: controller\.u_max_mps2: the disturbance's own bound"):
         run(cfg, tmp_path / "doubtful.h5")
+
+
+def test_a_misspelt_field_or_a_plain_section_is_refused_and_with_changes_is_validated(configs_dir, tmp_path, cli):
+    from tsnr_cli import with_changes
+
+    cfg = load_config(configs_dir / "f3.yaml", SHORT)
+    # model_copy takes any name and any value: run() names what a file would be refused for
+    misspelt = cfg.model_copy(update={"net": cfg.net.model_copy(update={"spacecraft_mas_kg": 60})})
+    with pytest.raises(ConfigError, match=r"^<python>: net\.spacecraft_mas_kg: unknown key; did you mean "
+                                          r"'spacecraft_mass_kg'\?$"):
+        run(misspelt, tmp_path / "misspelt.h5")
+    plain = cfg.model_copy(update={"simulation": {"duration_s": 1.0}})   # would reset plant, dt_s ... to defaults
+    with pytest.raises(ConfigError, match=r"^<python>: simulation: a dict where the section SimulationConfig is "
+                                          r"expected \(as a section it would reset the fields it leaves out to their "
+                                          r"defaults\); valid example: with_changes\(cfg, \{'simulation\.duration_s': 1\.0\}\)$"):
+        run(plain, tmp_path / "plain.h5")
+    with pytest.raises(ConfigError, match=r"^<python>: a str where a config is expected; valid example: load_config"):
+        run("configs/f3.yaml", tmp_path / "str.h5")
+    assert not list(tmp_path.iterdir())
+    # with_changes: load_config's overrides, messages and record; the config given is left as it is
+    with pytest.raises(ConfigError, match=r"net\.spacecraft_mas_kg: unknown key; did you mean 'spacecraft_mass_kg'\?"):
+        with_changes(cfg, {"net.spacecraft_mas_kg": 60})
+    with pytest.raises(ConfigError, match=r"simulation\.duration_s: 0\.55 s is not a multiple of dt_s"):
+        with_changes(cfg, {"simulation.duration_s": 0.55})
+    with pytest.raises(ConfigError, match=r"grid declares several runs, and with_changes changes the fields of one"):
+        with_changes(cfg, {"grid.simulation.seed": [1, 2]})
+    longer = with_changes(cfg, {"simulation.duration_s": 1.0, "net.spacecraft_mass_kg": 60.0})
+    assert cfg.simulation.duration_s == 2.0 and longer.simulation.duration_s == 1.0
+    assert longer.simulation.plant == "discrete" and longer.net.spacecraft_mass_kg == 60.0
+    res = open_result(run(longer, tmp_path / "longer.h5"))
+    asked = {**SHORT, "simulation.duration_s": 1.0, "net.spacecraft_mass_kg": 60.0}
+    assert res.attrs["config_file"].endswith("f3.yaml") and res.overrides == asked
+    # what the file records is what tsnr run FILE --set ... runs
+    code, _, err = cli("run", configs_dir / "f3.yaml", "-q", "-o", tmp_path / "cli.h5",
+                       *[a for k, v in asked.items() for a in ("--set", f"{k}={v}")])
+    assert code == 0, err
+    assert res.attrs["config_resolved"] == open_result(tmp_path / "cli.h5").attrs["config_resolved"]
+    # of a config changed in Python, the changes of its fields, recorded as made in Python
+    plain_seed = with_changes(cfg.model_copy(update={"name": "renamed"}), {"simulation.seed": 3})
+    assert plain_seed.name == "renamed" and plain_seed.simulation.seed == 3
+    res = open_result(run(plain_seed, tmp_path / "seed.h5"))
+    assert res.attrs["config_file"] == "<python>" and res.overrides == {}
+    # a run of a study keeps its name and the study's own axes
+    dmpc = next(s for s in load_study(configs_dir / "compare.yaml", {"simulation.duration_s": 1.0})
+                if s.config.controller.variant == "dmpc")
+    changed = with_changes(dmpc.config, {"simulation.seed": 4})
+    assert changed.name == dmpc.name and changed.controller.variant == "dmpc" and changed.simulation.seed == 4
+    with pytest.raises(ConfigError, match=r"varies controller\.variant between its runs"):
+        with_changes(dmpc.config, {"controller.variant": "dlmpc"})

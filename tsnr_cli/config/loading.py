@@ -530,7 +530,8 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
 
 def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
-               origin: str = "--set", raw: RawConfig | None = None, axes_overridable: bool = False) -> list[RunSpec]:
+               origin: str = "--set", raw: RawConfig | None = None, axes_overridable: bool = False,
+               label: str | None = None) -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last.
 
     ``overrides``: ``--set`` texts (``"a.b=value"``, the value read as YAML) or a mapping
@@ -539,7 +540,8 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
     file as :func:`load_raw` read it, for a caller that expands it many times;
     ``axes_overridable``: let ``overrides`` set a field the study varies between its runs
     (refused otherwise: every run would get that value under a name saying another; the
-    audit, which keeps such fields out of a claim's scans itself, validates with it)."""
+    audit, which keeps such fields out of a claim's scans itself, validates with it);
+    ``label``: validate only the run of that label (none when the file declares no such run)."""
     path = Path(path)
     raw = load_raw(path) if raw is None else raw
     if file_kind(raw.data) == "audit":
@@ -555,7 +557,10 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
     if not axes_overridable:
         _refuse_study_axes(runs, raw, cli, path)
     specs = []
+    only = label
     for label, sets in runs:
+        if only is not None and label != only:
+            continue
         run_origin = f"{path}: runs[{label}]" if label else "--set"
         r = apply_overrides(raw, sets, origin=run_origin) if sets else raw
         r = apply_overrides(r, cli, origin=origin) if cli else r
@@ -577,11 +582,57 @@ def config_warnings(cfg: ExperimentConfig, sources: dict, config_file: str) -> l
     return [_warning(sources, fields.split(","), config_file, msg) for fields, msg in scenario_warnings(cfg)]
 
 
-def config_data(cfg: ExperimentConfig) -> dict:
+def config_data(cfg: ExperimentConfig, origin: str = "<python>") -> dict:
     """The data of a config object as a file would hold them (every field; sections as
     mappings), to validate it as a file: a config changed in Python (in place, or by
-    ``model_copy``, neither of which validates) is checked by nothing else."""
-    return cfg.model_dump(mode="python")
+    ``model_copy``, neither of which validates) is checked by nothing else.
+
+    A name ``model_copy(update=...)`` set that is no field of its section is kept, so that
+    validation names it (``model_dump`` leaves it out: the run went on without the change);
+    a section that is not its model (a plain mapping given to ``model_copy``, which validated
+    would reset the fields it leaves out to their defaults) is refused here, ``origin``
+    (where the message says the config is) naming it."""
+    if not isinstance(cfg, ExperimentConfig):
+        raise ConfigError(f"{origin}: a {type(cfg).__name__} where a config is expected; valid example: "
+                          "load_config('configs/f3.yaml') (an ExperimentConfig), or a spec of load_study()")
+    return _section_data(cfg, (), origin)
+
+
+def _section_data(obj: BaseModel, loc: tuple, origin: str) -> dict:
+    fields = type(obj).model_fields
+    out = {}
+    for key, value in {**obj.__dict__, **(obj.__pydantic_extra__ or {})}.items():
+        fld = fields.get(key)
+        model = _first_model(fld.annotation) if fld is not None else None
+        out[key] = _field_data(value, model, loc + (key,), origin)
+    return out
+
+
+def _field_data(value: Any, model, loc: tuple, origin: str) -> Any:
+    """``value`` as a file would hold it; ``model``: the section a field holds (or a list of)."""
+    if isinstance(value, BaseModel) and (model is None or isinstance(value, model)):
+        return _section_data(value, loc, origin)
+    if isinstance(value, (list, tuple)):
+        return [_field_data(v, model, loc + (i,), origin) for i, v in enumerate(value)]
+    if model is not None and value is not None:
+        raise ConfigError(_not_a_section(value, model, loc, origin))
+    if isinstance(value, dict):
+        return {k: _field_data(v, None, loc + (k,), origin) for k, v in value.items()}
+    return value
+
+
+def _not_a_section(value: Any, model, loc: tuple, origin: str) -> str:
+    dotted = ".".join(map(str, loc))
+    given = [(k, v) for k, v in value.items() if k in model.model_fields] if isinstance(value, dict) else []
+    if given:
+        key, example = given[0]
+    else:
+        key, fld = next(iter(model.model_fields.items()))
+        example = fld.examples[0] if fld.examples else fld.get_default(call_default_factory=True)
+        example = example.model_dump(mode="json") if isinstance(example, BaseModel) else example
+    why = " (as a section it would reset the fields it leaves out to their defaults)" if isinstance(value, dict) else ""
+    return (f"{origin}: {dotted}: a {type(value).__name__} where the section {model.__name__} is expected{why}; "
+            f"valid example: with_changes(cfg, {{{f'{dotted}.{key}'!r}: {example!r}}})")
 
 
 def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path) -> None:
