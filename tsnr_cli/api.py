@@ -143,7 +143,10 @@ def _warn(specs: list[RunSpec], stacklevel: int = 3) -> None:
 
 def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = False) -> Path:
     """Run one experiment into the HDF5 file ``out_path`` (refused if it exists, unless
-    ``force``) and return its path. ``cfg``: a config from :func:`load_config` or a spec from
+    ``force``) and return its path. ``out_path`` follows the rule of ``tsnr run -o``: a
+    directory (existing, or a path without a suffix) gets the run's default file name
+    ``NAME.h5``; a file must end in .h5 or .hdf5, and not lie under a file (refused with a
+    ConfigError). ``cfg``: a config from :func:`load_config` or a spec from
     :func:`load_study`, as loaded or changed in Python (:func:`with_changes` is the validated
     way). It is validated as a file is, before any file is written (a change in place or by
     ``model_copy`` is checked by nothing else): a name that is no field, or a plain mapping
@@ -155,11 +158,17 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
     overrides (``config_sources`` keeps the texts of the files it was loaded from).
     ``config_resolved`` is always the config run."""
     from tsnr_cli.config.loading import RunSpec as _Spec
-    from tsnr_cli.experiments.run import execute
+    from tsnr_cli.errors import TsnrError
+    from tsnr_cli.experiments.run import execute, output_path, refuse_existing
 
     spec = _checked_spec(cfg.config if isinstance(cfg, _Spec) else cfg)
+    try:  # the rule of `tsnr run -o`, in the words of this function's arguments
+        path = output_path(spec, out_path, option="out_path")
+    except TsnrError as exc:
+        raise ConfigError(str(exc), field="out_path") from None
+    refuse_existing(path, force, python=True)
     _say_if_compiling()
-    return execute(spec, Path(out_path), force)
+    return execute(spec, path, force, python=True)
 
 
 def _checked_spec(cfg: ExperimentConfig) -> RunSpec:

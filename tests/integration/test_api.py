@@ -37,7 +37,7 @@ def test_a_config_changed_in_python_records_its_resolved_config(configs_dir, tmp
     changed = cfg.model_copy(update={"name": "changed", "simulation": cfg.simulation.model_copy(update={"seed": 7})})
     res = open_result(run(changed, tmp_path / "changed.h5"))
     assert res.config.simulation.seed == 7 and res.attrs["config_file"] == "<python>" and res.overrides == {}
-    with pytest.raises(Exception, match="exists; pass --force"):
+    with pytest.raises(Exception, match=r"changed\.h5 exists; pass force=True to overwrite it \(or another out_path\)$"):
         run(changed, tmp_path / "changed.h5")
     # model_copy does not validate: run() checks the changed config as it would a file
     bad = cfg.model_copy(update={"safety": cfg.safety.model_copy(update={"r_min_m": 20.0})})
@@ -181,3 +181,24 @@ def test_a_misspelt_field_or_a_plain_section_is_refused_and_with_changes_is_vali
     assert changed.name == dmpc.name and changed.controller.variant == "dmpc" and changed.simulation.seed == 4
     with pytest.raises(ConfigError, match=r"varies controller\.variant between its runs"):
         with_changes(dmpc.config, {"controller.variant": "dlmpc"})
+
+
+def test_out_path_follows_the_rule_of_tsnr_run_out(configs_dir, tmp_path, monkeypatch):
+    """A directory gets the run's default file name; another suffix, a path under a file and
+    an empty name are refused before any work, in the words of run()'s arguments."""
+    cfg = load_config(configs_dir / "f3.yaml", {**SHORT, "simulation.duration_s": 1.0, "name": "short"})
+    (tmp_path / "blocker").write_text("")
+    for out, message in ((tmp_path / "x.txt", r"out_path='.*/x\.txt': not a \.h5 or \.hdf5 file"),
+                         (tmp_path / "x.nc", r"out_path='.*/x\.nc': not a \.h5 or \.hdf5 file"),
+                         (tmp_path / "blocker" / "x.h5", r"out_path='.*/blocker/x\.h5': .*/blocker is a file, not a directory"),
+                         ("", r"out_path='': empty; give a file or a directory")):
+        with pytest.raises(ConfigError, match=f"^{message} \\(valid example: out_path='results/short\\.h5'\\)$"):
+            run(cfg, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocker"]
+    (tmp_path / "existing").mkdir()
+    assert run(cfg, tmp_path / "existing") == tmp_path / "existing" / "short.h5"
+    assert run(cfg, tmp_path / "new" / "dir") == tmp_path / "new" / "dir" / "short.h5"
+    assert open_result(tmp_path / "existing" / "short.h5").complete
+    with pytest.raises(Exception, match=r"short\.h5 exists; pass force=True to overwrite it \(or another out_path\)$"):
+        run(cfg, tmp_path / "existing")
+    assert run(cfg, tmp_path / "existing", force=True) == tmp_path / "existing" / "short.h5"

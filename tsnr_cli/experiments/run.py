@@ -20,23 +20,27 @@ from tsnr_cli.errors import SimulationError, TsnrError
 from tsnr_cli.io.paths import output_dir, output_file
 
 
-def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = False) -> Path:
-    """Where a run is written: ``--out`` (a directory when several runs), output.path, or results/NAME.h5."""
+def output_path(spec: RunSpec, out: str | Path | None = None, multi: bool = False, option: str = "--out") -> Path:
+    """Where a run is written: ``--out`` (a directory when several runs), output.path, or
+    results/NAME.h5; ``option``: what the messages call ``out`` (``out_path`` in Python)."""
     name = re.sub(r"[^A-Za-z0-9._+-]+", "_", spec.name)
     if out is not None:
         if multi:  # one file per run, named after it
             return output_dir(out, Path("results") / (Path(spec.config_file).stem or "study"),
-                              "the runs of a config that declares several") / f"{name}.h5"
-        return output_file(out, Path("results") / f"{name}.h5", suffixes=(".h5", ".hdf5"))
+                              "the runs of a config that declares several", option) / f"{name}.h5"
+        return output_file(out, Path("results") / f"{name}.h5", option, suffixes=(".h5", ".hdf5"))
     if spec.config.output.path:
         p = Path(spec.config.output.path)
         return p.with_name(f"{p.stem}-{spec.label}{p.suffix}") if spec.label else p
     return Path("results") / f"{name}.h5"
 
 
-def refuse_existing(path: Path, force: bool) -> None:
-    """The one check that a result is never overwritten without --force."""
+def refuse_existing(path: Path, force: bool, python: bool = False) -> None:
+    """The one check that a result is never overwritten without --force (``python``: in
+    the words of the Python API's ``run(cfg, out_path, force=True)``)."""
     if Path(path).exists() and not force:
+        if python:
+            raise TsnrError(f"{path} exists; pass force=True to overwrite it (or another out_path)")
         raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file or directory)")
 
 
@@ -56,17 +60,17 @@ def spec_attrs(spec: RunSpec) -> dict:
     }
 
 
-def execute(spec: RunSpec, path: Path, force: bool = False, progress=None) -> Path:
+def execute(spec: RunSpec, path: Path, force: bool = False, progress=None, python: bool = False) -> Path:
     """Run one experiment into ``path``; whatever happens, the file keeps every flushed step.
 
     The file's :class:`~tsnr_cli.io.results.ResultLock` is held from the existence check to the
-    close, so a second writer aimed at it is refused at once.
+    close, so a second writer aimed at it is refused at once (``python``: in the Python API's words).
     """
     from tsnr_cli.io.results import ResultLock
 
     path = Path(path)
     with ResultLock(path):
-        refuse_existing(path, force)
+        refuse_existing(path, force, python)
         _execute_locked(spec, path, progress)
     return path
 
