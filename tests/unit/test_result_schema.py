@@ -158,6 +158,45 @@ def test_files_carry_the_axis_labels_and_xarray_reads_them(configs_dir, tmp_path
     np.testing.assert_array_equal(net["node_position"].values, res["net/node_position"])
 
 
+def test_to_xarray_names_every_axis_and_saves_with_both_netcdf_engines(configs_dir, tmp_path):
+    """Every dimension has a coordinate (component and axis their names), and the Dataset
+    saves with h5netcdf and netCDF4: netCDF has no boolean attribute, nor a / in a name."""
+    from tsnr_cli import load_config, open_result, run
+
+    xr = pytest.importorskip("xarray")
+    cfg = load_config(configs_dir / "f3.yaml", {"simulation.duration_s": 0.5})   # the net plant: every axis
+    res = open_result(run(cfg, tmp_path / "net.h5"))
+    ds = res.to_xarray()
+    assert set(ds.dims) <= set(ds.coords), set(ds.dims) - set(ds.coords)
+    assert list(ds["component"].values) == list(ds["component_2"].values) == ["x", "y", "z", "xd", "yd", "zd"]
+    assert list(ds["axis"].values) == ["x", "y", "z"] and list(ds["agent_2"].values) == [1, 2, 3, 4]
+    assert list(ds["horizon"].values) == [1, 2, 3, 4, 5, 6] and list(ds["graph_node"].values) == [0, 1, 2, 3, 4]
+    assert list(ds["pair"].values) == list(range(ds.sizes["pair"])) and list(ds["end"].values) == [0, 1]
+    assert float(ds["state"].sel(time=0.2, method="nearest").sel(agent=2, component="yd")) == res["state"][2, 1, 4]
+    assert float(ds["input"].sel(axis="z").isel(step=0, agent=0)) == res["input"][0, 0, 2]
+    assert ds.attrs["complete"] == 1 and ds.attrs["complete"].dtype == np.int8 and ds.attrs["embedding"] == 1
+    with pytest.raises(Exception, match=r"to_xarray\(separator=3\): not a string; valid example: to_xarray\('_'\)"):
+        res.to_xarray(3)
+    flat = res.to_xarray("_")
+    assert "solver_path" in flat and "solver/path" not in flat
+    pytest.importorskip("h5netcdf")   # in the [test] extra; netCDF4 where it is installed
+    for engine in ["h5netcdf"] + (["netcdf4"] if _importable("netCDF4") else []):
+        out = tmp_path / f"{engine}.nc"
+        flat.to_netcdf(out, engine=engine)
+        with xr.open_dataset(out, engine=engine) as back:
+            assert list(back["component"].values) == ["x", "y", "z", "xd", "yd", "zd"], engine
+            assert back.attrs["complete"] == 1 and back.attrs["config_resolved"] == res.attrs["config_resolved"]
+            np.testing.assert_array_equal(back["state"].values, res["state"])
+            np.testing.assert_array_equal(back["solver_fallback"].values, res["solver/fallback"])
+            assert list(back["solver_path"].values[0]) == list(res["solver/path"][0])
+
+
+def _importable(name: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(name) is not None
+
+
 def test_a_schema_1_file_is_cut_to_its_steps_in_every_run_axis_dataset(tmp_path):
     # a schema-1 file whose steps_done attribute counts fewer steps than its datasets hold (a
     # run stopped between writing its records and counting them): the reader takes every

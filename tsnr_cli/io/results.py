@@ -34,10 +34,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tsnr_cli.errors import ResultFileError, ResultWriteError
+from tsnr_cli.errors import ConfigError, ResultFileError, ResultWriteError
 from tsnr_cli.io.schema import (
-    AXIS_SCALES, AXIS_START, BY_PATH, COORDINATES, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, dimension_names,
-    run_length,
+    AXIS_LABELS, AXIS_SCALES, AXIS_START, BY_PATH, COORDINATES, FORMAT_NAME, SCHEMA_VERSION, STEPS_DONE, axis_kind,
+    dimension_names, run_length,
 )
 
 if TYPE_CHECKING:
@@ -552,11 +552,20 @@ class Result:
         p = self.data.get("distance_pairs")
         return [] if p is None else [tuple(int(v) for v in row) for row in np.asarray(p).reshape(-1, 2)]
 
-    def to_xarray(self):
+    def to_xarray(self, separator: str = "/"):
         """The run as an ``xarray.Dataset`` with named dimensions (time, step, agent,
         component, ...: :func:`tsnr_cli.io.schema.dimension_names`), units and meanings
-        as variable attributes, the provenance as dataset attributes. Needs the optional
-        ``xarray`` extra (``pip install '.[xarray]'``)."""
+        as variable attributes, the provenance as dataset attributes. A variable is named as
+        its dataset (``solver/path``), ``separator`` between the group and the name: netCDF
+        writers refuse a ``/`` in a name (it separates groups), so ``to_xarray("_")``
+        (``solver_path``) is the Dataset ``to_netcdf`` saves. Every dimension has a
+        coordinate: ``time`` and ``node_time`` the samples' times, ``step`` each step's start
+        time, ``component`` and ``axis`` their names (x y z xd yd zd, x y z:
+        :data:`~tsnr_cli.io.schema.AXIS_LABELS`), the others their indices as the file's
+        scales hold them (agents and horizon from 1). True/false attributes (``complete``,
+        ``embedding``) are int8 1/0, so that ``to_netcdf`` with either engine saves the
+        Dataset (netCDF has no boolean type). Needs the optional ``xarray`` extra (``pip
+        install '.[xarray]'``)."""
         try:
             import xarray as xr
         except ImportError:
@@ -566,16 +575,24 @@ class Result:
                   "long_name": "start time of the control step"}), "agent": ("agent", np.arange(1, self.n_agents + 1))}
         if "net/node_time" in self.data:
             coords["node_time"] = ("node_time", np.asarray(self.data["net/node_time"]), {"units": "s"})
+        keys = [k for k in self.data if k in BY_PATH and k not in ("time", "net/node_time")]
+        names = [k.replace("/", separator) for k in keys] if isinstance(separator, str) else None
+        if names is None or len(set(names) | set(coords)) != len(names) + len(coords):
+            why = "not a string" if names is None else "two variables would share a name"
+            raise ConfigError(f"to_xarray(separator={separator!r}): {why}; valid example: to_xarray('_')",
+                              field="separator")
         variables = {}
-        for key, arr in self.data.items():
-            spec = BY_PATH.get(key)
-            if key in ("time", "net/node_time") or spec is None:
-                continue
-            arr = np.asarray(arr)
+        for key, name in zip(keys, names):
+            spec, arr = BY_PATH[key], np.asarray(self.data[key])
             if arr.dtype == object:
                 arr = arr.astype(str)
-            variables[key] = (dimension_names(spec), arr, {"units": spec.unit, "long_name": spec.meaning})
-        attrs = {k: v for k, v in self.attrs.items() if isinstance(v, (str, int, float, bool, np.number))}
+            variables[name] = (dimension_names(spec), arr, {"units": spec.unit, "long_name": spec.meaning})
+        for dims, arr, _ in list(variables.values()):
+            for name, n in zip(dims, arr.shape):
+                if name not in coords:
+                    coords[name] = _axis_coordinate(name, n)
+        attrs = {k: np.int8(v) if isinstance(v, (bool, np.bool_)) else v for k, v in self.attrs.items()
+                 if isinstance(v, (str, int, float, bool, np.number, np.bool_))}
         return xr.Dataset(variables, coords=coords, attrs=attrs)
 
     def get(self, key: str, default=None):
@@ -586,6 +603,17 @@ class Result:
 
     def __contains__(self, key: str) -> bool:
         return key in self.data
+
+
+def _axis_coordinate(name: str, n: int) -> tuple:
+    """The xarray coordinate of axis ``name`` of length ``n``: its entries' names where the
+    schema gives them, else the indices the file's dimension scale of that axis holds."""
+    kind = axis_kind(name)
+    labels, meaning = AXIS_LABELS.get(kind, ((), ""))
+    if len(labels) == n:
+        return (name, np.array(labels), {"long_name": meaning})
+    start = AXIS_START.get(name, AXIS_START.get(kind, 0))
+    return (name, np.arange(start, start + n, dtype=np.int64), {"long_name": f"{name} index" + (f" (from {start})" if start else "")})
 
 
 def read_attrs(path: str | Path) -> dict:

@@ -136,6 +136,18 @@ AXIS_OVERRIDES = {"net/grid_shape": ("side",)}
 #: a scale on every axis of a dataset or on none
 AXIS_SCALES = {"time": "time", "node_time": "net/node_time"}
 AXIS_START = {"agent": 1, "agent_2": 1, "horizon": 1}  # spacecraft 1..M, x~(1..N|k)
+#: the names of the entries along an axis where the schema says what they are, with what they
+#: are: the coordinates of those axes in Result.to_xarray() (the files' scales hold indices)
+AXIS_LABELS = {
+    "component": (("x", "y", "z", "xd", "yd", "zd"), "state component, Hill frame: position x y z, velocity xd yd zd"),
+    "axis": (("x", "y", "z"), "Hill-frame axis"),
+}
+
+
+def axis_kind(name: str) -> str:
+    """The axis a repeated one stands for: ``component`` of ``component_2``, ``agent`` of ``agent_2``."""
+    base, _, number = name.rpartition("_")
+    return base if base and number.isdigit() else name
 
 
 def dimension_names(spec: DatasetSpec) -> tuple[str, ...]:
