@@ -17,3 +17,8 @@ def __getattr__(name):
 
         return getattr(api, name)
     raise AttributeError(f"module 'tsnr_cli' has no attribute {name!r}")
+
+
+def __dir__():
+    """The public API among the module's names (``dir(tsnr_cli)``, tab completion), without importing it."""
+    return sorted({*globals(), *__all__})

@@ -92,9 +92,14 @@ def test_the_package_imports_the_api_lazily():
     import sys
 
     out = subprocess.run([sys.executable, "-c", "import sys, tsnr_cli; print('tsnr_cli.api' in sys.modules, "
-                          "'numpy' in sys.modules); tsnr_cli.load_config; print('tsnr_cli.api' in sys.modules)"],
+                          "'numpy' in sys.modules); names = dir(tsnr_cli); print('tsnr_cli.api' in sys.modules); "
+                          "tsnr_cli.load_config; print('tsnr_cli.api' in sys.modules); print(*names)"],
                          capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False", "True"]
+    lines = out.stdout.splitlines()
+    assert lines[:3] == ["False False", "False", "True"]   # dir() lists the API without importing it
+    assert {"load_config", "load_study", "with_changes", "run", "open_result", "ConfigWarning",
+            "__version__"} <= set(lines[3].split())
+    assert set(tsnr_cli.__all__) <= set(dir(tsnr_cli))
     with pytest.raises(AttributeError):
         tsnr_cli.no_such_function
 
@@ -202,3 +207,17 @@ def test_out_path_follows_the_rule_of_tsnr_run_out(configs_dir, tmp_path, monkey
     with pytest.raises(Exception, match=r"short\.h5 exists; pass force=True to overwrite it \(or another out_path\)$"):
         run(cfg, tmp_path / "existing")
     assert run(cfg, tmp_path / "existing", force=True) == tmp_path / "existing" / "short.h5"
+
+
+def test_a_result_names_its_datasets_and_shows_in_one_line(configs_dir, tmp_path):
+    res = open_result(run(load_config(configs_dir / "f3.yaml", {**SHORT, "simulation.duration_s": 1.0}),
+                          tmp_path / "short.h5"))
+    with pytest.raises(KeyError, match=r"'State': no dataset of that name in .*short\.h5; did you mean 'state'\?"):
+        res["State"]
+    with pytest.raises(KeyError, match=r"'solver/pth': no dataset .*; did you mean 'solver/path'\?"):
+        res["solver/pth"]
+    with pytest.raises(KeyError, match=r"'zzz': no dataset .*; its datasets: adjacency, distance, .*, state, time"):
+        res["zzz"]
+    assert list(res) == list(res.keys()) == list(res.data) and "state" in res.keys() and len(res) == len(res.data)
+    text = repr(res)
+    assert text == f"<Result {str(tmp_path / 'short.h5')!r} 'f3': complete, 10 steps, 4 agents>", text

@@ -20,6 +20,7 @@ where creating its datasets one by one takes 25-35 ms.
 from __future__ import annotations
 
 import collections
+import difflib
 import functools
 import json
 import math
@@ -598,11 +599,38 @@ class Result:
     def get(self, key: str, default=None):
         return self.data.get(key, default)
 
+    def keys(self):
+        """The names of the run's datasets (``res[name]`` reads one), as the file holds them."""
+        return self.data.keys()
+
     def __getitem__(self, key: str) -> np.ndarray:
-        return self.data[key]
+        try:
+            return self.data[key]
+        except (KeyError, TypeError):
+            raise KeyError(self._no_dataset(key)) from None
+
+    def _no_dataset(self, key) -> str:
+        """``key`` is no dataset of this run: the name meant, or the names there are."""
+        names = list(self.data)
+        text = str(key)
+        guess = [n for n in names if n.lower() == text.lower()] or difflib.get_close_matches(text, names, n=1)
+        hint = f"did you mean {guess[0]!r}?" if guess else f"its datasets: {', '.join(names)}"
+        return f"{key!r}: no dataset of that name in {self.path}; {hint}"
 
     def __contains__(self, key: str) -> bool:
         return key in self.data
+
+    def __iter__(self):
+        return iter(self.data)
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __repr__(self) -> str:
+        status = "complete" if self.complete else f"incomplete ({self.attrs.get('status', 'unknown status')})"
+        name = self.attrs.get("name")
+        return (f"<Result {str(self.path)!r}{f' {name!r}' if name else ''}: {status}, {self.n_steps} steps, "
+                f"{self.n_agents} agents>")
 
 
 def _axis_coordinate(name: str, n: int) -> tuple:
