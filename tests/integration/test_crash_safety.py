@@ -353,6 +353,31 @@ def test_absurd_disturbance_stops_with_one_line_and_keeps_the_steps_before(confi
     assert "inf" not in text
 
 
+def test_a_generic_reader_of_an_incomplete_run_sees_nan_past_its_last_step(configs_dir, tmp_path):
+    """Every float run-axis dataset is laid out with NaN as its fill value: h5py or netCDF,
+    which do not know steps_done, read NaN past the stored steps rather than zeros that look
+    like data (the time fell back to 0.0 after the last sample)."""
+    from tsnr_cli.errors import SimulationError
+
+    sets = ["simulation.plant=discrete", "disturbance.kind=constant", "disturbance.constant.value_mps2=[1e200,0,0]",
+            "simulation.duration_s=2"]
+    out = tmp_path / "failed.h5"
+    with pytest.raises(SimulationError):
+        execute(load_study(configs_dir / "f3.yaml", sets)[0], out)
+    res = load_result(out)
+    assert not res.complete and res.n_steps == 1
+    with h5py.File(out) as f:
+        assert f.attrs["steps_done"] == 1 and f["time"].shape == (21,)
+        np.testing.assert_array_equal(f["time"][:2], res["time"])
+        assert np.isnan(f["time"][2:]).all() and np.isnan(f["state"][2:]).all() and np.isnan(f["input"][1:]).all()
+        assert np.isfinite(f["state"][:2]).all()
+        assert (f["solver/iterations"][1:] == 0).all()   # no NaN in an integer: steps_done says
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    with xr.open_dataset(out, engine="h5netcdf") as nc:
+        assert np.isnan(nc["time"].values[2:]).all() and np.isnan(nc["state"].values[2:]).all()
+
+
 def test_a_file_laid_out_in_place_equals_one_written_from_the_layout_image(configs_dir, tmp_path, monkeypatch):
     # files above IMAGE_MAX_BYTES (long runs) are laid out in place; readers must not tell
     from tsnr_cli.io import results

@@ -5,13 +5,13 @@ HDF5 keeps its structure (object headers, B-trees, heaps, the superblock's end o
 metadata that it rewrites as datasets grow, and a process killed while that metadata is
 half written leaves a file that no longer opens ("bad object header version number": what
 growing chunked datasets did). Since the number of steps K is known, every run-axis dataset
-is created at full length, contiguous and allocated (zeros written) when the file is
-created; after that first layout only raw data changes, at offsets fixed at creation, and a
+is created at full length, contiguous and allocated (its fill value written: NaN in the
+floating-point ones, zeros in the others) when the file is created; after that first layout only raw data changes, at offsets fixed at creation, and a
 kill at any moment leaves the structure intact. ``steps_done`` is a scalar dataset, so
 counting a step is a raw write too; it is written after the steps it counts are flushed and
 fsync'ed, so it never counts a step that is not on disk. SWMR was not chosen: h5py issue
 1807 reports SWMR files that open after a crash only once their consistency flag is cleared.
-Writing zeros at creation also claims the disk space up front, so a full disk is found
+Writing the fill values at creation also claims the disk space up front, so a full disk is found
 before the loop. A process lays out each layout once, in memory, and writes that image for
 every run with it (the runs of a sweep share one): the same file, written in about 2 ms
 where creating its datasets one by one takes 25-35 ms.
@@ -227,9 +227,13 @@ IMAGE_MAX_BYTES = 16 << 20
 def _lay_out(f, layout: dict, static: dict) -> None:
     """Create every dataset of a run in ``f``, with its description and dimension scales.
 
-    ``layout``: the run-axis datasets, contiguous and allocated in full, zeros written (see
-    the module docstring); ``static``: ``{path: (shape, dtype)}`` of the datasets written
-    once, zeros until the run's values replace them."""
+    ``layout``: the run-axis datasets, contiguous and allocated in full, their fill value
+    written (see the module docstring): NaN in the floating-point ones, so that a generic
+    reader (h5py, netCDF, xarray) of an incomplete run sees NaN past its last step rather than
+    zeros that look like data (a complete run writes every entry: its values are the same);
+    zeros in the others (integers, booleans, text), which have no NaN: ``steps_done`` says how
+    many of their entries are data; ``static``: ``{path: (shape, dtype)}`` of the datasets
+    written once, zeros until the run's values replace them."""
     import h5py
 
     # the root attributes a reader relies on (schema.ATTRIBUTES): the file says it is a run
@@ -239,8 +243,11 @@ def _lay_out(f, layout: dict, static: dict) -> None:
         _set_attr(f, key, value)
     dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
     dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # the structure is final at creation
+    nan_dcpl = dcpl.copy()  # h5py changes the list it is given: one per fill value
+    nan_dcpl.set_fill_value(np.array(np.nan))
     for key, (shape, dtype) in {**layout, STEPS_DONE: ((), "int64")}.items():
-        _describe(f.create_dataset(key, shape=shape, dtype=dtype, dcpl=dcpl, fill_time="alloc"), key)
+        plist = nan_dcpl if np.dtype(dtype).kind == "f" else dcpl
+        _describe(f.create_dataset(key, shape=shape, dtype=dtype, dcpl=plist, fill_time="alloc"), key)
     f[STEPS_DONE][()] = -1  # until sample 0 is on disk
     for key, (shape, dtype) in static.items():
         _describe(f.create_dataset(key, data=np.zeros(shape, dtype)), key)
