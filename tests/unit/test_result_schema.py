@@ -197,6 +197,17 @@ def _importable(name: str) -> bool:
     return importlib.util.find_spec(name) is not None
 
 
+def test_the_xarray_extra_installs_the_engine_the_readme_gives_xarray():
+    import tomllib
+
+    readme = (REPO / "README.md").read_text()
+    extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    engines = set(re.findall(r'engine="(\w+)"', readme))
+    assert "h5netcdf" in engines and "pip install '.[xarray]'" in readme
+    packages = {re.split(r"[<>=\[ ]", req)[0].lower() for req in extras["xarray"]}
+    assert {"xarray", "h5netcdf"} <= packages, extras["xarray"]
+
+
 def test_a_schema_1_file_is_cut_to_its_steps_in_every_run_axis_dataset(tmp_path):
     # a schema-1 file whose steps_done attribute counts fewer steps than its datasets hold (a
     # run stopped between writing its records and counting them): the reader takes every
