@@ -296,3 +296,16 @@ def test_collinear_spacecraft_on_the_net_plant_name_the_positions_and_a_valid_ex
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert f"{cfg}:3: formation.initial_positions_m:" in err and "[0.0, 36.0, 0.0]]" in err
     assert "valid example: initial_positions_m: [[0, -6, 5]" in err
+
+
+def test_a_mapping_for_a_section_sets_its_entries_and_keeps_the_rest(configs_dir, cli):
+    """--set 'simulation={duration_s: 2}' replaced the section: f3's net plant became the
+    default discrete one, silently."""
+    from tsnr_cli import load_config, with_changes
+
+    code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "simulation={duration_s: 2}")
+    assert code == 0 and "plant net, 2 s" in out, out + err
+    cfg = with_changes(load_config(configs_dir / "f3.yaml"), {"simulation": {"duration_s": 2}})
+    assert (cfg.simulation.plant, cfg.simulation.duration_s) == ("net", 2.0)
+    code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "simulation={duration_s: 2, plantt: net}")
+    assert code == 2 and "simulation.plantt: unknown key; did you mean 'plant'?" in err

@@ -310,10 +310,21 @@ def test_runs_copied_from_the_run_store_are_counted_and_indexed_as_copies(sweep_
     assert code == 0 and "8 runs: 8 computed, 0 copied, 0 reused, 0 failed" in out, out
     code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "b")
     assert code == 0 and "8 runs: 0 computed, 8 copied, 0 reused, 0 failed" in out, out
+    first = (tmp_path / "a" / "index.csv").read_text()
     with open(tmp_path / "a" / "index.csv") as fh:
-        assert [row["copy_of"] for row in csv.DictReader(fh)] == [""] * 8
+        computed = list(csv.DictReader(fh))
+    assert [row["copy_of"] for row in computed] == [""] * 8
     with open(tmp_path / "b" / "index.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert all(row["status"] == "complete" and Path(row["copy_of"]).is_file() for row in rows)
+    # each copy names the run it was computed as (the store keeps that run's name)
+    assert [(row["status"], row["copy_of"]) for row in rows] == [("complete", row["file"]) for row in computed]
     for row in rows:
-        assert np.array_equal(load_result(tmp_path / "b" / row["file"])["state"], load_result(row["copy_of"])["state"])
+        assert np.array_equal(load_result(tmp_path / "b" / row["file"])["state"],
+                              load_result(tmp_path / "a" / row["copy_of"])["state"])
+    # a rerun reuses every file and writes the same index (it said 'reused' and lost copy_of)
+    again = (tmp_path / "b" / "index.csv").read_text()
+    code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "b")
+    assert code == 0 and "8 runs: 0 computed, 0 copied, 8 reused, 0 failed" in out
+    assert (tmp_path / "b" / "index.csv").read_text() == again
+    code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "a")
+    assert (tmp_path / "a" / "index.csv").read_text() == first

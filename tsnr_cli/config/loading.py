@@ -225,10 +225,20 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def _leaves(key: str, value: Any) -> list[tuple[str, Any]]:
+    """A mapping given for a config section as the dotted keys of its entries: ``--set
+    'simulation={duration_s: 2}'`` sets duration_s and keeps the section's other fields, as
+    ``extends`` does (it replaced the section: f3.yaml's net plant became the default discrete
+    one). A study's own entries (a draw ``{uniform: [0, 1]}``) stay whole."""
+    if not isinstance(value, dict) or not value or key.split(".")[0] in STUDY_KEYS:
+        return [(key, value)]
+    return [leaf for k, v in value.items() for leaf in _leaves(f"{key}.{k}", v)]
+
+
 def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str = "--set") -> RawConfig:
     data = copy.deepcopy(raw.data)
     sources = dict(raw.sources)
-    for key, value in overrides.items():
+    for key, value in [leaf for k, v in overrides.items() for leaf in _leaves(k, v)]:
         path = _override_path(key)
         where = f"{origin} {key}={value!r}" if origin == "--set" else origin
         set_dotted(data, path, value, where)

@@ -65,19 +65,22 @@ def _cell(value) -> str:
 
 
 def index_entry(oc) -> tuple[str, dict]:
-    """(status, headline metrics) of one run's outcome, read from its file.
+    """(status, headline metrics) of one run's outcome, read from its file: the file's own
+    status (``complete`` also for a file this sweep reused, so that a rerun writes the same
+    index), and with the metrics ``copy_of``, the run a copy was computed as (its
+    ``computed_as``, empty for a run computed as itself).
 
     ``tsnr sweep`` calls it as each run finishes, so that with parallel workers the parent
     reads the files while the workers compute, not all at the end."""
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
     from tsnr_cli.io.results import load_result
 
-    status = oc.status if oc.error is None else f"failed: {oc.error}"
+    status = "complete" if oc.error is None else f"failed: {oc.error}"
     if not oc.path.exists():
         return status, {}
     try:
         res = load_result(oc.path, SUMMARY_KEYS)
-        metrics = summary(res, INDEX_WINDOW)
+        metrics = {**summary(res, INDEX_WINDOW), "copy_of": str(res.attrs.get("computed_as", ""))}
         if not res.complete:
             status = res.attrs.get("status", "incomplete")
         return status, metrics
@@ -98,5 +101,5 @@ def write_index(specs, outcomes: list, out_dir: Path, entries: dict | None = Non
             status, metrics = entries.get(oc.path) or index_entry(oc)
             w.writerow([spec.name, spec.label, *(_cell(spec.overrides.get(k)) for k in axes), status,
                         *(metrics.get(m, "") for m in INDEX_METRICS), oc.path.name, config_hash(spec),
-                        "" if oc.copy_of is None else str(oc.copy_of)])
+                        metrics.get("copy_of", "")])
     return path
