@@ -309,3 +309,16 @@ def test_a_mapping_for_a_section_sets_its_entries_and_keeps_the_rest(configs_dir
     assert (cfg.simulation.plant, cfg.simulation.duration_s) == ("net", 2.0)
     code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "simulation={duration_s: 2, plantt: net}")
     assert code == 2 and "simulation.plantt: unknown key; did you mean 'plant'?" in err
+
+
+@pytest.mark.parametrize("setting, says", [
+    ("monte_carlo.samples=yes", "--set monte_carlo.samples=True: monte_carlo.samples: must be a positive integer"),
+    ("monte_carlo.seed=yes", "monte_carlo.seed: must be an integer"),
+    ("monte_carlo.vary_seed=5", "monte_carlo.vary_seed: must be true or false"),
+    ("monte_carlo.draws.formation.initial_positions_m.3.0={uniform: [yes, 1]}", "uniform takes two numbers"),
+    ("grid.disturbance.f1.amplitude_mps2=0.003", "--set grid.disturbance.f1.amplitude_mps2=0.003: grid.disturbance"),
+])
+def test_a_studys_own_fields_refuse_yes_no_and_name_the_set(configs_dir, cli, setting, says):
+    """samples: yes ran one sample, seed: yes seed 1; a bad grid axis from --set was blamed on the file."""
+    code, out, err = cli("validate", configs_dir / "sweeps" / "seeds_f1.yaml", "--set", setting)
+    assert code == 2 and says in err, err

@@ -448,7 +448,8 @@ def _draw(rng, spec, where) -> Any:
     (kind, args), = spec.items()
     if kind == "choice" and isinstance(args, list) and args:
         return args[int(rng.integers(len(args)))]
-    if not (isinstance(args, list) and len(args) == 2 and all(isinstance(a, (int, float)) for a in args)):
+    if not (isinstance(args, list) and len(args) == 2
+            and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)):
         raise where(f"{kind} takes two numbers (example: {{{kind}: [0.0, 1.0]}})")
     if kind == "uniform":
         return float(rng.uniform(args[0], args[1]))
@@ -457,6 +458,13 @@ def _draw(rng, spec, where) -> Any:
     if kind == "integers":
         return int(rng.integers(int(args[0]), int(args[1]) + 1))
     raise where(f"unknown draw {kind!r}; use uniform, normal, integers or choice")
+
+
+def _bad_axis(section: str, axes: Any) -> tuple:
+    """Where a grid's or zip's error is: the first axis that is no non-empty list (so that a
+    --set of it is named), else the section."""
+    bad = [k for k, v in axes.items() if not (isinstance(v, list) and v)] if isinstance(axes, dict) else []
+    return (section, bad[0]) if bad else (section,)
 
 
 def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
@@ -484,7 +492,7 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
     zipped = data.get("zip")
     if zipped is not None:
         if not isinstance(zipped, dict) or not zipped or not all(isinstance(v, list) and v for v in zipped.values()):
-            raise _study_error(raw, config_file, ("zip",), "must map dotted keys to non-empty lists of equal length "
+            raise _study_error(raw, config_file, _bad_axis("zip", zipped), "must map dotted keys to non-empty lists of equal length "
                                "(example: zip: {disturbance.kind: [f1, f2], simulation.seed: [1, 2]})")
         lengths = {len(v) for v in zipped.values()}
         if len(lengths) != 1:
@@ -496,7 +504,7 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
     grid = data.get("grid")
     if grid is not None:
         if not isinstance(grid, dict) or not grid or not all(isinstance(v, list) and v for v in grid.values()):
-            raise _study_error(raw, config_file, ("grid",), "must map dotted keys to non-empty lists "
+            raise _study_error(raw, config_file, _bad_axis("grid", grid), "must map dotted keys to non-empty lists "
                                "(example: grid: {communication.delay_steps: [0, 2]})")
         keys = list(grid)
         combos = [("_".join(_axis_label(k, v) for k, v in zip(keys, combo)), dict(zip(keys, combo)))
@@ -518,13 +526,22 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
     key = ("monte_carlo",)
     allowed = {"samples", "seed", "vary_seed", "draws"}
-    if not isinstance(mc, dict) or set(mc) - allowed or not isinstance(mc.get("samples"), int) or mc["samples"] < 1:
+    samples = mc.get("samples") if isinstance(mc, dict) else None
+    if isinstance(mc, dict) and not set(mc) - allowed and "samples" in mc and not (
+            isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1):
+        raise _study_error(raw, config_file, key + ("samples",), "must be a positive integer (example: samples: 20)")
+    if not isinstance(mc, dict) or set(mc) - allowed or "samples" not in mc:
         raise _study_error(raw, config_file, key, "needs samples (a positive integer) and optionally seed, vary_seed, draws "
                            "(example: monte_carlo: {samples: 20, seed: 1, vary_seed: true, "
                            "draws: {disturbance.f3.scale: {uniform: [0.5, 1.5]}}})")
     draws = mc.get("draws") or {}
     if not isinstance(draws, dict):
         raise _study_error(raw, config_file, key + ("draws",), "must map dotted keys to draws (example: {simulation.seed: {integers: [0, 99]}})")
+    # yes/no are YAML booleans, which int() and truth would take as numbers and flags
+    if not isinstance(mc.get("seed", 0), int) or isinstance(mc.get("seed", 0), bool):
+        raise _study_error(raw, config_file, key + ("seed",), "must be an integer (example: seed: 2026)")
+    if not isinstance(mc.get("vary_seed", False), bool):
+        raise _study_error(raw, config_file, key + ("vary_seed",), "must be true or false (example: vary_seed: true)")
     seed = int(mc.get("seed", 0))
     width = len(str(mc["samples"] - 1))
     rows = []
