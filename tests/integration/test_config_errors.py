@@ -322,3 +322,16 @@ def test_a_studys_own_fields_refuse_yes_no_and_name_the_set(configs_dir, cli, se
     """samples: yes ran one sample, seed: yes seed 1; a bad grid axis from --set was blamed on the file."""
     code, out, err = cli("validate", configs_dir / "sweeps" / "seeds_f1.yaml", "--set", setting)
     assert code == 2 and says in err, err
+
+
+def test_the_input_bound_warning_of_a_resolved_config_points_at_u_max(configs_dir, tmp_path, cli):
+    """A resolved config (tsnr show --config) sets every field in one file: the warning pointed
+    at the unused disturbance.constant.value_mps2 line, not at u_max."""
+    from tsnr_cli.config.loading import dump_config, load_study
+
+    spec = load_study(configs_dir / "f3.yaml", ["controller.u_max_mps2=0.001"])[0]
+    path = tmp_path / "resolved.yaml"
+    path.write_text(dump_config(spec.config))
+    line = next(n for n, text in enumerate(path.read_text().splitlines(), 1) if "u_max_mps2: 0.001" in text)
+    code, out, err = cli("validate", path)
+    assert code == 0 and f"tsnr: warning: {path}:{line}: controller.u_max_mps2: the disturbance's own bound" in err

@@ -326,11 +326,14 @@ def _warning(sources: dict, fields: list[str], config_file: str, msg: str) -> st
 
     # each field, and every key set under it (a section's own line is not where its values were set)
     candidates = []
-    for dotted in fields:
+    for n, dotted in enumerate(fields):
         loc = tuple(dotted.split("."))
         keys = [loc] + [k for k in sources if len(k) > len(loc) and tuple(k[:len(loc)]) == loc]
-        candidates += [(rank(_where(sources, k, "")), -len(k), k) for k in keys]
-    _, _, loc = min(candidates, key=lambda c: (c[0], c[1]))  # the nearest, then the deepest key (the first of equals)
+        candidates += [(rank(_where(sources, k, "")), n, -len(k), k) for k in keys]
+    # the nearest, then the field listed first (a resolved config sets every field in one
+    # file: the warning about u_max pointed at the unused disturbance.constant), then the
+    # deepest key (the first of equals)
+    *_, loc = min(candidates, key=lambda c: c[:3])
     return f"{_where(sources, loc, config_file)}: {'.'.join(map(str, loc))}: {msg}"
 
 
