@@ -221,3 +221,16 @@ def test_a_result_names_its_datasets_and_shows_in_one_line(configs_dir, tmp_path
     assert list(res) == list(res.keys()) == list(res.data) and "state" in res.keys() and len(res) == len(res.data)
     text = repr(res)
     assert text == f"<Result {str(tmp_path / 'short.h5')!r} 'f3': complete, 10 steps, 4 agents>", text
+
+
+def test_open_result_reads_a_file_xarray_has_open(configs_dir, tmp_path):
+    """HDF5 refuses other lock flags for a file this process already has open: open_result
+    said the file might be damaged while xarray (h5netcdf, HDF5's default lock) held it."""
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    cfg = load_config(configs_dir / "f1.yaml", {"simulation.duration_s": 0.5, "controller.variant": "auxiliary",
+                                                "simulation.plant": "discrete"})
+    path = run(cfg, tmp_path / "r.h5")
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        res = open_result(path)
+        assert res.complete and np.array_equal(ds["state"].values, res["state"])

@@ -651,12 +651,24 @@ def _axis_coordinate(name: str, n: int) -> tuple:
     return (name, np.arange(start, start + n, dtype=np.int64), {"long_name": f"{name} index" + (f" (from {start})" if start else "")})
 
 
-def read_attrs(path: str | Path) -> dict:
-    """Only the root attributes of a result file (cheap: for resuming and indexing)."""
+def _open_to_read(path):
+    """The file opened read-only without HDF5's file lock (a run being written holds it); in
+    a process that already has the file open with the lock (xarray with h5netcdf, h5py's
+    default), HDF5 refuses other lock flags, so it is opened as that one was."""
     import h5py
 
     try:
-        with h5py.File(path, "r", locking=False) as f:
+        return h5py.File(path, "r", locking=False)
+    except OSError as exc:
+        if "locking flag values don't match" not in str(exc):
+            raise
+        return h5py.File(path, "r")
+
+
+def read_attrs(path: str | Path) -> dict:
+    """Only the root attributes of a result file (cheap: for resuming and indexing)."""
+    try:
+        with _open_to_read(path) as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
     except (OSError, KeyError, ValueError) as exc:
         raise ResultFileError(f"{path}: cannot read the result file ({exc})") from None
@@ -686,7 +698,7 @@ def load_result(path: str | Path, keys=None) -> Result:
                                   "layout within milliseconds; otherwise the file was cut off, e.g. a failed copy)")
         if not h5py.is_hdf5(path):
             raise ResultFileError(_not_hdf5(path))
-        with h5py.File(path, "r", locking=False) as f:
+        with _open_to_read(path) as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
             if attrs.get("format") != FORMAT_NAME:
                 raise ResultFileError(f"{path}: not a tsnr result file (no format={FORMAT_NAME!r} attribute)")
