@@ -107,6 +107,10 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
     )
     from tsnr_cli.config.loading import load_study as _load
 
+    from tsnr_cli.config.loading import RunSpec as _RunSpec
+
+    if isinstance(cfg, _RunSpec):  # a run of load_study: its config (run() takes either)
+        cfg = cfg.config
     example = "valid example: with_changes(cfg, {'simulation.duration_s': 20})"
     if not isinstance(changes, dict) or not all(isinstance(k, str) for k in changes):
         raise ConfigError(f"with_changes: changes must map dotted keys to values, got {changes!r}; {example}")

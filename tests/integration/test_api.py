@@ -234,3 +234,11 @@ def test_open_result_reads_a_file_xarray_has_open(configs_dir, tmp_path):
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         res = open_result(path)
         assert res.complete and np.array_equal(ds["state"].values, res["state"])
+
+
+def test_with_changes_takes_a_run_of_load_study(configs_dir):
+    """It refused a spec of load_study while its message recommended one."""
+    from tsnr_cli import with_changes
+
+    spec = load_study(configs_dir / "f1.yaml")[0]
+    assert with_changes(spec, {"controller.horizon": 4}).controller.horizon == 4

@@ -259,7 +259,10 @@ def test_a_set_of_a_field_the_study_varies_is_refused_and_its_axis_can_be_set_in
     assert ["compare-variant-dmpc", "compare-variant-auxiliary"] == [
         line.split()[2].rstrip(":") for line in out.strip().splitlines()]
     code, out, err = cli("validate", configs_dir / "sweeps" / "seeds_f1.yaml", "--set", "simulation.seed=3")
-    assert code == 2 and "(monte_carlo, vary_seed)" in err and "monte_carlo.seed=3" in err
+    assert code == 2 and "(monte_carlo, vary_seed)" in err and "monte_carlo.vary_seed=false" in err
+    code, out, err = cli("validate", configs_dir / "sweeps" / "seeds_f1.yaml", "--set", "monte_carlo.vary_seed=false",
+                         "--set", "simulation.seed=3", "--set", "monte_carlo.samples=1")
+    assert code == 0, err
     # a field no run sets is an ordinary override
     code, out, err = cli("validate", configs_dir / "compare.yaml", "--set", "controller.horizon=4")
     assert code == 0 and out.count("N=4") == 4

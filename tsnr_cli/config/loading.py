@@ -679,7 +679,8 @@ def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, 
             elif axis in (data.get("zip") or {}):
                 where, example = "zip", f"zip.{axis}=[...]"
             elif axis == "simulation.seed" and (data.get("monte_carlo") or {}).get("vary_seed"):
-                where, example = "monte_carlo, vary_seed", "monte_carlo.seed=3"
+                # vary_seed gives sample j the seed j; without it a --set seed reaches every run
+                where, example = "monte_carlo, vary_seed", "monte_carlo.vary_seed=false"
             elif axis in ((data.get("monte_carlo") or {}).get("draws") or {}):
                 where, example = "monte_carlo", f"monte_carlo.draws.{axis}={{uniform: [0, 1]}}"
             else:
