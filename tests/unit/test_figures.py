@@ -259,6 +259,11 @@ def test_cable_panels_draw_the_step_mean_force_on_each_cables_spacecraft_and_the
         np.testing.assert_array_equal(solid.get_ydata(), force[:, sc])
         np.testing.assert_array_equal(dashed.get_ydata(), res["net/cable_tension"][:, n])
         np.testing.assert_allclose(solid.get_xdata(), res["time"][1:])
+    # an energy that is zero throughout has no line on the log axis: its legend says so
+    res.data["net/energy_kinetic"] = np.ones(K)
+    res.data["net/energy_elastic"] = np.zeros(K)
+    labels = [t.get_text() for t in F.net_tension_figure(res).axes[-1].get_legend().get_texts()]
+    assert labels == ["kinetic", "elastic (0 throughout)"]
 
 
 def test_labels_from_config_differences(rng):

@@ -142,8 +142,10 @@ FIGURES: list[FigureSpec] = [
                _one(F.solver_figure), lambda rs: _missing(rs, lambda r: "solver/wall_time_s" in r, "solver datasets")),
     FigureSpec("net-tension", "Towing cable tensions and net energy", "none (net model of table 1)",
                "Solid: the force each towing cable transmits to its spacecraft, mean over each control step "
-               "(every snap of a cable shows, spread over its step); dashed: the cable's tension at the step end "
-               "(a sample, which misses snaps shorter than a step); below, the kinetic and elastic energy of the net.",
+               "(every snap of a cable shows, spread over its step; a slack cable still transmits the few mN that "
+               "accelerate the share of its own mass the spacecraft carries); dashed: the cable's tension at the "
+               "step end (a sample, which misses snaps shorter than a step); below, the kinetic and elastic energy "
+               "of the net.",
                _one(F.net_tension_figure),
                lambda rs: _missing(rs, lambda r: "net/cable_tension" in r, "net data (net/cable_tension)")),
 ]

@@ -887,8 +887,10 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
             if key in res:
                 e = np.asarray(res[key], dtype=float)
                 energies.append(e)
+                # a log axis draws no zeros: say so rather than list a line that is not there
+                none = " (0 throughout)" if e.size and not np.any(e) else ""
                 axd["energy"].plot(_step_time(res, e.shape[0]) + (t[0] - _step_time(res, 1)[0]), positive(e),
-                                   color=c, ls=ls, lw=1.0, label=f"{name}" + (f" ({lab})" if len(rs) > 1 else ""))
+                                   color=c, ls=ls, lw=1.0, label=f"{name}{none}" + (f" ({lab})" if len(rs) > 1 else ""))
         _log_or_linear(axd["energy"], *energies)
     for n in range(n_cables):
         ax = axd[f"c{n}"]
@@ -899,7 +901,7 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
     from matplotlib.lines import Line2D
 
     axd["c0"].legend([Line2D([], [], color="black", lw=1.0), Line2D([], [], color="black", lw=0.7, ls="--")],
-                     ["on the spacecraft, step mean", "tension at the step end"], loc="upper left")
+                     ["on the spacecraft, step mean", "tension at the step end"], loc="best")
     # room between a row's titles and the time labels of the row above
     if fig.get_layout_engine() is not None:
         fig.get_layout_engine().set(h_pad=0.08)
