@@ -91,3 +91,22 @@ def test_claim8_judges_whichever_variant_stands_in_for_the_proposed_method():
     assert v.reproduced and v.value == 0.5 and "dlmpc-certified tracking RMS 1.0000 m" in v.measured
     v = claims.claim8([run("dlmpc", 3.0), *others])
     assert not v.reproduced and v.value == 1.5 and "(dlmpc tracking RMS 3.0000 m)" in v.measured
+
+
+def test_an_error_that_never_leaves_its_level_is_untimed_and_undecided():
+    """The observer starts on the true state: the error is 0 and only later rises to its
+    steady level, so 'settles after 0.0 s' held claim 3 without testing it."""
+    err = np.where(T < 10.0, 0.0, 0.01)
+    res = run_with_error(err)
+    assert claims.convergence_time(res) == 0.0
+    v = claims.claim3([res])
+    assert v.fragile == claims.UNTIMED_FRAGILE and "never above its settling level" in v.measured
+
+
+def test_the_tally_counts_a_fragile_verdict_as_undecided():
+    """The summary said '5 of 9 claims reproduce' with three of the five marked undecided."""
+    def verdict(n, ok, fragile=""):
+        return claims.Verdict(n, "c", "m", "t", ok, 0.0, [], fragile)
+
+    vs = [verdict(1, True), verdict(2, False), verdict(3, True, "why"), verdict(4, False, "why")]
+    assert claims.tally(vs) == "1 of 4 claims reproduce, 2 are undecided (fragile), 1 do not"

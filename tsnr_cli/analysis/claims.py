@@ -38,6 +38,8 @@ SETTLE_ALTERNATIVES = tuple((f, w) for f in (1.5, 2.0, 3.0) for w in (0.2, 0.3, 
 RATIO_MARGIN = 0.01
 SETTLE_FRAGILE = ("another choice of the settling metric's factor (1.5, 2, 3) or window (0.2, 0.3, 0.4) "
                   "gives the other verdict")
+UNTIMED_FRAGILE = ("the estimation error never exceeds its settling level (the observer starts on the true "
+                   "state), so there is no convergence to time and 0.0 s tests nothing")
 RATIO_FRAGILE = (f"a ratio within {RATIO_MARGIN:.0%} of its threshold decides it; a change of the net "
                  "integrator moves the ratios that much")
 
@@ -58,6 +60,16 @@ class Verdict:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def tally(verdicts) -> str:
+    """'2 of 9 claims reproduce, 3 are undecided (fragile), 4 do not': a fragile verdict is
+    read as undecided whichever way it went, so it is not counted as reproduced (the
+    summary's '5 of 9 reproduce' counted three such)."""
+    sure = [v for v in verdicts if not v.fragile]
+    ok = sum(v.reproduced for v in sure)
+    return (f"{ok} of {len(verdicts)} claims reproduce, {len(verdicts) - len(sure)} are undecided (fragile), "
+            f"{len(sure) - ok} do not")
 
 
 def estimation_error_norm(res: Result) -> np.ndarray:
@@ -143,13 +155,25 @@ def ratio_fragile(judge, ratios) -> str:
     return RATIO_FRAGILE if bool(low) != bool(high) else ""
 
 
+def _untimed(res: Result, t: float) -> bool:
+    """Whether a settling time is the run's start because the error never left its level."""
+    return t == float(res["time"][0])
+
+
+def _settles(res: Result, t: float) -> str:
+    return f"settles after {t:.1f} s" + (" (never above its settling level)" if _untimed(res, t) else "")
+
+
 def claim3(runs):
     res = _only(runs)
     t = convergence_time(res)
-    fragile = _fragile(lambda f, w: convergence_time(res, w, f) <= FEW_SECONDS_S)
+    # an error that never left its level (20-s runs: the observer starts on the true state
+    # and the transients come later) gives 0.0 s, which holds without testing anything
+    fragile = UNTIMED_FRAGILE if _untimed(res, t) else _fragile(
+        lambda f, w: convergence_time(res, w, f) <= FEW_SECONDS_S)
     return Verdict(3, "the observer estimation error converges within a few seconds (fig 7)",
-                   f"estimation error settles after {t:.1f} s", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t, [_name(res)],
-                   fragile)
+                   f"estimation error {_settles(res, t)}", f"<= {FEW_SECONDS_S:g} s", t <= FEW_SECONDS_S, t,
+                   [_name(res)], fragile)
 
 
 def claim4(runs):
@@ -195,7 +219,7 @@ def claim6(runs):
         ow = [oscillation(r, w) for r in rs]
         return all(a <= b for a, b in zip(tw, tw[1:])) and all(a >= b for a, b in zip(ow, ow[1:]))
 
-    measured = ", ".join(f"gamma {g:g}: settles {ti:.1f} s, oscillation {o:.2e} m" for g, ti, o in zip(gammas, t, osc))
+    measured = ", ".join(f"gamma {g:g}: {_settles(r, ti)}, oscillation {o:.2e} m" for g, r, ti, o in zip(gammas, rs, t, osc))
     return Verdict(6, "smaller gamma converges faster but oscillates more (fig 10)", measured,
                    "settling time non-decreasing and oscillation non-increasing in gamma", faster and rings_more,
                    float(faster) + float(rings_more), [_name(r) for r in rs], _fragile(judge))

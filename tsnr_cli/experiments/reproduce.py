@@ -192,4 +192,6 @@ def format_table(verdicts) -> str:
         lines.append(f"   threshold: {v.threshold}")
         if v.fragile:
             lines.append(f"   fragile:   {v.fragile}; read it as undecided")
-    return "\n".join(lines)
+    from tsnr_cli.analysis.claims import tally
+
+    return "\n".join(lines + [tally(verdicts)])

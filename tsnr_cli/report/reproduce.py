@@ -91,12 +91,13 @@ def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Pat
     from tsnr_cli.report.document import _Pdf, generated_now
     from tsnr_cli.report.tables import Cell, Column, Table
 
-    n_ok = sum(v.reproduced for v in verdicts)
+    from tsnr_cli.analysis.claims import tally
+
     doc = _Pdf(path, _title(beside))
     generated = generated_now()
     doc.summary_page(_title(beside), f"Generated {generated} by tsnr {__version__} ({mode} mode) from stored runs of "
                                      "the figure configs in configs/paper. Thresholds are ours; the paper states none.",
-                     [("claims reproduced", f"{n_ok} of {len(verdicts)} under the faithful model of SPEC.md"),
+                     [("claims", f"{tally(verdicts)}, under the faithful model of SPEC.md"),
                       *_baseline_lines(changes, notes, mode, beside),
                       ("more", "summary.html next to this file: where each claim that does not reproduce fails, "
                                "the sensitivity studies, links to each figure's document")])
@@ -123,6 +124,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli.about import __version__
+    from tsnr_cli.analysis.claims import tally
     from tsnr_cli.analysis.diagnosis import diagnose
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.io.results import load_result
@@ -171,5 +173,5 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
         beside=beside and {"variant": beside[0], "pairs": list(zip(beside[1], verdicts))},
         generated=generated_now(),
         verdicts=verdicts, changes=changes, notes=notes, fig_docs=fig_docs, diagnoses=diagnoses, sensitivity=sens,
-        n_ok=sum(v.reproduced for v in verdicts), isnan=lambda x: isinstance(x, float) and np.isnan(x),
+        tally=tally(verdicts), isnan=lambda x: isinstance(x, float) and np.isnan(x),
     )
