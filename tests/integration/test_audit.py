@@ -137,15 +137,21 @@ def test_reproduce_links_an_audit_of_the_same_code_and_configs_only(small, tmp_p
 
     doc["configs_sha256"] = configs_fingerprint(configs, Path(doc["audit_file"]))
     doc["html"] = str(small["tmp"] / "audit.html")
+    assert doc["set"] == {"simulation.duration_s": 2.0, "output.record_prediction": False}
     stored = tmp_path / "audit.json"
-    stored.write_text(json.dumps(doc))
     summary_dir = tmp_path / "reports" / "paper"
     summary_dir.mkdir(parents=True)
-    link = audit_link(configs, summary_dir, stored)
+    # its set shortens the runs: it is no audit of the runs reproduce judges
+    stored.write_text(json.dumps(doc))
+    assert audit_link(configs, summary_dir, False, [2, 4], stored) is None
+    stored.write_text(json.dumps({**doc, "set": {}}))
+    link = audit_link(configs, summary_dir, False, [2, 4], stored)
     assert link is not None and (summary_dir / link).resolve() == (small["tmp"] / "audit.html").resolve()
+    assert audit_link(configs, summary_dir, True, [2, 4], stored) is None     # another mode
+    assert audit_link(configs, summary_dir, False, [2, 3, 4], stored) is None  # a claim it did not audit
     (configs / "fig09_delay.yaml").write_text((configs / "fig09_delay.yaml").read_text() + "# changed\n")
-    assert audit_link(configs, summary_dir, stored) is None
-    assert audit_link(configs, summary_dir, tmp_path / "missing.json") is None
+    assert audit_link(configs, summary_dir, False, [2, 4], stored) is None
+    assert audit_link(configs, summary_dir, False, [2, 4], tmp_path / "missing.json") is None
 
 
 def test_the_audit_document_renders_in_headless_chromium(small, tmp_path, chromium):
@@ -277,3 +283,13 @@ def test_the_document_draws_the_thresholds_the_audit_stored(small, tmp_path, mon
         del c["threshold"]
     report.write_audit_document(doc, tmp_path / "b.html")
     assert set(drawn) == {metric_threshold(c["id"]) for c in doc["claims"]}
+
+
+def test_the_audit_says_what_every_run_was_set_to(small):
+    """Its header said 'full runs' of 2-s runs, and neither it nor audit.json kept the set."""
+    from tsnr_cli.experiments.audit import format_summary
+
+    html = (small["tmp"] / "audit.html").read_text()
+    assert "full runs" not in html and "every run with <code>set:" in html and "simulation.duration_s" in html
+    assert format_summary(small["doc"]).splitlines()[0] == (
+        "every run with set: simulation.duration_s=2.0, output.record_prediction=False")

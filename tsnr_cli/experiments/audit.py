@@ -558,7 +558,7 @@ def run_audit(audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launc
         if screen:
             c["screening"] = screening.get(n, [])
         doc_claims.append(c)
-    return {"version": 1, "quick": quick, "base_point": a.base_point, "claims": doc_claims,
+    return {"version": 1, "quick": quick, "set": dict(audit.set), "base_point": a.base_point, "claims": doc_claims,
             "runs": len(a.keys), "computed": a.computed, "wall_time_s": round(time.perf_counter() - t0, 1),
             "audit_file": str(audit.path), "code": code_id(),
             "configs_sha256": configs_fingerprint(configs_dir, audit.path)}
@@ -665,6 +665,8 @@ def format_summary(doc: dict, top: int = SUMMARY_TOP) -> str:
         more = more_text(len(entries) - top)
         return "; ".join(entries[:top] + ([more] if more else []))
 
+    if doc.get("set"):  # what every run of the audit changed (its runs are not the figure configs' own)
+        lines.append("every run with set: " + ", ".join(f"{k}={v!r}" for k, v in doc["set"].items()))
     for c in doc["claims"]:
         lines.append(f"{c['id']}  {verdict_words(c['at_paper'])} at the base point  {c['text']}")
         if c["at_paper"]["holds"]:
@@ -679,16 +681,22 @@ def format_summary(doc: dict, top: int = SUMMARY_TOP) -> str:
     return "\n".join(lines)
 
 
-def audit_link(configs_dir: Path, document_dir: Path, audit_json: Path = DEFAULT_OUT / "audit.json") -> str | None:
-    """The link from a document in ``document_dir`` to the audit's HTML, when an audit of
-    this code and of these configs is stored at ``audit_json``; else None."""
+def audit_link(configs_dir: Path, document_dir: Path, quick: bool, claims, audit_json: Path = DEFAULT_OUT / "audit.json"
+               ) -> str | None:
+    """The link from a document in ``document_dir`` to the audit's HTML, when the audit
+    stored at ``audit_json`` is one of these runs: this code and these configs, the same
+    mode (``quick``), every claim of ``claims``, and no ``set`` changing the figure configs'
+    runs (a 2-s audit of two claims was linked as 'the audit of this code and these
+    configs'); else None."""
     import os
 
     try:
         doc = json.loads(Path(audit_json).read_text())
         html, audit_file = Path(doc["html"]), Path(doc["audit_file"])
         same = (doc.get("code") == code_id() and audit_file.is_file()
-                and doc.get("configs_sha256") == configs_fingerprint(configs_dir, audit_file))
+                and doc.get("configs_sha256") == configs_fingerprint(configs_dir, audit_file)
+                and doc.get("quick") == quick and doc.get("set") == {}
+                and set(claims) <= {c["id"] for c in doc["claims"]})
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return os.path.relpath(html.resolve(), Path(document_dir).resolve()) if same and html.is_file() else None

@@ -167,7 +167,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
 
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     return env.get_template("summary.html.j2").render(
-        audit=audit_link(studies[0].config.parent, out) if studies else None,
+        audit=audit_link(studies[0].config.parent, out, mode == "quick", [v.number for v in verdicts]) if studies else None,
         title=_title(beside),
         version=__version__, mode=mode, all_equal=_all_equal(mode),
         beside=beside and {"variant": beside[0], "pairs": list(zip(beside[1], verdicts))},
