@@ -110,3 +110,8 @@ def test_the_tally_counts_a_fragile_verdict_as_undecided():
 
     vs = [verdict(1, True), verdict(2, False), verdict(3, True, "why"), verdict(4, False, "why")]
     assert claims.tally(vs) == "1 of 4 claims reproduce, 2 are undecided (fragile), 1 do not"
+
+
+def test_a_value_next_to_its_threshold_is_printed_on_its_side():
+    assert claims.decisive(0.99999994, 1.0) == "0.9999999" and claims.decisive(0.9731, 1.0) == "0.973"
+    assert claims.decisive(1.0004, 1.0) == "1.0004" and claims.decisive(1.0, 1.0) == "1.000"

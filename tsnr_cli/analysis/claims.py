@@ -155,6 +155,16 @@ def ratio_fragile(judge, ratios) -> str:
     return RATIO_FRAGILE if bool(low) != bool(high) else ""
 
 
+def decisive(value: float, threshold: float, digits: int = 3) -> str:
+    """``value`` with ``digits`` decimals, or more where fewer would print the threshold
+    itself (a ratio of 0.99999994 against '< 1' read 'ratio 1.000' in a claim that holds)."""
+    for d in range(digits, 17):
+        text = f"{value:.{d}f}"
+        if float(text) != threshold or value == threshold:
+            return text
+    return repr(value)
+
+
 def _untimed(res: Result, t: float) -> bool:
     """Whether a settling time is the run's start because the error never left its level."""
     return t == float(res["time"][0])
@@ -186,7 +196,7 @@ def claim4(runs):
         return rs[0] < 1.0
 
     return Verdict(4, "with observer embedding the steady-state tracking error is smaller than without (fig 8)",
-                   f"tracking RMS {r_on:.4f} m with, {r_off:.4f} m without (ratio {ratio:.3f})", "ratio < 1",
+                   f"tracking RMS {r_on:.4f} m with, {r_off:.4f} m without (ratio {decisive(ratio, 1.0)})", "ratio < 1",
                    judge([ratio]), ratio, [_name(on), _name(off)], ratio_fragile(judge, [ratio]))
 
 
@@ -200,7 +210,7 @@ def claim5(runs):
         return rs[0] <= SLIGHT_RATIO
 
     return Verdict(5, "a 2-step delay degrades tracking only slightly (fig 9)",
-                   f"tracking RMS {r2:.4f} m with D = 2, {r0:.4f} m with D = 0 (ratio {ratio:.3f})",
+                   f"tracking RMS {r2:.4f} m with D = 2, {r0:.4f} m with D = 0 (ratio {decisive(ratio, SLIGHT_RATIO)})",
                    f"ratio <= {SLIGHT_RATIO}", judge([ratio]), ratio, [_name(d0), _name(d2)],
                    ratio_fragile(judge, [ratio]))
 
@@ -248,7 +258,7 @@ def claim8(runs):
     proposed = next(v for v in rms if v not in COMPARED_VARIANTS)
     prop = rms[proposed]
     ratios = {k: prop / v for k, v in rms.items() if k != proposed}
-    measured = ", ".join(f"vs {k}: {r:.3f}" for k, r in ratios.items()) + f" ({proposed} tracking RMS {prop:.4f} m)"
+    measured = ", ".join(f"vs {k}: {decisive(r, 1.0)}" for k, r in ratios.items()) + f" ({proposed} tracking RMS {prop:.4f} m)"
 
     def judge(rs):
         return all(r < 1.0 for r in rs)

@@ -117,7 +117,7 @@ ACCURACY = [
     Column("formation_rms_m", "formation RMS [m]", "min", _get("formation_rms_m")),
     Column("formation_max_m", "formation max [m]", "min", _get("formation_max_m")),
     Column("tracking_rms_m", "per-spacecraft RMS [m]", "min", _get("tracking_rms_m")),
-    Column("settling_time_s", "settling time [s]", "min", _get("settling_time_s"), "{:.3g}", "not settled"),
+    Column("settling_time_s", "centre settling time [s]", "min", _get("settling_time_s"), "{:.3g}", "not settled"),
 ]
 SAFETY = [
     Column("min_distance_m", "min distance [m]", "max", _get("min_distance_m"), "{:.4f}"),
