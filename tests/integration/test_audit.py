@@ -293,3 +293,11 @@ def test_the_audit_says_what_every_run_was_set_to(small):
     assert "full runs" not in html and "every run with <code>set:" in html and "simulation.duration_s" in html
     assert format_summary(small["doc"]).splitlines()[0] == (
         "every run with set: simulation.duration_s=2.0, output.record_prediction=False")
+
+
+def test_a_metric_next_to_its_threshold_shows_its_side():
+    """A heatmap cell read '1' for a ratio of 0.99999994 that holds against '< 1'."""
+    from tsnr_cli.report.audit import value_text
+
+    assert value_text(0.99999994, ("<", 1.0)) == "0.9999999" and value_text(0.9731, ("<", 1.0)) == "0.9731"
+    assert value_text(12.0, ("=", 0.0)) == "12" and value_text(3, ("=", 0.0)) == "3"

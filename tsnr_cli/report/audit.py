@@ -91,7 +91,19 @@ def scan_figure(scan: dict, base, metric_name: str, threshold: tuple[str, float]
     return fig
 
 
-def map_figure(m: dict, base_point: dict, metric_name: str):
+def value_text(v, threshold: tuple[str, float] | None = None) -> str:
+    """A metric value in 4 significant digits, or as many more as show which side of the
+    claim's ``threshold`` it is on (0.99999994 against '< 1' read '1' in a cell that holds)."""
+    if not isinstance(v, float):
+        return str(v)
+    for digits in range(4, 18):
+        text = f"{v:.{digits}g}"
+        if threshold is None or float(text) != threshold[1] or v == threshold[1]:
+            return text
+    return repr(v)
+
+
+def map_figure(m: dict, base_point: dict, metric_name: str, threshold: tuple[str, float] | None = None):
     """A map as a heatmap for the PDF: verdict colour, metric value in each cell, base framed."""
     import numpy as np
     from matplotlib.colors import ListedColormap
@@ -108,7 +120,7 @@ def map_figure(m: dict, base_point: dict, metric_name: str):
         for j in range(len(vb)):
             cell = m["metric"][i][j]
             if cell is not None and cell["value"] is not None:
-                ax.text(j, i, f"{cell['value']:.3g}", ha="center", va="center", fontsize=9)
+                ax.text(j, i, value_text(cell["value"], threshold), ha="center", va="center", fontsize=9)
             if va[i] == base_point[a] and vb[j] == base_point[b]:
                 ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, lw=2.2, ec="#0b5cad"))
     ax.set_xticks(range(len(vb)), [f"{v:g}" if isinstance(v, float) else str(v) for v in vb])
@@ -163,6 +175,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
                     for i, x in enumerate(va):
                         entry["rows"].append({"value": _short(x), "cells": [
                             {"holds": m["holds"][i][j], "metric": m["metric"][i][j],
+                             "text": value_text((m["metric"][i][j] or {}).get("value"), stored_threshold(c)),
                              "links": [_link(p, html) for p in m["files"][i][j]],
                              "base": x == doc["base_point"][a] and y == doc["base_point"][b]}
                             for j, y in enumerate(vb)]})
@@ -206,7 +219,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
         name = METRIC_NAMES[c["id"]]
         panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name, stored_threshold(c))) for s in c["scans"]
                   if not s["skipped"] and s["values"]]
-        panels += [(map_figure, (m, doc["base_point"], name)) for m in c["maps"] if not m["skipped"]]
+        panels += [(map_figure, (m, doc["base_point"], name, stored_threshold(c))) for m in c["maps"] if not m["skipped"]]
         for start in range(0, len(panels), rows * cols):
             with styled():
                 # the bottom 3 % is the footer's (page number, title)
