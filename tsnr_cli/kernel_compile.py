@@ -169,10 +169,23 @@ def first_compile_hint() -> str:
 
 
 def cache_status() -> tuple[list[str], int, str | None]:
-    """(the declared kernels not cached, how many are declared, a cache directory)."""
+    """(the declared kernels not cached, how many are declared, where their caches are: each
+    kernel module's ``__pycache__``, as ``.../tsnr_cli/{control,model,plants}/__pycache__``
+    when they share a package; it named the first one's alone)."""
+    import os
+
     names = list(signatures())
-    cache = getattr(dispatcher(names[0]), "_cache", None)
-    return [n for n in names if not is_cached(n)], len(names), getattr(cache, "_cache_path", None)
+    paths = sorted({p for p in (getattr(getattr(dispatcher(n), "_cache", None), "_cache_path", None) for n in names) if p})
+    where = None
+    if len(paths) == 1:
+        where = paths[0]
+    elif paths:
+        parents = {os.path.dirname(os.path.dirname(p)) for p in paths}
+        tails = sorted({os.path.basename(os.path.dirname(p)) for p in paths})
+        leaf = {os.path.basename(p) for p in paths}
+        where = (f"{parents.pop()}/{{{','.join(tails)}}}/{leaf.pop()}" if len(parents) == 1 and len(leaf) == 1
+                 else ", ".join(paths))
+    return [n for n in names if not is_cached(n)], len(names), where
 
 
 def main(names) -> None:

@@ -95,3 +95,15 @@ def test_version_names_the_checkouts_commit(cli):
     code, out, _ = cli("--version")
     assert code == 0
     assert f"git commit: {head} (checkout {PACKAGE.parent}" in out
+
+
+def test_the_cache_location_names_every_kernel_modules_cache():
+    """It named control/__pycache__ alone, where the model's and the plant's kernels are not."""
+    import os
+
+    from tsnr_cli.kernel_compile import cache_status, dispatcher, signatures
+
+    where = cache_status()[2]
+    for name in signatures():
+        d = os.path.dirname(dispatcher(name)._cache._cache_path)
+        assert os.path.basename(d) in where and os.path.basename(dispatcher(name)._cache._cache_path) in where
