@@ -301,3 +301,15 @@ def test_a_metric_next_to_its_threshold_shows_its_side():
 
     assert value_text(0.99999994, ("<", 1.0)) == "0.9999999" and value_text(0.9731, ("<", 1.0)) == "0.9731"
     assert value_text(12.0, ("=", 0.0)) == "12" and value_text(3, ("=", 0.0)) == "3"
+
+
+def test_a_bisection_point_the_schema_refuses_stops_its_bracket_not_the_audit(tmp_path, cli):
+    """Between 3 s and the base's 100 s the geometric midpoint 17.3205 s is no multiple of
+    dt: the audit failed after its first round, blaming a value nobody wrote."""
+    audit = tmp_path / "a.yaml"
+    audit.write_text("claims: [1]\naxes:\n  simulation.duration_s: {values: [2, 3], provenance: ours}\n")
+    code, out, err = cli("audit", audit, "--configs", REPO / "configs" / "paper", "--out", tmp_path / "out",
+                         "--html", tmp_path / "a.html", "--json", "--jobs", "2")
+    assert code == 0, err
+    (scan,) = json.loads(out)["claims"][0]["scans"]
+    assert scan["values"] == [2, 3, 100.0] and len(scan["holds"]) == 3

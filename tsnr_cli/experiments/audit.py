@@ -388,13 +388,14 @@ class Audit:
     def _key(claim: int, point: dict) -> str:
         return json.dumps([claim, point], sort_keys=True)
 
-    def ask(self, claim: int, point: dict) -> None:
-        """Ask for the verdict of ``claim`` at ``point`` (validated and run by :meth:`run_pending`)."""
+    def ask(self, claim: int, point: dict, probe: bool = False) -> None:
+        """Ask for the verdict of ``claim`` at ``point`` (validated and run by :meth:`run_pending`);
+        ``probe``: a bisection point, which may be refused (the bracket then stops there)."""
         k = self._key(claim, point)
         if k in self._verdicts or k in self._pending:
             return
         where = {key: self.audit.axes[key].where for key in point}
-        self._pending[k] = (claim, point, where)
+        self._pending[k] = (claim, point, where, probe)
 
     def verdict(self, claim: int, point: dict):
         return self._verdicts[self._key(claim, point)]
@@ -407,14 +408,16 @@ class Audit:
         from tsnr_cli.experiments.sweep import run_path
 
         points = {}
-        for k, (claim, point, where) in self._pending.items():
+        for k, (claim, point, where, probe) in self._pending.items():
             try:
                 specs = self._specs(claim, point, where)
             except ConfigError as exc:
                 refused = [a for a in point if self.audit.axes[a].provenance == "reconstruction"]
-                if not refused:
+                if not (refused or probe):
                     raise
-                # the alternative reading of a garbled formula need not give a valid config
+                # the alternative reading of a garbled formula need not give a valid config, nor
+                # a point between two valid values (a duration of 17.3205 s at dt 0.1 s failed
+                # the whole audit after its first round)
                 self._verdicts[k] = f"refused by validation: {exc}"
                 continue
             paths = [run_path(s, self.out / "runs" / self.files[claim].stem) for s in specs]
@@ -499,7 +502,7 @@ def run_audit(audit: AuditFile, configs_dir: Path, out: Path, quick: bool, launc
         if not open_:
             break
         for n, name, b in open_:
-            a.ask(n, {name: b.midpoint()})
+            a.ask(n, {name: b.midpoint()}, probe=True)
         a.run_pending(f"bisection round {r}")
         for n, name, b in open_:
             ok = holds_at(n, {name: b.midpoint()})
