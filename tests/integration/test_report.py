@@ -260,7 +260,9 @@ def test_reproduce_summary_pdf_carries_every_verdict(tmp_path):
     pdf = _summary_pdf(verdicts, [change], [], "quick", tmp_path / "summary.pdf")
     text = subprocess.run([PDFTOTEXT, "-layout", str(pdf), "-"], check=True, capture_output=True, text=True).stdout
     first, rest = text.split("\f", 1)
-    assert "the paper's claims" in first and "2 of 7 under the faithful model" in first and change in first
+    # claim 6 holds but is fragile: undecided, not counted as reproduced
+    assert "the paper's claims" in first and change in first
+    assert "1 of 7 claims reproduce, 1 undecided (fragile), 5 not reproduced" in " ".join(first.split())
     assert "claim (paper)" in rest and "run" not in rest.split()
     for v in verdicts:
         block = rest[rest.index(f"{v.number}. claim text {v.number}"):]

@@ -109,7 +109,7 @@ def test_the_tally_counts_a_fragile_verdict_as_undecided():
         return claims.Verdict(n, "c", "m", "t", ok, 0.0, [], fragile)
 
     vs = [verdict(1, True), verdict(2, False), verdict(3, True, "why"), verdict(4, False, "why")]
-    assert claims.tally(vs) == "1 of 4 claims reproduce, 2 are undecided (fragile), 1 do not"
+    assert claims.tally(vs) == "1 of 4 claims reproduce, 2 undecided (fragile), 1 not reproduced"
 
 
 def test_a_value_next_to_its_threshold_is_printed_on_its_side():

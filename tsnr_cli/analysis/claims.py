@@ -63,13 +63,13 @@ class Verdict:
 
 
 def tally(verdicts) -> str:
-    """'2 of 9 claims reproduce, 3 are undecided (fragile), 4 do not': a fragile verdict is
+    """'2 of 9 claims reproduce, 3 undecided (fragile), 4 not reproduced': a fragile verdict is
     read as undecided whichever way it went, so it is not counted as reproduced (the
     summary's '5 of 9 reproduce' counted three such)."""
     sure = [v for v in verdicts if not v.fragile]
     ok = sum(v.reproduced for v in sure)
-    return (f"{ok} of {len(verdicts)} claims reproduce, {len(verdicts) - len(sure)} are undecided (fragile), "
-            f"{len(sure) - ok} do not")
+    return (f"{ok} of {len(verdicts)} claims reproduce, {len(verdicts) - len(sure)} undecided (fragile), "
+            f"{len(sure) - ok} not reproduced")
 
 
 def estimation_error_norm(res: Result) -> np.ndarray:
