@@ -113,7 +113,7 @@ def run_studies(studies: list[Study], launcher, force: bool, log=print, store=No
     ``store``: a :class:`~tsnr_cli.experiments.cache.RunStore` shared with other commands.
     Returns the :class:`~tsnr_cli.experiments.launcher.Outcome` of every run. (Drawing each
     figure's document in the pool as soon as its runs were stored saved nothing measurable,
-    -10 % to +3 % of ``tsnr reproduce --quick --jobs 2 --pdf``: benchmarks/HISTORY.md;
+    -10 % to +3 % of ``tsnr reproduce --quick --jobs 2 --pdf``: benchmarks/bench_reproduce_docs.py;
     the documents are drawn after the runs.)
     """
     from tsnr_cli.experiments.launcher import plan
