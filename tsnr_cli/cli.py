@@ -657,11 +657,24 @@ def reproduce(
     from tsnr_cli.experiments.launcher import Launcher
 
     with Launcher(jobs) as launcher:
+        started, on_study_done = None, None
+        if launcher.parallel and not no_report:
+            # one pool for runs and documents: a figure's document is drawn as soon as its
+            # runs are stored, beside the runs still going
+            from tsnr_cli.report.reproduce import figure_document, figure_task
+
+            started = []
+            figure_studies = {id(st) for st in studies}
+
+            def on_study_done(st):
+                if id(st) in figure_studies:
+                    started.append(launcher.submit(figure_document, figure_task(st, out, pdf)))
+
         from tsnr_cli.experiments.cache import RunStore
 
         # --force recomputes: nothing is copied from the shared store either
         store = None if force else RunStore.default()
-        outcomes = rp.run_studies(studies + sens + paper_studies, launcher, force, log, store)
+        outcomes = rp.run_studies(studies + sens + paper_studies, launcher, force, log, on_study_done, store)
         failed = [o for o in outcomes if o.error]
         if failed:
             raise TsnrError(f"{len(failed)} runs failed; first: {failed[0].path}: {failed[0].error}")
@@ -678,7 +691,7 @@ def reproduce(
         if not no_report:
             from tsnr_cli.report.reproduce import write_documents
 
-            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, notes,
+            written = write_documents(studies, sens, verdicts, changes, out, mode, pdf, jobs, started, notes,
                                       None if variant is None else (variant, paper_verdicts))
             log(f"summary: {written}" + (f", {written.with_suffix('.pdf')}" if pdf else ""))
     if json_out:

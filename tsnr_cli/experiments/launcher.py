@@ -105,6 +105,11 @@ class Launcher:
         self._pool = self._client = self._local = None
         self._futures = []  # of the local pool: all done means its workers are idle
 
+    @property
+    def parallel(self) -> bool:
+        """Whether submitted calls run beside this process (so it can do other work meanwhile)."""
+        return self._client is not None or self.jobs > 1
+
     def __enter__(self) -> Launcher:
         if self.scheduler or self.cluster:
             self._client = self._connect()

@@ -107,14 +107,14 @@ def format_side_by_side(paper, variant, name: str) -> str:
     return "\n".join(lines)
 
 
-def run_studies(studies: list[Study], launcher, force: bool, log=print, store=None) -> list:
+def run_studies(studies: list[Study], launcher, force: bool, log=print,
+                on_study_done=None, store=None) -> list:
     """Run every study's runs that are not already stored with the same config.
 
-    ``store``: a :class:`~tsnr_cli.experiments.cache.RunStore` shared with other commands.
-    Returns the :class:`~tsnr_cli.experiments.launcher.Outcome` of every run. (Drawing each
-    figure's document in the pool as soon as its runs were stored saved nothing measurable,
-    -10 % to +3 % of ``tsnr reproduce --quick --jobs 2 --pdf``: benchmarks/bench_reproduce_docs.py;
-    the documents are drawn after the runs.)
+    ``on_study_done(study)`` is called as soon as all of a study's runs are stored (at once
+    for a study with nothing to run), so that its document can be drawn while other runs
+    go on. ``store``: a :class:`~tsnr_cli.experiments.cache.RunStore` shared with other
+    commands. Returns the :class:`~tsnr_cli.experiments.launcher.Outcome` of every run.
     """
     from tsnr_cli.experiments.launcher import plan
 
@@ -127,7 +127,18 @@ def run_studies(studies: list[Study], launcher, force: bool, log=print, store=No
     if todo.copied:
         log(f"{len(todo.copied)} runs stored as copies of stored runs with the same physics")
     computing = {str(paths[n]) for n in todo.computed} | {str(paths[c]) for t in todo.twins.values() for c in t}
+    # a study is finished once each of its runs is computed or copied (copies come first)
     pending = computing | {str(paths[n]) for n in todo.copied}
+    waiting = {id(st): {str(p) for p in st.paths if str(p) in pending} for st in studies}
+    failed = set()
+
+    def study_finished(st):
+        if on_study_done is not None and id(st) not in failed:
+            on_study_done(st)
+
+    for st in studies:
+        if not waiting[id(st)]:
+            study_finished(st)
     for p in pending:
         Path(p).parent.mkdir(parents=True, exist_ok=True)
     if computing:
@@ -137,6 +148,14 @@ def run_studies(studies: list[Study], launcher, force: bool, log=print, store=No
     def done(oc):
         if str(oc.path) in computing:
             log(f"  {'FAILED: ' + oc.error if oc.error else 'done'}  {oc.path}")
+        for st in studies:
+            left = waiting[id(st)]
+            if str(oc.path) in left:
+                left.discard(str(oc.path))
+                if oc.error:
+                    failed.add(id(st))
+                if not left:
+                    study_finished(st)
 
     return todo.run(launcher, done)
 

@@ -42,23 +42,29 @@ def figure_task(study, out: Path, pdf: bool) -> tuple:
             study.specs[0].config.description or study.config.stem, DOCUMENT_FIGURES.get(study.config.name))
 
 
-def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool,
-                    notes=(), beside=None) -> Path:
+def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1,
+                    started=None, notes=(), beside=None) -> Path:
     """Write ``out/<figure>.html`` per figure config and ``out/summary.html`` (with ``pdf``, the PDFs
-    beside them and ``out/summary.pdf``), one after the other; return the summary path.
+    beside them and ``out/summary.pdf``); return the summary path.
 
-    ``changes`` and ``notes``: what
+    ``started``: futures of the figure documents, already given to a process pool as their
+    runs finished (``tsnr reproduce`` with ``--jobs`` > 1); the summary is computed here
+    meanwhile. Without, the documents are drawn here one after the other, each sharing
+    its figures among the CPUs. ``changes`` and ``notes``: what
     :func:`tsnr_cli.experiments.reproduce.compare_with_baseline` found. ``beside``: ``(variant, paper's
     verdicts)`` when ``verdicts`` judge another variant as the proposed method.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fig_docs = {spec.name: f"{st.config.stem}.html" for st in studies for spec in st.specs}
-    for st in studies:
-        figure_document(figure_task(st, out, pdf))
+    if started is None:
+        for st in studies:
+            figure_document(figure_task(st, out, pdf))
     html = _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs, out, beside)
     if pdf:
         _summary_pdf(verdicts, changes, notes, mode, out / "summary.pdf", beside)
+    for f in started or ():
+        f.result()
     target = out / "summary.html"
     target.write_text(html)
     return target
