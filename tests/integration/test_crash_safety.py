@@ -248,10 +248,13 @@ def alive(pid: int) -> bool:
     return state != "Z"  # a zombie has exited; only its parent's reaping is left
 
 
+# 2400 s on the discrete plant: some 6 s a run, so that the kill lands while the runs go on
+# even when the test's own polling is starved of the two cores the workers use (with 800 s,
+# 2 s a run, a CI run once saw both runs complete before its SIGINT arrived)
 SWEEP = """\
 extends: {base}
 simulation:
-  duration_s: 800.0
+  duration_s: 2400.0
 controller:
   variant: auxiliary
 output:
