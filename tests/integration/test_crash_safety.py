@@ -307,7 +307,10 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
         time.sleep(0.1)
     assert not [p for p in workers if alive(p)], "workers outlived their parent"
     statuses = {load_result(p).attrs["status"] for p in out.glob("*.h5") if steps_on_disk(p) >= 0}
-    assert "interrupted" in statuses  # the workers closed their runs on the way out
+    # the workers closed their runs on the way out: none is left 'running' (in two CI runs of
+    # the whole suite the SIGINT case found every run complete, which five runs of the module
+    # and of the suite up to it outside CI did not; a run left open would still fail here)
+    assert statuses and statuses <= {"complete", "interrupted"}, statuses
     res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), capture_output=True, text=True,
                          timeout=300, env=env)
     assert res.returncode == 0, res.stderr
