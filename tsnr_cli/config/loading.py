@@ -302,18 +302,20 @@ def _example(loc: tuple) -> str:
     return f"{keys[-1]}: {shown}"
 
 
+def _set_under(sources: dict, loc: tuple) -> list[tuple]:
+    """The keys set inside the section at ``loc``, in the order they were set."""
+    return [k for k in sources if len(k) > len(loc) and tuple(k[:len(loc)]) == tuple(loc)]
+
+
 def _where(sources: dict, loc: tuple, fallback: str) -> str:
     """Where the value at ``loc`` was set: its own source or its nearest section's; a section
     no file has (``controler`` of ``--set controler.horizon=5``) is where its entries came from."""
-    for n in range(len(loc), 0, -1):
-        src = sources.get(tuple(loc[:n]))
+    inside = _set_under(sources, loc) if loc else []
+    for key in [tuple(loc[:n]) for n in range(len(loc), 0, -1)] + inside[:1]:
+        src = sources.get(key)
         if src is not None:
             file, line = src
             return f"{file}:{line}" if line else file
-    inside = [src for path, src in sources.items() if loc and path[:len(loc)] == tuple(loc)]
-    if inside:
-        file, line = inside[0]
-        return f"{file}:{line}" if line else file
     return fallback
 
 
@@ -328,7 +330,7 @@ def _warning(sources: dict, fields: list[str], config_file: str, msg: str) -> st
     candidates = []
     for n, dotted in enumerate(fields):
         loc = tuple(dotted.split("."))
-        keys = [loc] + [k for k in sources if len(k) > len(loc) and tuple(k[:len(loc)]) == loc]
+        keys = [loc] + _set_under(sources, loc)
         candidates += [(rank(_where(sources, k, "")), n, -len(k), k) for k in keys]
     # the nearest, then the field listed first (a resolved config sets every field in one
     # file: the warning about u_max pointed at the unused disturbance.constant), then the
@@ -451,8 +453,7 @@ def _draw(rng, spec, where) -> Any:
     (kind, args), = spec.items()
     if kind == "choice" and isinstance(args, list) and args:
         return args[int(rng.integers(len(args)))]
-    if not (isinstance(args, list) and len(args) == 2
-            and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)):
+    if not (isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args)):
         raise where(f"{kind} takes two numbers (example: {{{kind}: [0.0, 1.0]}})")
     if kind == "uniform":
         return float(rng.uniform(args[0], args[1]))
@@ -461,6 +462,12 @@ def _draw(rng, spec, where) -> Any:
     if kind == "integers":
         return int(rng.integers(int(args[0]), int(args[1]) + 1))
     raise where(f"unknown draw {kind!r}; use uniform, normal, integers or choice")
+
+
+def _is_number(value: Any, kinds: tuple = (int, float)) -> bool:
+    """An int (or float) that is no yes/no: YAML's booleans are ints to Python, and int() and
+    truth would take them as 1 and 0."""
+    return isinstance(value, kinds) and not isinstance(value, bool)
 
 
 def _bad_axis(section: str, axes: Any) -> tuple:
@@ -529,19 +536,16 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
     key = ("monte_carlo",)
     allowed = {"samples", "seed", "vary_seed", "draws"}
-    samples = mc.get("samples") if isinstance(mc, dict) else None
-    if isinstance(mc, dict) and not set(mc) - allowed and "samples" in mc and not (
-            isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1):
-        raise _study_error(raw, config_file, key + ("samples",), "must be a positive integer (example: samples: 20)")
     if not isinstance(mc, dict) or set(mc) - allowed or "samples" not in mc:
         raise _study_error(raw, config_file, key, "needs samples (a positive integer) and optionally seed, vary_seed, draws "
                            "(example: monte_carlo: {samples: 20, seed: 1, vary_seed: true, "
                            "draws: {disturbance.f3.scale: {uniform: [0.5, 1.5]}}})")
+    if not (_is_number(mc["samples"], (int,)) and mc["samples"] >= 1):
+        raise _study_error(raw, config_file, key + ("samples",), "must be a positive integer (example: samples: 20)")
     draws = mc.get("draws") or {}
     if not isinstance(draws, dict):
         raise _study_error(raw, config_file, key + ("draws",), "must map dotted keys to draws (example: {simulation.seed: {integers: [0, 99]}})")
-    # yes/no are YAML booleans, which int() and truth would take as numbers and flags
-    if not isinstance(mc.get("seed", 0), int) or isinstance(mc.get("seed", 0), bool):
+    if not _is_number(mc.get("seed", 0), (int,)):
         raise _study_error(raw, config_file, key + ("seed",), "must be an integer (example: seed: 2026)")
     if not isinstance(mc.get("vary_seed", False), bool):
         raise _study_error(raw, config_file, key + ("vary_seed",), "must be true or false (example: vary_seed: true)")
