@@ -103,7 +103,7 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
     them (as ``tsnr run FILE --set ...`` would); of any other, these changes of its fields,
     recorded as made in Python (``config_file`` ``<python>``)."""
     from tsnr_cli.config.loading import (
-        STUDY_KEYS, RawConfig as _Raw, RunSpec as _Spec, apply_overrides, config_data, config_warnings, validate,
+        STUDY_KEYS, RawConfig as _Raw, apply_overrides, config_data, validate,
     )
     from tsnr_cli.config.loading import load_study as _load
 
@@ -128,12 +128,20 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
     else:
         changed = apply_overrides(_Raw(data), changes)
         checked = validate(changed, PYTHON, name=cfg.name or "run")
-        spec = _Spec(checked.name, "", {}, checked, PYTHON, origin.spec.texts if origin else {},
-                     config_warnings(checked, changed.sources, PYTHON))
+        spec = _python_spec(checked, origin, changed.sources)
         raw, asked = None, {}
     _warn([spec])
     _register(spec, raw, asked)
     return spec.config
+
+
+def _python_spec(checked: ExperimentConfig, origin: _Origin | None, sources: dict) -> RunSpec:
+    """The spec of a config made in Python: ``<python>`` its file, no overrides, the texts of
+    the files it was loaded from (if any) and its warnings at ``sources``."""
+    from tsnr_cli.config.loading import RunSpec as _Spec, config_warnings
+
+    return _Spec(checked.name, "", {}, checked, PYTHON, origin.spec.texts if origin else {},
+                 config_warnings(checked, sources, PYTHON))
 
 
 def _warn(specs: list[RunSpec], stacklevel: int = 3) -> None:
@@ -178,15 +186,14 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
 def _checked_spec(cfg: ExperimentConfig) -> RunSpec:
     """``cfg`` validated as a file is (the schema, then the scenario's checks; its warnings
     warned), as the spec its run records: the one it was loaded as while unchanged since."""
-    from tsnr_cli.config.loading import RawConfig, RunSpec as _Spec, config_data, config_warnings, validate
+    from tsnr_cli.config.loading import RawConfig, config_data, validate
 
     data = config_data(cfg)
     checked = validate(RawConfig(data), PYTHON, name=cfg.name or "run")
     origin = _origin(cfg)
     if origin is not None and data == origin.data:  # as loaded: already validated, and warned of
         return dataclasses.replace(origin.spec, config=checked)
-    spec = _Spec(checked.name, "", {}, checked, PYTHON, origin.spec.texts if origin else {},
-                 config_warnings(checked, {}, PYTHON))
+    spec = _python_spec(checked, origin, {})
     _warn([spec], stacklevel=4)  # _warn, _checked_spec, run, its caller
     return spec
 
