@@ -155,12 +155,13 @@ def ratio_fragile(judge, ratios) -> str:
     return RATIO_FRAGILE if bool(low) != bool(high) else ""
 
 
-def decisive(value: float, threshold: float, digits: int = 3) -> str:
-    """``value`` with ``digits`` decimals, or more where fewer would print the threshold
-    itself (a ratio of 0.99999994 against '< 1' read 'ratio 1.000' in a claim that holds)."""
-    for d in range(digits, 17):
-        text = f"{value:.{d}f}"
-        if float(text) != threshold or value == threshold:
+def decisive(value: float, threshold: float | None, digits: int = 3, style: str = "f") -> str:
+    """``value`` with ``digits`` decimals (``style`` "g": significant digits), or more where
+    fewer would print the threshold itself (a ratio of 0.99999994 against '< 1' read 'ratio
+    1.000' in a claim that holds); ``threshold`` None: ``digits`` as they are."""
+    for d in range(digits, 18):
+        text = f"{value:.{d}{style}}"
+        if threshold is None or float(text) != threshold or value == threshold:
             return text
     return repr(value)
 

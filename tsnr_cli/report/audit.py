@@ -94,13 +94,11 @@ def scan_figure(scan: dict, base, metric_name: str, threshold: tuple[str, float]
 def value_text(v, threshold: tuple[str, float] | None = None) -> str:
     """A metric value in 4 significant digits, or as many more as show which side of the
     claim's ``threshold`` it is on (0.99999994 against '< 1' read '1' in a cell that holds)."""
+    from tsnr_cli.analysis.claims import decisive
+
     if not isinstance(v, float):
         return str(v)
-    for digits in range(4, 18):
-        text = f"{v:.{digits}g}"
-        if threshold is None or float(text) != threshold[1] or v == threshold[1]:
-            return text
-    return repr(v)
+    return decisive(v, None if threshold is None else threshold[1], 4, "g")
 
 
 def map_figure(m: dict, base_point: dict, metric_name: str, threshold: tuple[str, float] | None = None):
