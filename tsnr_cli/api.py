@@ -91,7 +91,7 @@ def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> tuple[lis
     from tsnr_cli.config.loading import load_raw, load_study as _load
 
     raw = load_raw(path)
-    return _load(path, overrides or {}, raw=raw), raw
+    return _load(path, overrides or {}, origin="overrides", raw=raw), raw
 
 
 def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentConfig:
@@ -103,7 +103,7 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
     them (as ``tsnr run FILE --set ...`` would); of any other, these changes of its fields,
     recorded as made in Python (``config_file`` ``<python>``)."""
     from tsnr_cli.config.loading import (
-        STUDY_KEYS, RawConfig as _Raw, apply_overrides, config_data, validate,
+        STUDY_KEYS, RawConfig as _Raw, apply_overrides, config_data, set_where, validate,
     )
     from tsnr_cli.config.loading import load_study as _load
 
@@ -116,17 +116,17 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
         raise ConfigError(f"with_changes: changes must map dotted keys to values, got {changes!r}; {example}")
     for key, value in changes.items():
         if key.split(".")[0] in STUDY_KEYS:
-            raise ConfigError(f"--set {key}={value!r}: {key.split('.')[0]} declares several runs, and with_changes "
+            raise ConfigError(f"{set_where('changes', key, value)}: {key.split('.')[0]} declares several runs, and with_changes "
                               f"changes the fields of one; {example} (a study belongs in a config file: load_study)")
     data = config_data(cfg)
     origin = _origin(cfg)
     if origin is not None and origin.raw is not None and data == origin.data:
         # the file loaded again, later keys after earlier ones (a key given again moves to the end)
         asked = {**{k: v for k, v in origin.asked.items() if k not in changes}, **changes}
-        spec, = _load(origin.spec.config_file, asked, raw=origin.raw, label=origin.spec.label)
+        spec, = _load(origin.spec.config_file, asked, origin="changes", raw=origin.raw, label=origin.spec.label)
         raw = origin.raw
     else:
-        changed = apply_overrides(_Raw(data), changes)
+        changed = apply_overrides(_Raw(data), changes, origin="changes")
         checked = validate(changed, PYTHON, name=cfg.name or "run")
         spec = _python_spec(checked, origin, changed.sources)
         raw, asked = None, {}

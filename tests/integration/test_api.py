@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tsnr_cli
-from tsnr_cli import load_config, load_study, open_result, run
+from tsnr_cli import load_config, load_study, open_result, run, with_changes
 from tsnr_cli.config.schema import ExperimentConfig
 from tsnr_cli.errors import ConfigError
 
@@ -61,6 +61,28 @@ def test_a_run_about_to_compile_the_kernels_says_so(configs_dir, tmp_path, monke
 def test_api_errors_are_the_cli_messages(configs_dir):
     with pytest.raises(ConfigError, match=r"controller\.horizn: unknown key; did you mean 'horizon'\?"):
         load_config(configs_dir / "f3.yaml", {"controller.horizn": 3})
+    assert tsnr_cli.ConfigError is ConfigError   # what the README's example says it raises
+
+
+def test_api_errors_name_the_argument_a_value_came_in_not_the_command_lines_set(configs_dir, cli):
+    # the message after where the value came from is the command line's, word for word
+    code, _, err = cli("run", configs_dir / "f3.yaml", "--set", "controller.horizon=0")
+    assert code == 2 and err.startswith("tsnr: error: --set controller.horizon=0: controller.horizon: ")
+    cli_reason = err.strip().split(": ", 3)[3]
+    with pytest.raises(ConfigError) as info:
+        load_config(configs_dir / "f3.yaml", {"controller.horizon": 0})
+    assert str(info.value) == f"overrides {{'controller.horizon': 0}}: {cli_reason}"
+    cfg = load_config(configs_dir / "f3.yaml")
+    with pytest.raises(ConfigError, match=r"^changes \{'controler\.horizon': 3\}: controler: unknown key; did you mean"):
+        with_changes(cfg, {"controler.horizon": 3})
+    with pytest.raises(ConfigError, match=r"^changes \{'grid\.x': \[1\]\}: grid declares several runs"):
+        with_changes(cfg, {"grid.x": [1]})
+    # a study's own axis: the valid example is in the caller's words too
+    with pytest.raises(ConfigError, match=r"^overrides \{'controller\.variant': 'dmpc'\}: .* varies controller\.variant "
+                       r".*valid example: overrides \{'grid\.controller\.variant': \[\.\.\.\]\}"):
+        load_study(configs_dir / "compare.yaml", {"controller.variant": "dmpc"})
+    code, _, err = cli("run", configs_dir / "compare.yaml", "--set", "controller.variant=dmpc")
+    assert code == 2 and "valid example: --set 'grid.controller.variant=[...]'" in err
     with pytest.raises(ConfigError, match="declares 4 runs; load_study"):
         load_config(configs_dir / "compare.yaml")
     specs = load_study(configs_dir / "compare.yaml", {"simulation.duration_s": 1.0})
@@ -76,9 +98,13 @@ def test_config_warnings_reach_python_as_the_cli_prints_them(configs_dir, cli):
         cfg = load_config(configs_dir / "f1.yaml", tight)
     assert cfg.controller.u_max_mps2 == 0.001 and issubclass(ConfigWarning, UserWarning)
     assert len(caught) == 1 and caught[0].filename == __file__   # attributed to the caller's line
-    # the words tsnr prints after its prefix, from the same place
+    # the words tsnr prints after its prefix, from the same place, where the value came in
+    # named as it came (the argument ``overrides`` here, ``--set`` there)
     code, _, err = cli("validate", configs_dir / "f1.yaml", "--set", "controller.u_max_mps2=0.001")
-    assert code == 0 and f"tsnr: warning: {caught[0].message}\n" in err
+    text = str(caught[0].message)
+    origin = "overrides {'controller.u_max_mps2': 0.001}: "
+    assert text.startswith(origin)
+    assert code == 0 and f"tsnr: warning: --set controller.u_max_mps2=0.001: {text[len(origin):]}\n" in err
     with pytest.warns(ConfigWarning, match="exceeds the input bound"):
         load_study(configs_dir / "f1.yaml", tight)
     with warnings.catch_warnings():
@@ -97,7 +123,7 @@ def test_the_package_imports_the_api_lazily():
                          capture_output=True, text=True, check=True)
     lines = out.stdout.splitlines()
     assert lines[:3] == ["False False", "False", "True"]   # dir() lists the API without importing it
-    assert {"load_config", "load_study", "with_changes", "run", "open_result", "ConfigWarning",
+    assert {"load_config", "load_study", "with_changes", "run", "open_result", "ConfigError", "ConfigWarning",
             "__version__"} <= set(lines[3].split())
     assert set(tsnr_cli.__all__) <= set(dir(tsnr_cli))
     with pytest.raises(AttributeError):

@@ -235,12 +235,31 @@ def _leaves(key: str, value: Any) -> list[tuple[str, Any]]:
     return [leaf for k, v in value.items() for leaf in _leaves(f"{key}.{k}", v)]
 
 
+#: how messages name a value the caller set, by ``origin``: the command line's ``--set``, or
+#: the argument of the Python API it came in (``with_changes(cfg, changes)``); any other
+#: origin (a ``file:line`` that asked for the value) is named as it is
+CALLER_ORIGINS = ("--set", "overrides", "changes")
+
+
+def set_where(origin: str, key: str, value: Any) -> str:
+    """Where messages say a value came from: ``--set key=value`` on the command line,
+    ``overrides {'key': value}`` in Python, else ``origin`` itself."""
+    if origin == "--set":
+        return f"--set {key}={value!r}"
+    return f"{origin} {{{key!r}: {value!r}}}" if origin in CALLER_ORIGINS else origin
+
+
+def set_by_caller(where: str) -> bool:
+    """Whether a source names a value the caller set (see :data:`CALLER_ORIGINS`)."""
+    return where.startswith(tuple(f"{o} " for o in CALLER_ORIGINS))
+
+
 def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str = "--set") -> RawConfig:
     data = copy.deepcopy(raw.data)
     sources = dict(raw.sources)
     for key, value in [leaf for k, v in overrides.items() for leaf in _leaves(k, v)]:
         path = _override_path(key)
-        where = f"{origin} {key}={value!r}" if origin == "--set" else origin
+        where = set_where(origin, key, value)
         set_dotted(data, path, value, where)
         for k in [k for k in sources if k[: len(path)] == path]:
             del sources[k]
@@ -324,7 +343,7 @@ def _warning(sources: dict, fields: list[str], config_file: str, msg: str) -> st
     then the config file itself, then a file it extends (a warning about u_max set in the
     user's file pointed at the disturbance's line in base.yaml)."""
     def rank(where: str) -> int:
-        return 0 if where.startswith("--set") else 1 if where.split(":")[0] == config_file else 2 if where else 3
+        return 0 if set_by_caller(where) else 1 if where.split(":")[0] == config_file else 2 if where else 3
 
     # each field, and every key set under it (a section's own line is not where its values were set)
     candidates = []
@@ -586,10 +605,10 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
     study_sets = {k: v for k, v in cli.items() if k.split(".")[0] in STUDY_KEYS}
     cli = {k: v for k, v in cli.items() if k not in study_sets}
     if study_sets:
-        raw = apply_overrides(raw, study_sets)
+        raw = apply_overrides(raw, study_sets, origin)
     runs = _study_runs(raw, str(path))
     if not axes_overridable:
-        _refuse_study_axes(runs, raw, cli, path)
+        _refuse_study_axes(runs, raw, cli, path, origin)
     specs = []
     only = label
     for label, sets in runs:
@@ -669,29 +688,33 @@ def _not_a_section(value: Any, model, loc: tuple, origin: str) -> str:
             f"valid example: with_changes(cfg, {{{f'{dotted}.{key}'!r}: {example!r}}})")
 
 
-def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path) -> None:
+def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path, origin: str) -> None:
     """A ``--set`` of a field the study varies between its runs would give every run that
-    one value under names that say otherwise: refused, pointing at the study's own axis."""
+    one value under names that say otherwise: refused, pointing at the study's own axis
+    (``origin``: how the message names the value, see :func:`set_where`)."""
     axes = list(dict.fromkeys(k for _, sets in runs for k in sets))
     for key, value in cli.items():
         for axis in axes:
             if not fields_overlap(key, axis):
                 continue
             data = raw.data
+            # (section, key, the value as YAML, and as Python)
             if axis in (data.get("grid") or {}):
-                where, example = "grid", f"grid.{axis}=[...]"
+                where, ex_key, ex_yaml, ex_py = "grid", f"grid.{axis}", "[...]", "[...]"
             elif axis in (data.get("zip") or {}):
-                where, example = "zip", f"zip.{axis}=[...]"
+                where, ex_key, ex_yaml, ex_py = "zip", f"zip.{axis}", "[...]", "[...]"
             elif axis == "simulation.seed" and (data.get("monte_carlo") or {}).get("vary_seed"):
                 # vary_seed gives sample j the seed j; without it a --set seed reaches every run
-                where, example = "monte_carlo, vary_seed", "monte_carlo.vary_seed=false"
+                where, ex_key, ex_yaml, ex_py = "monte_carlo, vary_seed", "monte_carlo.vary_seed", "false", "False"
             elif axis in ((data.get("monte_carlo") or {}).get("draws") or {}):
-                where, example = "monte_carlo", f"monte_carlo.draws.{axis}={{uniform: [0, 1]}}"
+                where, ex_key, ex_yaml, ex_py = ("monte_carlo", f"monte_carlo.draws.{axis}", "{uniform: [0, 1]}",
+                                                 "{'uniform': [0, 1]}")
             else:
-                where, example = "runs", "runs=[{name: mine, set: {...}}]"
-            raise ConfigError(f"--set {key}={value!r}: {path} varies {axis} between its runs ({where}), so one value for all of "
-                              f"them would leave each run named after a value it does not use; change the study's "
-                              f"own axis instead (valid example: --set '{example}'), or run a config without it")
+                where, ex_key, ex_yaml, ex_py = "runs", "runs", "[{name: mine, set: {...}}]", "[{'name': 'mine', 'set': {...}}]"
+            example = f"--set '{ex_key}={ex_yaml}'" if origin == "--set" else f"{origin} {{{ex_key!r}: {ex_py}}}"
+            raise ConfigError(f"{set_where(origin, key, value)}: {path} varies {axis} between its runs ({where}), so one "
+                              f"value for all of them would leave each run named after a value it does not use; change "
+                              f"the study's own axis instead (valid example: {example}), or run a config without it")
 
 
 def distinct_warnings(specs: list[RunSpec]) -> list[str]:
