@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tsnr_cli.experiments.audit import METRIC_NAMES, verdict_words
+
 REPO = Path(__file__).resolve().parents[2]
 SMALL = """\
 claims: [2, 4]
@@ -98,18 +100,25 @@ def test_runs_are_shared_between_claims_and_reused_by_the_next_audit(small):
 def test_the_pdf_has_a_summary_page_then_every_scan_and_map(small):
     from pypdf import PdfReader
 
-    pages = PdfReader(small["tmp"] / "audit.pdf").pages
+    pages = [" ".join(p.extract_text().split()) for p in PdfReader(small["tmp"] / "audit.pdf").pages]
     claims = small["doc"]["claims"]
-    assert len(pages) == 1 + len(claims)       # the summary, then one page per claim: its 2 scans and 1 map
-    text = pages[0].extract_text()
-    assert "distinct runs" in text and all(f"{c['id']}  " in text for c in claims)
-    for page, c in zip(pages[1:], claims):
-        text = page.extract_text()
-        assert f"Claim {c['id']}: {c['text']}" in text and "page" in text
+    # what was audited and how to read the plots, the verdicts as a table, then a page per
+    # claim (its 2 scans and 1 map); the first page was the terminal's summary in monospace
+    first = pages[0]
+    assert "what each verdict rests on" in first and f"{small['doc']['runs']} distinct runs" in first
+    assert "dashed: flip points" in first and "base point" in first
+    table = pages[1]
+    for c in claims:
+        assert f"{c['id']}. " in table and verdict_words(c["at_paper"]) in table
+    assert len(pages) == 2 + len(claims)
+    for page, c, raw in zip(pages[2:], claims, PdfReader(small["tmp"] / "audit.pdf").pages[2:]):
+        assert f"Claim {c['id']}: {c['text']}" in page and "page" in page
         # the scans' axes and the map's two axes label the plots of that claim's page
         for axis in [s["axis"] for s in c["scans"]] + list(c["maps"][0]["axes"]):
-            assert axis in text, (c["id"], axis)
-        assert abs(float(page.mediabox.width) - 841.68) < 1   # A4 landscape, as the other documents
+            assert axis in page, (c["id"], axis)
+        # how to read them, in the claim's own metric
+        assert f"dotted: the claim's threshold on {METRIC_NAMES[c['id']]}" in page and "framed: the base point" in page
+        assert abs(float(raw.mediabox.width) - 841.68) < 1   # A4 landscape, as the other documents
 
 
 def test_an_axis_the_claims_figure_varies_is_skipped_with_its_reason(tmp_path, cli):
@@ -215,10 +224,10 @@ def test_the_overview_carries_the_fragile_flag_and_counts_what_it_leaves_out(tmp
     assert '... and 2 more (<a href="#claim3">all below</a>)' in row
     section = text[text.index('<section id="claim3"'):]
     assert "holds (fragile)</span>" in section and "<code>axis6</code>" in section
-    # the PDF's first page said "holds at the base point" and cut the list unsaid
-    first = " ".join(PdfReader(pdf).pages[0].extract_text().split())
-    assert "3 holds (fragile) at the base point claim three" in first
-    assert "... and 2 more (see the HTML)" in first
+    # the PDF's verdicts said "holds at the base point" and cut the list unsaid
+    table = " ".join(PdfReader(pdf).pages[1].extract_text().split())
+    assert "3. claim three holds (fragile) rests on: axis1 (flips at 1)" in table
+    assert "... and 2 more (see the HTML)" in table and "axis5" not in table
 
 
 def _flat_scan():
@@ -247,6 +256,25 @@ def test_scan_plots_tick_the_values_themselves_and_draw_the_threshold():
     # the claim's threshold, labelled, in view with the points
     (line,) = [ln for ln in ax.get_lines() if list(ln.get_ydata()) == [0.1, 0.1]]
     assert ax.get_ylim()[0] <= 0.1 and [t.get_text() for t in ax.texts] == ["holds below 0.1"]
+
+
+def test_a_count_is_drawn_on_whole_numbers_from_zero_and_whole_values_are_ticked_as_they_are():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from tsnr_cli.report.audit import scan_figure
+    from tsnr_cli.report.style import styled
+
+    scan = {"axis": "communication.delay_steps", "values": [0, 1, 2, 4], "holds": [True] * 4, "fragile": [False] * 4,
+            "flips": [], "metric": [{"name": "violating samples", "value": 0.0, "measured": ""}] * 4}
+    with styled():
+        fig = scan_figure(scan, 0, "violating samples", ("=", 0.0), count=True)
+        FigureCanvasAgg(fig).draw()
+    ax = fig.axes[0]
+    # every count 0 was drawn on an axis from -0.04 to 0.04, delay steps ticked at 0.5, 1.5 ...
+    low, high = ax.get_ylim()
+    assert low < 0 < 1 <= high and low > -0.1
+    assert all(float(t).is_integer() for t in ax.get_yticks() if low <= t <= high)
+    assert list(ax.get_xticks()) == [0, 1, 2, 4]
 
 
 def test_the_drawn_thresholds_decide_the_verdicts_of_the_scans(small):

@@ -35,6 +35,8 @@ METRIC_NAMES = {1: "violating samples", 2: "largest steady-state RMS [m]", 3: "s
                 4: "tracking-RMS ratio with / without embedding", 5: "tracking-RMS ratio D=2 / D=0",
                 6: "orderings that hold (of 2)", 7: "largest steady-state tracking error [m]",
                 8: "largest tracking-RMS ratio dlmpc / other", 9: "centre RMS [m]"}
+#: the claims whose metric counts (samples, orderings): whole numbers
+COUNTS = frozenset({1, 6})
 
 
 def metric_threshold(claim: int) -> tuple[str, float] | None:
@@ -656,30 +658,39 @@ def more_text(n_more: int, where: str = "see the HTML") -> str:
     return f"... and {n_more} more ({where})" if n_more > 0 else ""
 
 
+def outlook(c: dict, top: int = SUMMARY_TOP) -> tuple[str, str]:
+    """What a claim's verdict at the base point rests on (when it holds) or what it would take
+    (when it fails): (``"rests on"`` or ``"would hold with"``, the first ``top`` entries and
+    how many more the HTML lists), the one wording of the terminal summary and the PDF."""
+    if c["at_paper"]["holds"]:
+        head, none = "rests on", "no scanned axis flips it"
+        entries = [f"{r['axis']}" + ("" if r["nearest_flip"] is None else f" (flips at {_fmt(r['nearest_flip'])})")
+                   for r in c["rests_on"]]
+    else:
+        head, none = "would hold with", "no scanned change"
+        entries = [", ".join(f"{k} = {_fmt(v)}" for k, v in t["set"].items()) for t in c["what_it_takes"]]
+    if not entries:
+        return head, none
+    # entries left out unsaid read as the whole list (controller.P of claims 3 and 4 was missing)
+    more = more_text(len(entries) - top)
+    return head, "; ".join(entries[:top] + ([more] if more else []))
+
+
+def set_text(doc: dict) -> str:
+    """What every run of the audit changed ('' when nothing): its runs are not the figure configs' own."""
+    return ", ".join(f"{k}={v!r}" for k, v in (doc.get("set") or {}).items())
+
+
 def format_summary(doc: dict, top: int = SUMMARY_TOP) -> str:
     """Per claim: the verdict at the base point and what it rests on or what it would take
     (the first ``top`` entries, and how many more the HTML lists)."""
     lines = []
-
-    def listed(entries: list[str], none: str) -> str:
-        if not entries:
-            return none
-        # entries left out unsaid read as the whole list (controller.P of claims 3 and 4 was missing)
-        more = more_text(len(entries) - top)
-        return "; ".join(entries[:top] + ([more] if more else []))
-
-    if doc.get("set"):  # what every run of the audit changed (its runs are not the figure configs' own)
-        lines.append("every run with set: " + ", ".join(f"{k}={v!r}" for k, v in doc["set"].items()))
+    if doc.get("set"):
+        lines.append("every run with set: " + set_text(doc))
     for c in doc["claims"]:
         lines.append(f"{c['id']}  {verdict_words(c['at_paper'])} at the base point  {c['text']}")
-        if c["at_paper"]["holds"]:
-            lines.append("   rests on: " + listed(
-                [f"{r['axis']}" + ("" if r["nearest_flip"] is None else f" (flips at {_fmt(r['nearest_flip'])})")
-                 for r in c["rests_on"]], "no scanned axis flips it"))
-        else:
-            lines.append("   would hold with: " + listed(
-                [", ".join(f"{k} = {_fmt(v)}" for k, v in t["set"].items()) for t in c["what_it_takes"]],
-                "no scanned change"))
+        head, entries = outlook(c, top)
+        lines.append(f"   {head}: {entries}")
     lines.append(f"{doc['runs']} distinct runs ({doc['computed']} computed now), {doc['wall_time_s']:.0f} s")
     return "\n".join(lines)
 

@@ -24,11 +24,18 @@ def _is_log(values) -> bool:
 SCAN_SIZE_IN = (2.6, 3.4)
 THRESHOLD_COLOUR = "#6c3483"
 
+#: how to read the plots, under the scans and maps of every claim in the HTML and the PDF
+SCAN_LEGEND = ("Green: holds, red: fails (open: fragile); shaded where it holds; dashed: flip points (bisected); "
+               "dotted: the claim's threshold on {metric}, where one decides it; blue: the base value")
+MAP_LEGEND = "Green: holds, red: fails; the value is {metric}; framed: the base point"
 
-def scan_figure(scan: dict, base, metric_name: str, threshold: tuple[str, float] | None = None):
+
+def scan_figure(scan: dict, base, metric_name: str, threshold: tuple[str, float] | None = None,
+                count: bool = False):
     """The claim's metric against one axis: points coloured by verdict, the axis shaded where
     the claim holds, dashed lines at the flip points, the base point's value marked, and the
-    claim's ``threshold`` (comparison, value) as a labelled horizontal line."""
+    claim's ``threshold`` (comparison, value) as a labelled horizontal line; ``count``: the
+    metric counts (violating samples), so its axis has whole-number ticks from 0."""
     import textwrap
 
     from matplotlib.ticker import ScalarFormatter
@@ -80,12 +87,21 @@ def scan_figure(scan: dict, base, metric_name: str, threshold: tuple[str, float]
             # ticks at the scanned values: matplotlib's minor labels overlapped on short spans
             ax.set_xticks(values, [f"{v:g}" for v in values])
             ax.xaxis.set_minor_formatter(NullFormatter())
+        elif all(isinstance(v, int) for v in values):  # steps, horizons: no ticks between whole numbers
+            ax.set_xticks(values, [str(v) for v in values])
         else:
             ax.xaxis.set_major_formatter(ScalarFormatter(useOffset=False))
     else:
         ax.set_xticks(xs, [str(v) for v in values])
     # ticks of the values themselves: an offset (1e-4+1.473 over ticks 2.5 ... 4.0) was unreadable
     ax.yaxis.set_major_formatter(ScalarFormatter(useOffset=False))
+    if count:
+        from matplotlib.ticker import MaxNLocator
+
+        # a count of 0 everywhere was drawn on an axis from -0.04 to 0.04
+        top = max([y for y in ys if math.isfinite(y)] + [threshold[1] if threshold else 0.0, 1.0])
+        ax.set_ylim(-0.05 * top, 1.08 * top)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel(scan["axis"])
     ax.set_ylabel(textwrap.fill(metric_name, 30), fontsize=9)
     return fig
@@ -142,7 +158,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli.about import __version__
-    from tsnr_cli.experiments.audit import METRIC_NAMES, SUMMARY_TOP, more_text, stored_threshold, verdict_words
+    from tsnr_cli.experiments.audit import COUNTS, METRIC_NAMES, SUMMARY_TOP, more_text, stored_threshold, verdict_words
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.report.style import styled
 
@@ -157,7 +173,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
                 entry = {"s": s, "png": None, "cells": []}
                 if not s["skipped"] and s["values"]:
                     entry["png"], entry["w"], entry["h"] = _png(scan_figure(s, doc["base_point"][s["axis"]], name,
-                                                                            stored_threshold(c)))
+                                                                            stored_threshold(c), c["id"] in COUNTS))
                     entry["cells"] = [{"value": _short(v), "holds": h, "fragile": f, "metric": m,
                                        "links": [_link(p, html) for p in files],
                                        "base": v == doc["base_point"][s["axis"]]}
@@ -183,7 +199,8 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     env = Environment(loader=PackageLoader("tsnr_cli.report", "templates"), autoescape=select_autoescape())
     text = env.get_template("audit.html.j2").render(
         title="tsnr audit: what each verdict rests on", version=__version__, doc=doc, claims=claims, short=_short,
-        generated=generated_now(), verdict_words=verdict_words, more_text=more_text, top=SUMMARY_TOP)
+        generated=generated_now(), verdict_words=verdict_words, more_text=more_text, top=SUMMARY_TOP,
+        scan_legend=SCAN_LEGEND, map_legend=MAP_LEGEND)
     html.write_text(text)
     written = [html]
     if pdf:
@@ -196,37 +213,60 @@ PANELS_PER_PAGE = (2, 3)
 
 
 def _write_pdf(doc: dict, path: Path) -> Path:
-    """A summary page (the two tables as text), then per claim its scan plots and heatmaps,
-    six to a page under the claim's title."""
+    """A first page (what was audited, how to read the plots), the verdicts as a table, then
+    per claim its scan plots and heatmaps, six to a page under the claim's title, with how to
+    read them beneath."""
     from matplotlib.figure import Figure
     from matplotlib.layout_engine import ConstrainedLayoutEngine
 
-    from tsnr_cli.experiments.audit import METRIC_NAMES, format_summary, stored_threshold
-    from tsnr_cli.report.document import _Pdf
+    from tsnr_cli.about import __version__
+    from tsnr_cli.experiments.audit import COUNTS, METRIC_NAMES, outlook, set_text, stored_threshold, verdict_words
+    from tsnr_cli.report.document import _Pdf, generated_now
     from tsnr_cli.report.style import drawing_into, styled
+    from tsnr_cli.report.tables import Cell, Column, Table
 
     title = "tsnr audit" + (" (quick)" if doc["quick"] else "")
     pdf = _Pdf(path, title)
-    with styled():
-        page = Figure(figsize=pdf.A4_LANDSCAPE)
-        page.text(0.04, 0.96, title, fontsize=14, va="top")
-        page.text(0.04, 0.90, format_summary(doc), fontsize=8, va="top", family="monospace", wrap=True)
-    pdf.save(page)
+    mode = "quick mode: 20-s runs" if doc["quick"] else "the figure configs' runs"
+    pdf.summary_page(f"{title}: what each verdict rests on", (
+        f"Generated {generated_now()} by tsnr {__version__} from {doc['audit_file']} ({mode}): {doc['runs']} distinct "
+        f"runs ({doc['computed']} computed by this audit, the others reused), wall time {doc['wall_time_s']:.0f} s. "
+        f"Code {doc['code']['git_commit'] or 'outside git'}. Each claim is judged on its own figure config's runs, "
+        "as tsnr reproduce judges it, with one axis value (a scan) or two (a map) changed."), [
+        *([("every run with set", set_text(doc))] if doc.get("set") else []),
+        ("base point", ", ".join(f"{k} = {_short(v)}" for k, v in doc["base_point"].items())),
+        ("scan plots", SCAN_LEGEND.format(metric="the claim's metric") + "."),
+        ("heatmaps", MAP_LEGEND.format(metric="the claim's metric") + "."),
+        ("more", f"{Path(path).with_suffix('.html').name} next to this file: every entry, the result files of each "
+                 "point, the Morris screening when asked for")])
+    columns = [Column("verdict", "at the base point"), Column("outlook", "rests on (nearest flip) / would hold with")]
+    tables = []
+    for first in range(0, len(doc["claims"]), 5):  # five claims a table: their texts wrap over several lines
+        part = doc["claims"][first:first + 5]
+        tables.append(Table(f"audit-{first}", f"The verdicts (claims {part[0]['id']}-{part[-1]['id']})", columns,
+                            [f"{c['id']}. {c['text']}" for c in part],
+                            [[Cell(verdict_words(c["at_paper"])), Cell(": ".join(outlook(c)))] for c in part],
+                            label_header="claim (paper)"))
+    pdf.tables_pages(tables)
     rows, cols = PANELS_PER_PAGE
     for c in doc["claims"]:
         name = METRIC_NAMES[c["id"]]
-        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name, stored_threshold(c))) for s in c["scans"]
-                  if not s["skipped"] and s["values"]]
+        panels = [(scan_figure, (s, doc["base_point"][s["axis"]], name, stored_threshold(c), c["id"] in COUNTS))
+                  for s in c["scans"] if not s["skipped"] and s["values"]]
         panels += [(map_figure, (m, doc["base_point"], name, stored_threshold(c))) for m in c["maps"] if not m["skipped"]]
         for start in range(0, len(panels), rows * cols):
+            on_page = panels[start:start + rows * cols]
+            legend = [SCAN_LEGEND if draw is scan_figure else MAP_LEGEND for draw, _ in on_page]
             with styled():
-                # the bottom 3 % is the footer's (page number, title)
-                page = Figure(figsize=pdf.A4_LANDSCAPE, layout=ConstrainedLayoutEngine(rect=(0, 0.03, 1, 0.97)))
+                # the bottom 6 % is the legend's and the footer's (page number, title)
+                page = Figure(figsize=pdf.A4_LANDSCAPE, layout=ConstrainedLayoutEngine(rect=(0, 0.06, 1, 0.94)))
                 page.suptitle(f"Claim {c['id']}: {c['text']}", fontsize=11, weight="bold")
+                page.text(0.5, 0.032, "; ".join(dict.fromkeys(legend)).format(metric=name) + ".", ha="center",
+                          va="bottom", fontsize=8, color="0.25", wrap=True, in_layout=False)
                 slots = iter(page.subfigures(rows, cols).flat)
                 # each plot draws into the next slot of the page instead of a figure of its own
                 with drawing_into(lambda height, width: next(slots)):
-                    for draw, args in panels[start:start + rows * cols]:
+                    for draw, args in on_page:
                         draw(*args)
             pdf.save(page)
     pdf.close()
