@@ -31,9 +31,34 @@ class Diagnosis:
     safety_only_feasible: bool | None  # box + exact distance constraints admit an input at the first fallback
     safety_only_note: str
     first_violation_time_s: float | None
+    u_max_mps2: float | None = None  # the input bound the saturated share is counted against
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def headline(self) -> str:
+        """What the run's solver record says, in one paragraph: where it left the optimal path,
+        or that it never did, and which bounds were binding. Facts of the stored run only: what
+        would make the claim hold is the audit's to say, not this."""
+        if self.status.startswith("auxiliary law"):
+            return "The auxiliary law: no optimisation to diagnose."
+        parts = []
+        if self.first_fallback_step is None:
+            parts.append("Every step of every spacecraft was solved to optimality (no fallback)")
+        else:
+            parts.append(f"Spacecraft S{self.agent} first left the optimal path at step {self.first_fallback_step} "
+                         f"(t = {self.first_fallback_time_s:.1f} s, {self.status}); {self.fallback_fraction:.1%} of "
+                         f"agent-steps took a fallback")
+        active = max(self.active_min_fraction, self.active_max_fraction)
+        parts.append("no distance constraint was active" if active == 0 else
+                     f"a distance constraint was active on {active:.1%} of agent-steps")
+        parts.append("no distance left [R_min, R_max]" if self.first_violation_time_s is None else
+                     f"a distance first left [R_min, R_max] at t = {self.first_violation_time_s:.1f} s")
+        bound = f" u_max = {self.u_max_mps2:g} m/s^2" if self.u_max_mps2 is not None else ""
+        saturated = f"the inputs had an axis at their bound{bound} on {self.box_saturated_fraction:.1%} of agent-steps"
+        if self.box_saturated_fraction >= 0.5:
+            saturated += ": on most steps the optimal input is pinned at the bound"
+        return "; ".join(parts[:-1]) + ", and " + parts[-1] + "; " + saturated + "."
 
 
 def _assumed(res: Result, k: int, i: int, a: np.ndarray) -> np.ndarray:
@@ -103,15 +128,17 @@ def diagnose(res: Result, check_safety: bool = True) -> Diagnosis:
     sat = float(np.mean(at_input_bound(res).any(axis=-1)))
     viol = np.nonzero(violation_mask(res).any(axis=1))[0]
     first_viol = float(res["time"][viol[0]]) if viol.size else None
+    u_max = res.config.controller.u_max_mps2
     if path is None or res.is_auxiliary:
-        return Diagnosis(None, None, None, "auxiliary law: no optimisation", {}, 1.0, 0.0, 0.0, sat, None, "", first_viol)
+        return Diagnosis(None, None, None, "auxiliary law: no optimisation", {}, 1.0, 0.0, 0.0, sat, None, "", first_viol,
+                         u_max)
     counts = {p: int(np.count_nonzero(path == p)) for p in ("optimal", "relaxed", "auxiliary")}
     bad = np.argwhere(path != "optimal")
     am = float(np.mean(np.asarray(res["solver/active_min"]).any(axis=-1)))
     ax = float(np.mean(np.asarray(res["solver/active_max"]).any(axis=-1)))
     frac = float(np.mean(path != "optimal"))
     if bad.size == 0:
-        return Diagnosis(None, None, None, "every step optimal", counts, frac, am, ax, sat, None, "", first_viol)
+        return Diagnosis(None, None, None, "every step optimal", counts, frac, am, ax, sat, None, "", first_viol, u_max)
     k, i = (int(v) for v in bad[0])
     status = str(res["solver/status"][k, i])
     feasible, note = (None, "not checked")
@@ -120,4 +147,5 @@ def diagnose(res: Result, check_safety: bool = True) -> Diagnosis:
             feasible, note = safety_only_feasible(res, k, i)
         except (ValueError, KeyError) as exc:
             feasible, note = None, f"not checked: {exc}"
-    return Diagnosis(k, float(res["time"][k]), i + 1, status, counts, frac, am, ax, sat, feasible, note, first_viol)
+    return Diagnosis(k, float(res["time"][k]), i + 1, status, counts, frac, am, ax, sat, feasible, note, first_viol,
+                     u_max)
