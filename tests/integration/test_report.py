@@ -250,6 +250,26 @@ def test_figure_registry_names_paper_figures():
 
 
 @pytest.mark.skipif(PDFTOTEXT is None, reason="PDF check needs pdftotext (Debian package poppler-utils)")
+@pytest.mark.skipif(PDFTOTEXT is None, reason="needs pdftotext (Debian package poppler-utils)")
+def test_a_document_given_claims_heads_with_them_in_html_and_pdf(stored, tmp_path):
+    from tsnr_cli.analysis.claims import Verdict
+
+    claims = [Verdict(4, "embedding helps", "ratio 0.999", "ratio < 1", True, 0.999, [], "a ratio near 1"),
+              Verdict(5, "delay hurts little", "ratio 1.3", "ratio <= 1.25", False, 1.3, [])]
+    out = render_report([stored["f1"]], tmp_path / "d.html", pdf=True, claims=claims)
+    html = out["html"].read_text()
+    section = html[html.index('<section id="claims">'):html.index("</section>", html.index('<section id="claims">'))]
+    assert section.index('data-claim="4"') < section.index('data-claim="5"')
+    assert "verdict-yes" in section and "verdict-no" in section and "fragile, read as undecided: a ratio near 1" in section
+    assert html.index('<section id="claims">') < html.index('<section id="runs">')
+    pages = subprocess.run([PDFTOTEXT, "-layout", str(out["pdf"]), "-"], check=True, capture_output=True,
+                           text=True).stdout.split("\f")
+    flat = " ".join(pages[1].split())
+    assert "The paper's claims (4-5)" in flat and "NOT reproduced" in flat and "ratio <= 1.25" in flat
+    # a document without claims has no such section
+    assert 'id="claims"' not in render_report([stored["f1"]], tmp_path / "n.html")["html"].read_text()
+
+
 def test_reproduce_summary_pdf_carries_every_verdict(tmp_path):
     from tsnr_cli.analysis.claims import Verdict
     from tsnr_cli.report.reproduce import _summary_pdf

@@ -69,3 +69,23 @@ def test_each_figure_document_draws_what_its_figure_is_judged_on(quick):
         if keys is not None:
             assert len(drawn) >= len(wanted) - 1, (config, wanted - drawn)   # at most one without data
             assert "tsnr report" in html        # the pointer to the full report, under "Not shown"
+
+
+def test_each_figure_document_heads_with_the_verdicts_of_its_claims_as_the_summary_gives_them(quick):
+    import html as html_lib
+    import re
+
+    from tsnr_cli.analysis.claims import CLAIM_CONFIGS
+
+    verdicts = json.loads(quick.stdout)
+    for config in set(CLAIM_CONFIGS.values()):
+        text = (quick.out_dir / f"{Path(config).stem}.html").read_text()
+        rows = dict(re.findall(r'<tr data-claim="(\d+)">(.*?)</tr>', text, re.S))
+        assert sorted(rows, key=int) == sorted((str(n) for n, c in CLAIM_CONFIGS.items() if c == config), key=int)
+        for number, row in rows.items():
+            v = verdicts[number]
+            cells = html_lib.unescape(row)
+            assert v["measured"] in cells and v["threshold"] in cells
+            assert ("verdict-yes" if v["reproduced"] else "verdict-no") in row
+            assert ("fragile, read as undecided" in cells) == bool(v["fragile"])
+

@@ -297,3 +297,9 @@ def evaluate(results) -> list[Verdict]:
     """Every claim's verdict from the loaded runs of the figure configs (any order)."""
     groups = by_figure_config(results)
     return [claim(groups.get(CLAIM_CONFIGS[n], [])) for n, claim in enumerate(CLAIMS, start=1)]
+
+
+def claims_of(config_name: str, results) -> list[Verdict]:
+    """The verdicts of the claims judged on figure config ``config_name`` (a file name of
+    configs/paper), from its loaded runs; none for a config no claim is judged on."""
+    return [claim(results) for n, claim in enumerate(CLAIMS, start=1) if CLAIM_CONFIGS[n] == config_name]

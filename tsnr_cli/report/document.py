@@ -26,7 +26,7 @@ from tsnr_cli.report.runs import (
     ReportError, difference_rows, provenance, resolve_baseline, run_labels,
 )
 from tsnr_cli.report.style import PNG_DPI, drawing_into, run_colour, styled
-from tsnr_cli.report.tables import Table, differences_table, metric_tables
+from tsnr_cli.report.tables import Table, claims_tables, differences_table, metric_tables
 from tsnr_cli.io.results import Result, load_result
 
 
@@ -584,7 +584,7 @@ def _load(paths: Sequence[Path | str]) -> list[Result]:
 
 def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,
                   baseline: str | None = None, window: float = 0.3,
-                  figures: Sequence[str] | None = None) -> dict:
+                  figures: Sequence[str] | None = None, claims: Sequence | None = None) -> dict:
     """Write a report of stored runs: a self-contained HTML file and optionally a PDF.
 
     One run gives a single-run report; several give a comparison in which the runs are
@@ -611,6 +611,9 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
     figures : sequence of str, optional
         Keys of :data:`FIGURES` to draw (default all); the others are listed under "Not
         shown", with a pointer to the full report.
+    claims : sequence of Verdict, optional
+        The paper's claims judged on these runs (:func:`tsnr_cli.analysis.claims.claims_of`),
+        shown first (``tsnr reproduce``'s figure documents).
 
     Returns
     -------
@@ -670,13 +673,14 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
             plan.append(spec)
 
     pdf_path = out_html.with_suffix(".pdf") if pdf else None
-    job = _Job(results, labels, window, title, generated, tables, provs, plan)
+    claims = list(claims or [])
+    job = _Job(results, labels, window, title, generated, claims_tables(claims) + tables, provs, plan)
     # drawn in this process, one figure after the other: sharing them among forked workers
     # saved 0.7 % of `tsnr reproduce --pdf` (benchmark of 2026-12-16), not worth its machinery
     rendered, more_skipped, n_pages = _render(job, pdf_path)
     skipped.extend(more_skipped)
 
-    html = _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs)
+    html = _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs, claims)
     out_html.write_text(html, encoding="utf-8")
     written = [out_html] + ([pdf_path] if pdf_path is not None else [])
     return {
@@ -719,7 +723,7 @@ def _coverage_note(spec: FigureSpec, results: list[Result], labels: list[str]) -
     return "".join(notes)
 
 
-def _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs) -> str:
+def _html(title, generated, results, labels, base, window, tables, rendered, skipped, provs, claims) -> str:
     from jinja2 import Environment, PackageLoader, select_autoescape
 
     from tsnr_cli.about import __version__
@@ -734,5 +738,5 @@ def _html(title, generated, results, labels, base, window, tables, rendered, ski
     return template.render(
         title=title, generated=generated, version=__version__, runs=runs, comparison=len(results) > 1,
         baseline=labels[base] if base is not None else None, window=window, tables=tables,
-        figures=rendered, skipped=skipped, provs=provs,
+        figures=rendered, skipped=skipped, provs=provs, claims=claims,
     )

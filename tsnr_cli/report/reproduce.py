@@ -29,17 +29,23 @@ def _sweep_runs(study):
 
 
 def figure_document(args):
+    """One figure config's document, headed by the claims judged on its runs (judged here from
+    the same stored runs as the summary's verdicts)."""
+    from tsnr_cli.analysis.claims import claims_of
+    from tsnr_cli.io.results import load_result
     from tsnr_cli.report import render_report
 
-    paths, target, pdf, title, figures = args
-    render_report(paths, target, pdf=pdf, title=title, figures=figures)
+    paths, target, pdf, title, figures, config_name = args
+    claims = claims_of(config_name, [load_result(p) for p in paths])
+    render_report(paths, target, pdf=pdf, title=title, figures=figures, claims=claims)
     return target
 
 
 def figure_task(study, out: Path, pdf: bool) -> tuple:
     """What :func:`figure_document` needs to draw one study's document into ``out``."""
     return (list(study.paths), Path(out) / f"{study.config.stem}.html", pdf,
-            study.specs[0].config.description or study.config.stem, DOCUMENT_FIGURES.get(study.config.name))
+            study.specs[0].config.description or study.config.stem, DOCUMENT_FIGURES.get(study.config.name),
+            study.config.name)
 
 
 def write_documents(studies, sensitivity, verdicts, changes, out: Path, mode: str, pdf: bool, jobs: int = 1,
@@ -95,9 +101,8 @@ def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Pat
     threshold, verdict); the diagnoses and sensitivity studies are in the HTML only."""
     from tsnr_cli.about import __version__
     from tsnr_cli.report.document import _Pdf, generated_now
-    from tsnr_cli.report.tables import Cell, Column, Table
-
     from tsnr_cli.analysis.claims import tally
+    from tsnr_cli.report.tables import claims_tables
 
     doc = _Pdf(path, _title(beside))
     generated = generated_now()
@@ -107,19 +112,7 @@ def _summary_pdf(verdicts, changes, notes, mode, path: Path, beside=None) -> Pat
                       *_baseline_lines(changes, notes, mode, beside),
                       ("more", "summary.html next to this file: where each claim that does not reproduce fails, "
                                "the sensitivity studies, links to each figure's document")])
-    columns = [Column(k, k) for k in ("measured", "threshold", "verdict")]
-
-    def verdict(v) -> str:
-        text = "reproduced" if v.reproduced else "NOT reproduced"
-        return f"{text}; fragile, read as undecided: {v.fragile}" if v.fragile else text
-
-    tables = []
-    for first in range(0, len(verdicts), 5):  # five claims a page: their texts wrap over several lines
-        part = verdicts[first:first + 5]
-        tables.append(Table(f"claims-{first}", f"The claims ({part[0].number}-{part[-1].number})", columns,
-                            [f"{v.number}. {v.claim}" for v in part],
-                            [[Cell(v.measured), Cell(v.threshold), Cell(verdict(v))] for v in part],
-                            label_header="claim (paper)"))
+    tables = claims_tables(verdicts)
     doc.tables_pages(tables)
     doc.close()
     return path

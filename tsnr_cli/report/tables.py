@@ -150,6 +150,28 @@ def _simulated_s(res: Result) -> float:
     return float(res["time"][-1]) if len(res["time"]) else 0.0
 
 
+def verdict_text(v) -> str:
+    """A claim's verdict as the documents write it, with why it is undecided when it is."""
+    text = "reproduced" if v.reproduced else "NOT reproduced"
+    return f"{text}; fragile, read as undecided: {v.fragile}" if v.fragile else text
+
+
+def claims_tables(verdicts: Sequence, per_table: int = 5) -> list[Table]:
+    """The claims (:class:`~tsnr_cli.analysis.claims.Verdict`: claim, measured, threshold,
+    verdict), ``per_table`` to a table (their texts wrap over several lines): the reproduce
+    summary's, and the top of each figure document."""
+    columns = [Column(k, k) for k in ("measured", "threshold", "verdict")]
+    tables = []
+    for first in range(0, len(verdicts), per_table):
+        part = verdicts[first:first + per_table]
+        numbers = f"{part[0].number}-{part[-1].number}" if len(part) > 1 else f"{part[0].number}"
+        tables.append(Table(f"claims-{first}", f"The paper's claim{'s' if len(part) > 1 else ''} ({numbers})", columns,
+                            [f"{v.number}. {v.claim}" for v in part],
+                            [[Cell(v.measured), Cell(v.threshold), Cell(verdict_text(v))] for v in part],
+                            label_header="claim (paper)"))
+    return tables
+
+
 def comparable_runs(results: Sequence[Result]) -> list[bool]:
     """Which runs best marks compare: the complete runs of the longest simulated time among
     them. An interrupted or shorter run's metrics cover another stretch of time (an
