@@ -597,7 +597,7 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
         if bar is not None:
             bar.stop()
     index = write_index(specs, outcomes, out, entries)
-    typer.echo(f"{len(specs)} runs: {_counted(counts)}; index {index}")
+    typer.echo(f"{len(specs)} run{'s' if len(specs) != 1 else ''}: {_counted(counts)}; index {index}")
     for oc in failures:
         typer.echo(f"  failed: {oc.path.name}: {oc.error}", err=True)
     if failures:
@@ -680,7 +680,8 @@ def reproduce(
         outcomes = rp.run_studies(studies + sens + paper_studies, launcher, force, log, on_study_done, store)
         failed = [o for o in outcomes if o.error]
         if failed:
-            raise TsnrError(f"{len(failed)} runs failed; first: {failed[0].path}: {failed[0].error}")
+            raise TsnrError(f"{len(failed)} run{'s' if len(failed) != 1 else ''} failed; first: {failed[0].path}: "
+                            f"{failed[0].error}")
         runs = rp.load_runs(studies)
         verdicts = evaluate(runs)
         paper_verdicts = evaluate(rp.load_runs(paper_studies)) if variant is not None else None

@@ -328,3 +328,10 @@ def test_runs_copied_from_the_run_store_are_counted_and_indexed_as_copies(sweep_
     assert (tmp_path / "b" / "index.csv").read_text() == again
     code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "a")
     assert (tmp_path / "a" / "index.csv").read_text() == first
+
+
+def test_a_sweep_of_one_run_counts_it_in_the_singular(configs_dir, tmp_path, cli, monkeypatch):
+    monkeypatch.setenv("TSNR_STORE", str(tmp_path / "store"))
+    code, out, _ = cli("sweep", configs_dir / "f1.yaml", "-q", "--out", tmp_path / "one", "--set",
+                       "simulation.duration_s=0.2", "--set", "simulation.plant=discrete")
+    assert code == 0 and out.startswith("1 run: 1 computed, 0 copied, 0 reused, 0 failed; index "), out

@@ -122,10 +122,11 @@ def run_studies(studies: list[Study], launcher, force: bool, log=print,
     paths = [p for st in studies for p in st.paths]
     todo = plan(specs, paths, reuse=not force, store=store)
     if todo.reused:
-        log(f"{len(todo.reused)} runs already stored with the same config: reused")
+        log(f"{len(todo.reused)} run{'s' if len(todo.reused) != 1 else ''} already stored with the same config: reused")
     # a missing run whose twin is stored (an interrupted study) is a copy, not a new run
     if todo.copied:
-        log(f"{len(todo.copied)} runs stored as copies of stored runs with the same physics")
+        log(f"{len(todo.copied)} run{'s' if len(todo.copied) != 1 else ''} stored as copies of stored runs with the "
+            "same physics")
     computing = {str(paths[n]) for n in todo.computed} | {str(paths[c]) for t in todo.twins.values() for c in t}
     # a study is finished once each of its runs is computed or copied (copies come first)
     pending = computing | {str(paths[n]) for n in todo.copied}
