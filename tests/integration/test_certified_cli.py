@@ -37,6 +37,32 @@ def test_reproduce_with_a_variant_replaces_only_the_proposed_method(configs_dir,
     assert after["fig08-embedding-on"].embedding_mode() == "horizon"
     assert after["fig08-embedding-off"].embedding_mode() == "off"
     assert after["fig08-embedding-on"].design("terminal_cost") == "dare"
+    # what each run records it was asked for loads it again: the embedding it was given
+    # included (the file said embedding true and variant certified, which loads as 'first')
+    from tsnr_cli.config.loading import dump_config, load_study
+
+    for st in swapped:
+        for spec in st.specs:
+            again = load_study(st.config, spec.overrides, axes_overridable=True, label=spec.label)
+            assert dump_config(again[0].config) == dump_config(spec.config), spec.name
+
+
+def test_an_audit_of_a_variant_judges_the_runs_reproduce_variant_makes(configs_dir, tmp_path):
+    """set: {controller.variant: X} in an audit is X as the proposed method, as tsnr reproduce
+    --variant X makes it: fig 8's embedding-on run was X with 'first' (the literal override)
+    in the audit and X with its own embedding in reproduce, so claim 4 was judged on other runs."""
+    from tsnr_cli.config.loading import dump_config
+    from tsnr_cli.experiments.audit import Audit, load_audit
+
+    audit_file = tmp_path / "a.yaml"
+    audit_file.write_text("claims: [4, 8]\nset: {controller.variant: dlmpc-certified}\n"
+                          "axes:\n  controller.horizon: {values: [6, 8], provenance: paper}\n")
+    a = Audit(load_audit(audit_file), configs_dir / "paper", tmp_path / "out", True, None, None, log=lambda *_: None)
+    studies = rp.with_variant(rp.load_studies(configs_dir / "paper", ["fig08_embedding.yaml", "fig13_variants.yaml"],
+                                              tmp_path, True), "dlmpc-certified")
+    want = {s.name: dump_config(s.config) for st in studies for s in st.specs}
+    got = {s.name: dump_config(s.config) for n in (4, 8) for s in a.base_specs[n]}
+    assert got == want
 
 
 def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):

@@ -35,6 +35,8 @@ METRIC_NAMES = {1: "violating samples", 2: "largest steady-state RMS [m]", 3: "s
                 4: "tracking-RMS ratio with / without embedding", 5: "tracking-RMS ratio D=2 / D=0",
                 6: "orderings that hold (of 2)", 7: "largest steady-state tracking error [m]",
                 8: "largest tracking-RMS ratio dlmpc / other", 9: "centre RMS [m]"}
+#: the field of the controller variant: in an audit's set, the proposed method
+VARIANT_KEY = "controller.variant"
 #: the claims whose metric counts (samples, orderings): whole numbers
 COUNTS = frozenset({1, 6})
 
@@ -336,7 +338,17 @@ class Audit:
                 raise TsnrError(f"{f}: claim {n}'s figure config not found; run from the repository root")
         # the fields each figure config varies itself tell its runs apart: not an axis of its claim
         self.varied = {n: sorted({k for s in load_study(f, {}) for k in s.overrides}) for n, f in self.files.items()}
+        # a variant in set is the proposed method, as `tsnr reproduce --variant` makes it
+        # (:func:`~tsnr_cli.experiments.reproduce.as_variant`): fig 8's "embedding on" is the
+        # variant's own embedding, fig 13's other variants stay; every other key is applied as given
+        self.variant = audit.set.get(VARIANT_KEY)
+        self.fields = {k: v for k, v in audit.set.items() if k != VARIANT_KEY}
+        if self.variant is not None:   # its value checked by the schema, with the audit file's line
+            first = self.files[audit.claims[0]]
+            load_study(first, {VARIANT_KEY: self.variant}, origin=audit.set_where[VARIANT_KEY], axes_overridable=True)
         for key, w in audit.set_where.items():
+            if key == VARIANT_KEY:
+                continue
             for n in audit.claims:
                 if any(fields_overlap(key, v) for v in self.varied[n]):
                     raise ConfigError(f"{w}: set.{key}: claim {n}'s figure config ({self.files[n].name}) varies "
@@ -368,16 +380,25 @@ class Audit:
             self._raw[file] = load_raw(file)
         raw = self._raw[file]
         try:
-            return load_study(file, {**self.common, **self.audit.set, **point}, raw=raw, axes_overridable=True)
+            specs = load_study(file, {**self.common, **self.fields, **point}, raw=raw, axes_overridable=True)
         except ConfigError:
             # again key by key, so that the message names the audit file's line of the refused value
-            for key, value in self.audit.set.items():
+            for key, value in self.fields.items():
                 load_study(file, {**self.common, key: value}, origin=self.audit.set_where[key], raw=raw,
                            axes_overridable=True)
             for key, value in point.items():
-                load_study(file, {**self.common, **self.audit.set, key: value}, origin=where[key], raw=raw,
+                load_study(file, {**self.common, **self.fields, key: value}, origin=where[key], raw=raw,
                            axes_overridable=True)
             raise
+        if self.variant is None:
+            return specs
+        from tsnr_cli.experiments.reproduce import as_variant
+
+        try:
+            return [as_variant(spec, self.variant) for spec in specs]
+        except ConfigError as exc:
+            at = where[next(iter(point))] if point else self.audit.set_where[VARIANT_KEY]
+            raise ConfigError(f"{at}: {exc}") from None
 
     def skip_reason(self, claim: int, axis: str) -> str | None:
         for v in self.varied[claim]:

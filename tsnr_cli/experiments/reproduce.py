@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from tsnr_cli.errors import TsnrError
+from tsnr_cli.errors import ConfigError, TsnrError
 
 # figure config -> the figures its document draws (keys of tsnr_cli.report.document.FIGURES):
 # what the paper's figure shows and what its claim is judged on. None: every figure, for the
@@ -63,36 +63,44 @@ def load_studies(configs_dir: Path, names, out_dir: Path, quick: bool) -> list[S
 
 
 def with_variant(studies: list[Study], variant: str) -> list[Study]:
-    """The studies with ``variant`` as the proposed method (``tsnr reproduce --variant``).
+    """The studies with ``variant`` as the proposed method (``tsnr reproduce --variant``):
+    each run as :func:`as_variant` makes it."""
+    out = []
+    for st in studies:
+        try:
+            specs = [as_variant(spec, variant) for spec in st.specs]
+        except ConfigError as exc:
+            raise TsnrError(f"{st.config}: {exc}") from None
+        out.append(Study(st.config, specs, st.paths))
+    return out
 
-    Every run of ``dlmpc`` becomes a run of ``variant`` with everything else its config says;
-    an explicit ``controller.embedding: true`` (fig 8's "embedding on") becomes the variant's
-    own embedding. The other variants' runs (fig 13, embedding off) stay as they are.
-    """
+
+def as_variant(spec, variant: str):
+    """A run with ``variant`` as the proposed method: a run of ``dlmpc`` becomes a run of
+    ``variant`` with everything else its config says, and an explicit ``controller.embedding:
+    true`` (fig 8's "embedding on") becomes the variant's own embedding; the other variants'
+    runs (fig 13, embedding off) stay as they are. The run's overrides record both changes,
+    so that its file's config file and overrides run it again. ``tsnr reproduce --variant``
+    and an audit's ``set: {controller.variant: ...}`` make their runs with it."""
     import dataclasses
 
     from tsnr_cli.config.checks import check_scenario
     from tsnr_cli.config.schema import VARIANT_PRESETS, ExperimentConfig
 
-    out = []
-    for st in studies:
-        specs = []
-        for spec in st.specs:
-            if spec.config.controller.variant == "dlmpc":
-                data = spec.config.model_dump(exclude_unset=True)
-                data["name"] = spec.config.name
-                ctl = data.setdefault("controller", {})
-                ctl["variant"] = variant
-                if ctl.get("embedding") is True:
-                    ctl["embedding"] = VARIANT_PRESETS[variant][0]
-                cfg = ExperimentConfig.model_validate(data)
-                problem = check_scenario(cfg)
-                if problem is not None:
-                    raise TsnrError(f"{st.config}: {spec.name} with --variant {variant}: {problem[0]}: {problem[1]}")
-                spec = dataclasses.replace(spec, config=cfg, overrides={**spec.overrides, "controller.variant": variant})
-            specs.append(spec)
-        out.append(Study(st.config, specs, st.paths))
-    return out
+    if spec.config.controller.variant != "dlmpc":
+        return spec
+    data = spec.config.model_dump(exclude_unset=True)
+    data["name"] = spec.config.name
+    ctl = data.setdefault("controller", {})
+    ctl["variant"] = variant
+    changed = {"controller.variant": variant}
+    if ctl.get("embedding") is True:
+        ctl["embedding"] = changed["controller.embedding"] = VARIANT_PRESETS[variant][0]
+    cfg = ExperimentConfig.model_validate(data)
+    problem = check_scenario(cfg)
+    if problem is not None:
+        raise ConfigError(f"{spec.name} with {variant} as the proposed method: {problem[0]}: {problem[1]}")
+    return dataclasses.replace(spec, config=cfg, overrides={**spec.overrides, **changed})
 
 
 def format_side_by_side(paper, variant, name: str) -> str:
