@@ -341,3 +341,20 @@ def test_a_bisection_point_the_schema_refuses_stops_its_bracket_not_the_audit(tm
     assert code == 0, err
     (scan,) = json.loads(out)["claims"][0]["scans"]
     assert scan["values"] == [2, 3, 100.0] and len(scan["holds"]) == 3
+
+
+def test_a_base_against_the_figure_configs_own_value_is_refused(tmp_path, cli):
+    # the document labelled 0.03 the base point while the base point's runs ran the configs' 0.02
+    audit = tmp_path / "a.yaml"
+    audit.write_text("claims: [2]\naxes:\n  controller.u_max_mps2: {values: [0.01, 0.05], provenance: paper, base: 0.03}\n")
+    code, _, err = cli("audit", audit, "--quick", "--configs", REPO / "configs" / "paper", "-o", tmp_path / "out")
+    assert code == 2 and err.startswith(f"tsnr: error: {audit}:3: axes.controller.u_max_mps2.base: 0.03, but the "
+                                        "figure configs set 0.02")
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_audit_away_from_the_figure_configs_says_how_to_point_at_them(tmp_path, cli, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a.yaml").write_text("claims: [2]\naxes:\n  controller.horizon: {values: [4, 8], provenance: paper}\n")
+    code, _, err = cli("audit", "a.yaml", "--quick", "-o", tmp_path / "out")
+    assert code == 2 and "figure config not found" in err and "--configs" in err

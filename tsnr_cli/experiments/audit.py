@@ -335,7 +335,8 @@ class Audit:
         self.files = {n: self.configs_dir / CLAIM_CONFIGS[n] for n in audit.claims}
         for n, f in self.files.items():
             if not f.exists():
-                raise TsnrError(f"{f}: claim {n}'s figure config not found; run from the repository root")
+                raise TsnrError(f"{f}: claim {n}'s figure config not found; run from the repository root, or give the "
+                                f"directory of the figure configs (example: --configs /path/to/tsnr/configs/paper)")
         # the fields each figure config varies itself tell its runs apart: not an axis of its claim
         self.varied = {n: sorted({k for s in load_study(f, {}) for k in s.overrides}) for n, f in self.files.items()}
         # a variant in set is the proposed method, as `tsnr reproduce --variant` makes it
@@ -361,6 +362,13 @@ class Audit:
             self._specs(audit.claims[0], {name: ax.values[0]}, {name: ax.where})
             value = _get(self.base_specs[audit.claims[0]][0].config.model_dump(mode="json"), name)
             if ax.base is not None:
+                # base stands in for a value the configs leave unset or symbolic (fbar: auto); one
+                # against theirs would label as the base point runs that are not (they run theirs)
+                if value is not None and not isinstance(value, str) and value != ax.base:
+                    raise ConfigError(f"{ax.where}: axes.{name}.base: {ax.base!r}, but the figure configs set "
+                                      f"{value!r}, which the base point's runs use; leave base out (it is for "
+                                      f"fields the configs leave unset or symbolic, example: fbar_mps2 with "
+                                      f"base: 0.01732)")
                 value = ax.base
             if value is None:
                 raise ConfigError(f"{ax.where}: axes.{name}: the configs leave this field unset, so the audit has "
