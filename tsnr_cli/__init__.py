@@ -1,13 +1,15 @@
 """tsnr: observer-embedded distributed Lyapunov MPC for tethered space net robots.
 
 The Python API (see :mod:`tsnr_cli.api`): ``load_config``, ``load_study``, ``with_changes``,
-``run`` and ``open_result``, ``ConfigError`` (what they raise for a bad config) and
-``ConfigWarning`` (what they warn of a doubtful one), imported on first use so that ``tsnr --help`` stays fast.
+``run`` and ``open_result``, ``TsnrError`` (what they raise, one line as ``tsnr`` prints it),
+``ConfigError`` (the ``TsnrError`` of a bad config) and ``ConfigWarning`` (what they warn of
+a doubtful one), imported on first use so that ``tsnr --help`` stays fast.
 """
 
 from tsnr_cli.about import __version__
 
-_API = ("load_config", "load_study", "with_changes", "run", "open_result", "ConfigError", "ConfigWarning")
+_API = ("load_config", "load_study", "with_changes", "run", "open_result", "TsnrError", "ConfigError",
+        "ConfigWarning")
 __all__ = ["__version__", *_API]
 
 

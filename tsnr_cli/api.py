@@ -20,7 +20,7 @@ import weakref
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tsnr_cli.errors import ConfigError, ConfigWarning
+from tsnr_cli.errors import ConfigError, ConfigWarning, TsnrError
 
 if TYPE_CHECKING:
     from tsnr_cli.config.loading import RawConfig, RunSpec
@@ -90,6 +90,10 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Ex
 def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> tuple[list[RunSpec], RawConfig]:
     from tsnr_cli.config.loading import load_raw, load_study as _load
 
+    if overrides is not None and not (isinstance(overrides, dict) and all(isinstance(k, str) for k in overrides)):
+        # a list of --set texts ran into a ValueError of dict() with no word of the argument
+        raise ConfigError(f"overrides must map dotted keys to values, got {overrides!r}; valid example: "
+                          f"load_config('configs/f3.yaml', {{'simulation.duration_s': 20}})")
     raw = load_raw(path)
     return _load(path, overrides or {}, origin="overrides", raw=raw), raw
 
@@ -123,7 +127,9 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
     if origin is not None and origin.raw is not None and data == origin.data:
         # the file loaded again, later keys after earlier ones (a key given again moves to the end)
         asked = {**{k: v for k, v in origin.asked.items() if k not in changes}, **changes}
-        spec, = _load(origin.spec.config_file, asked, origin="changes", raw=origin.raw, label=origin.spec.label)
+        # each value named by the argument it came in: load_config's overrides, or these changes
+        origins = {k: "changes" if k in changes else "overrides" for k in asked}
+        spec, = _load(origin.spec.config_file, asked, origin=origins, raw=origin.raw, label=origin.spec.label)
         raw = origin.raw
     else:
         changed = apply_overrides(_Raw(data), changes, origin="changes")
@@ -170,7 +176,6 @@ def run(cfg: ExperimentConfig | RunSpec, out_path: str | Path, force: bool = Fal
     overrides (``config_sources`` keeps the texts of the files it was loaded from).
     ``config_resolved`` is always the config run."""
     from tsnr_cli.config.loading import RunSpec as _Spec
-    from tsnr_cli.errors import TsnrError
     from tsnr_cli.experiments.run import execute, output_path, refuse_existing
 
     spec = _checked_spec(cfg.config if isinstance(cfg, _Spec) else cfg)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tsnr_cli
-from tsnr_cli import load_config, load_study, open_result, run, with_changes
+from tsnr_cli import ConfigWarning, load_config, load_study, open_result, run, with_changes
 from tsnr_cli.config.schema import ExperimentConfig
 from tsnr_cli.errors import ConfigError
 
@@ -83,6 +83,12 @@ def test_api_errors_name_the_argument_a_value_came_in_not_the_command_lines_set(
         load_study(configs_dir / "compare.yaml", {"controller.variant": "dmpc"})
     code, _, err = cli("run", configs_dir / "compare.yaml", "--set", "controller.variant=dmpc")
     assert code == 2 and "valid example: --set 'grid.controller.variant=[...]'" in err
+    # a value load_config was given stays named as load_config's, after a with_changes of another
+    with pytest.warns(ConfigWarning):
+        tight = load_config(configs_dir / "f1.yaml", {"controller.u_max_mps2": 0.001})
+    with pytest.warns(ConfigWarning) as caught:
+        with_changes(tight, {"controller.horizon": 3})
+    assert len(caught) == 1 and str(caught[0].message).startswith("overrides {'controller.u_max_mps2': 0.001}: ")
     with pytest.raises(ConfigError, match="declares 4 runs; load_study"):
         load_config(configs_dir / "compare.yaml")
     specs = load_study(configs_dir / "compare.yaml", {"simulation.duration_s": 1.0})

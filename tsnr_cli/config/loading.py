@@ -249,17 +249,23 @@ def set_where(origin: str, key: str, value: Any) -> str:
     return f"{origin} {{{key!r}: {value!r}}}" if origin in CALLER_ORIGINS else origin
 
 
+def origin_of(origin: str | dict[str, str], key: str) -> str:
+    """The origin of override ``key`` when ``origin`` gives one per key (``with_changes``: its
+    own changes, and the overrides the config was loaded with), else ``origin`` itself."""
+    return origin.get(key, "--set") if isinstance(origin, dict) else origin
+
+
 def set_by_caller(where: str) -> bool:
     """Whether a source names a value the caller set (see :data:`CALLER_ORIGINS`)."""
     return where.startswith(tuple(f"{o} " for o in CALLER_ORIGINS))
 
 
-def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str = "--set") -> RawConfig:
+def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str | dict[str, str] = "--set") -> RawConfig:
     data = copy.deepcopy(raw.data)
     sources = dict(raw.sources)
-    for key, value in [leaf for k, v in overrides.items() for leaf in _leaves(k, v)]:
+    for key, value, where in [(leaf, v, set_where(origin_of(origin, k), leaf, v))
+                              for k, top in overrides.items() for leaf, v in _leaves(k, top)]:
         path = _override_path(key)
-        where = set_where(origin, key, value)
         set_dotted(data, path, value, where)
         for k in [k for k in sources if k[: len(path)] == path]:
             del sources[k]
@@ -583,13 +589,14 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
 
 
 def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = None,
-               origin: str = "--set", raw: RawConfig | None = None, axes_overridable: bool = False,
+               origin: str | dict[str, str] = "--set", raw: RawConfig | None = None, axes_overridable: bool = False,
                label: str | None = None) -> list[RunSpec]:
     """Every validated run a config file declares, command-line ``--set`` applied last.
 
     ``overrides``: ``--set`` texts (``"a.b=value"``, the value read as YAML) or a mapping
     from dotted keys to values; ``origin``: where error messages say they came from
-    (``--set key=value``, or a ``file:line`` of the file that asked for them); ``raw``: the
+    (``--set key=value``, the Python API's argument, or a ``file:line`` of the file that asked
+    for them), or a mapping of it per key (:func:`origin_of`); ``raw``: the
     file as :func:`load_raw` read it, for a caller that expands it many times;
     ``axes_overridable``: let ``overrides`` set a field the study varies between its runs
     (refused otherwise: every run would get that value under a name saying another; the
@@ -688,12 +695,14 @@ def _not_a_section(value: Any, model, loc: tuple, origin: str) -> str:
             f"valid example: with_changes(cfg, {{{f'{dotted}.{key}'!r}: {example!r}}})")
 
 
-def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path, origin: str) -> None:
+def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path,
+                       origins: str | dict[str, str]) -> None:
     """A ``--set`` of a field the study varies between its runs would give every run that
     one value under names that say otherwise: refused, pointing at the study's own axis
     (``origin``: how the message names the value, see :func:`set_where`)."""
     axes = list(dict.fromkeys(k for _, sets in runs for k in sets))
     for key, value in cli.items():
+        origin = origin_of(origins, key)
         for axis in axes:
             if not fields_overlap(key, axis):
                 continue
