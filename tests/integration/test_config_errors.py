@@ -19,6 +19,12 @@ def write(tmp_path, configs_dir, body: str, name="bad.yaml"):
 CASES = [
     # (id, yaml body, extra CLI args, substrings expected in the message)
     ("misspelt-key", "controller:\n  horizn: 8\n", [], ["bad.yaml:3", "controller.horizn", "did you mean 'horizon'"]),
+    # the file's scalar where a section belongs is the file's error, not the --set's that
+    # sets inside it (it said "--set simulation.duration_s=5: simulation is not a section")
+    ("scalar-section-under-set", "simulation: 5\n", ["--set", "simulation.duration_s=5"],
+     ["bad.yaml:2: simulation: 5 is not a section, so --set simulation.duration_s=5 cannot set anything inside it"]),
+    ("set-inside-a-field", "", ["--set", "simulation.duration_s.x=5"],
+     ["--set simulation.duration_s.x=5: simulation.duration_s is not a section"]),
     ("misspelt-section", "simulaton:\n  dt_s: 0.1\n", [], ["bad.yaml:2", "simulaton", "did you mean 'simulation'"]),
     ("wrong-type", "simulation:\n  duration_s: long\n", [], ["bad.yaml:3", "simulation.duration_s", "'long'", "valid example: duration_s: 100.0"]),
     ("negative-dt", "simulation:\n  dt_s: -0.1\n", [], ["simulation.dt_s", "greater than 0", "-0.1", "dt_s: 0.1"]),

@@ -185,8 +185,20 @@ def fields_overlap(a: str, b: str) -> bool:
     return a == b or a.startswith(b + ".") or b.startswith(a + ".")
 
 
-def set_dotted(data: dict, path: tuple, value: Any, origin: str) -> None:
-    """Set ``data[path]``, creating mappings on the way; list items by integer index."""
+def set_dotted(data: dict, path: tuple, value: Any, origin: str, sources: dict | None = None) -> None:
+    """Set ``data[path]``, creating mappings on the way; list items by integer index.
+    ``sources``: where each value was set, so that a value in the way (``simulation: 5`` of a
+    file under ``--set simulation.duration_s=5``) is blamed on its own line, not on ``origin``."""
+    def not_a_section(n: int) -> ConfigError:
+        at = path[:n]
+        src = (sources or {}).get(at)
+        # a file's value where the schema has a section is the file's error; inside a field
+        # that is no section (simulation.duration_s.x) the key is
+        if src is not None and src[1] and _model_fields_at(at) is not None:
+            return ConfigError(f"{src[0]}:{src[1]}: {'.'.join(map(str, at))}: {node!r} is not a section, so "
+                               f"{origin} cannot set anything inside it")
+        return ConfigError(f"{origin}: {'.'.join(map(str, at))} is not a section")
+
     node = data
     for i, part in enumerate(path[:-1]):
         nxt = path[i + 1]
@@ -196,7 +208,7 @@ def set_dotted(data: dict, path: tuple, value: Any, origin: str) -> None:
             node = node[part]
             continue
         if not isinstance(node, dict):
-            raise ConfigError(f"{origin}: {'.'.join(map(str, path[:i]))} is not a section")
+            raise not_a_section(i)
         if part not in node or node[part] is None:
             node[part] = [] if isinstance(nxt, int) else {}
         node = node[part]
@@ -208,7 +220,7 @@ def set_dotted(data: dict, path: tuple, value: Any, origin: str) -> None:
     elif isinstance(node, dict):
         node[last] = value
     else:
-        raise ConfigError(f"{origin}: {'.'.join(map(str, path[:-1]))} is not a section")
+        raise not_a_section(len(path) - 1)
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -266,7 +278,7 @@ def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str | dic
     for key, value, where in [(leaf, v, set_where(origin_of(origin, k), leaf, v))
                               for k, top in overrides.items() for leaf, v in _leaves(k, top)]:
         path = _override_path(key)
-        set_dotted(data, path, value, where)
+        set_dotted(data, path, value, where, sources)
         for k in [k for k in sources if k[: len(path)] == path]:
             del sources[k]
         sources[path] = (where, None)
