@@ -25,6 +25,17 @@ CASES = [
      ["bad.yaml:2: simulation: 5 is not a section, so --set simulation.duration_s=5 cannot set anything inside it"]),
     ("set-inside-a-field", "", ["--set", "simulation.duration_s.x=5"],
      ["--set simulation.duration_s.x=5: simulation.duration_s is not a section"]),
+    # a study's bad value names its own line (it named the file alone) and the run
+    ("grid-bad-value", "grid:\n  controller.horizon: [3, 0]\n", [],
+     ["bad.yaml:3: runs[horizon-0]: controller.horizon: Input should be greater than or equal to 1 (got 0)"]),
+    ("grid-misspelt-axis", "grid:\n  controller.horizn: [3, 6]\n", [],
+     ["bad.yaml:3: runs[horizn-3]: controller.horizn: unknown key; did you mean 'horizon'?"]),
+    ("runs-bad-value", "runs:\n  - {name: a, set: {controller.horizon: 3}}\n  - {name: b, set: {controller.horizon: -2}}\n", [],
+     ["bad.yaml:4: runs[b]: controller.horizon: Input should be greater than or equal to 1 (got -2)"]),
+    # a value listed twice (it said "two runs share the name 'horizon-3'; give each a distinct name")
+    ("grid-value-twice", "grid:\n  controller.horizon: [3, 5, 3]\n", [],
+     ["bad.yaml:3: grid.controller.horizon: lists 3 twice; each value of a grid axis is one run (example: grid: "
+      "{controller.horizon: [3, 5]})"]),
     ("misspelt-section", "simulaton:\n  dt_s: 0.1\n", [], ["bad.yaml:2", "simulaton", "did you mean 'simulation'"]),
     ("wrong-type", "simulation:\n  duration_s: long\n", [], ["bad.yaml:3", "simulation.duration_s", "'long'", "valid example: duration_s: 100.0"]),
     ("negative-dt", "simulation:\n  dt_s: -0.1\n", [], ["simulation.dt_s", "greater than 0", "-0.1", "dt_s: 0.1"]),

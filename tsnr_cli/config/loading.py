@@ -553,6 +553,12 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
         if not isinstance(grid, dict) or not grid or not all(isinstance(v, list) and v for v in grid.values()):
             raise _study_error(raw, config_file, _bad_axis("grid", grid), "must map dotted keys to non-empty lists "
                                "(example: grid: {communication.delay_steps: [0, 2]})")
+        for k, values in grid.items():
+            twice = [v for i, v in enumerate(values) if v in values[:i]]
+            if twice:  # it surfaced as two runs sharing a name the user never gave
+                once = [v for i, v in enumerate(values) if v not in values[:i]]
+                raise _study_error(raw, config_file, ("grid", k), f"lists {twice[0]!r} twice; each value of a grid "
+                                   f"axis is one run (example: grid: {{{k}: {once}}})")
         keys = list(grid)
         combos = [("_".join(_axis_label(k, v) for k, v in zip(keys, combo)), dict(zip(keys, combo)))
                   for combo in itertools.product(*(grid[k] for k in keys))]
@@ -633,8 +639,7 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
     for label, sets in runs:
         if only is not None and label != only:
             continue
-        run_origin = f"{path}: runs[{label}]" if label else "--set"
-        r = apply_overrides(raw, sets, origin=run_origin) if sets else raw
+        r = apply_overrides(raw, sets, origin=_run_set_origins(raw, label, sets, str(path))) if sets else raw
         r = apply_overrides(r, cli, origin=origin) if cli else r
         stem = raw.data.get("name") or path.stem
         name = f"{stem}-{label}" if label else None
@@ -705,6 +710,32 @@ def _not_a_section(value: Any, model, loc: tuple, origin: str) -> str:
     why = " (as a section it would reset the fields it leaves out to their defaults)" if isinstance(value, dict) else ""
     return (f"{origin}: {dotted}: a {type(value).__name__} where the section {model.__name__} is expected{why}; "
             f"valid example: with_changes(cfg, {{{f'{dotted}.{key}'!r}: {example!r}}})")
+
+
+def _run_set_origins(raw: RawConfig, label: str, sets: dict, config_file: str) -> dict[str, str]:
+    """Where each value a study gives run ``label`` is written: ``FILE:LINE: runs[label]``, the
+    line of its grid or zip list item, its draw, or its entry under ``runs`` (a bad value of
+    a grid was named by the file alone)."""
+    data = raw.data
+    grid, zipped = data.get("grid") or {}, data.get("zip") or {}
+    mc = data.get("monte_carlo") or {}
+    out = {}
+    for key, value in sets.items():
+        if key in grid:
+            at = ("grid", key, grid[key].index(value)) if value in grid[key] else ("grid", key)
+        elif key in zipped:
+            at = ("zip", key)
+        elif key in (mc.get("draws") or {}):
+            at = ("monte_carlo", "draws", key)
+        elif key == "simulation.seed" and mc.get("vary_seed"):
+            at = ("monte_carlo", "vary_seed")
+        else:  # the first entry of runs that sets this value under a name the label starts with
+            items = [(i, item) for i, item in enumerate(data.get("runs") or [])
+                     if isinstance(item, dict) and (item.get("set") or {}).get(key, object()) == value]
+            named = [i for i, item in items if label.startswith(str(item.get("name") or ""))]
+            at = ("runs", named[0], "set", key) if named else ("runs",)
+        out[key] = f"{_where(raw.sources, at, config_file)}: runs[{label}]"
+    return out
 
 
 def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path,
