@@ -611,7 +611,8 @@ def reproduce(
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes"),
     out: Path = typer.Option(Path("reports/paper"), "--out", "-o", help="Directory for results and reports"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
-    json_out: bool = _flag("--json", help="Print the verdicts as JSON keyed by claim number"),
+    json_out: bool = _flag("--json", help="Print the verdicts as JSON keyed by claim number (with --variant: "
+                                          "{variant, claims, paper}, each keyed so)"),
     no_report: bool = _flag("--no-report", help="Skip the HTML/PDF documents"),
     sensitivity: bool = _flag("--sensitivity",
                                      help="Also run the four sensitivity studies (14 runs, N up to 48: 15-65 s)"),
@@ -639,7 +640,14 @@ def reproduce(
                               f"({', '.join(COMPARED_VARIANTS)}), so it cannot take its place; valid example: "
                               f"--variant {others[0]}")
         if variant not in others:
-            raise ConfigError(f"--variant {variant}: not another controller variant; valid example: "
+            import difflib
+
+            guess = difflib.get_close_matches(variant, others, n=1)
+            if guess and variant != "dlmpc":
+                raise ConfigError(f"--variant {variant}: unknown variant; did you mean '{guess[0]}'?")
+            what = ("the paper's method, which tsnr reproduce judges without --variant" if variant == "dlmpc"
+                    else "not another controller variant")
+            raise ConfigError(f"--variant {variant}: {what}; valid example: "
                               f"--variant {others[0]}" + (f" (one of {', '.join(others)})" if len(others) > 1 else ""))
         if update_baseline:
             raise ConfigError("--update-baseline records the paper's method only; drop --variant")
@@ -726,7 +734,7 @@ def audit(
     out: Path = typer.Option(Path("results/audit"), "--out", "-o", help="Directory of the audit's runs and audit.json"),
     configs: Path = typer.Option(Path("configs/paper"), "--configs", help="Directory of the figure configs"),
     json_out: bool = _flag("--json", help="Print the JSON document on standard output"),
-    pdf: bool = _flag("--pdf", help="Also write reports/audit.pdf"),
+    pdf: bool = _flag("--pdf", help="Also write the PDF beside the HTML (reports/audit.pdf by default)"),
     html: Path = typer.Option(Path("reports/audit.html"), "--html", help="Where the HTML document goes"),
     screen: Optional[str] = typer.Option(None, "--screen", help="'morris': SALib's Morris screening of the numeric axes"),
     trajectories: Optional[int] = typer.Option(None, "--trajectories", min=2,

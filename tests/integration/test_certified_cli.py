@@ -68,6 +68,10 @@ def test_an_audit_of_a_variant_judges_the_runs_reproduce_variant_makes(configs_d
 def test_reproduce_refuses_an_unknown_variant_in_one_line(cli):
     code, out, err = cli("reproduce", "--variant", "mpc", "--quick", "--no-report")
     assert code == 2 and "--variant mpc" in err and "dlmpc-certified" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli("reproduce", "--variant", "dlmpc-certifed", "--quick", "--no-report")
+    assert code == 2 and err.strip() == "tsnr: error: --variant dlmpc-certifed: unknown variant; did you mean 'dlmpc-certified'?"
+    code, _, err = cli("reproduce", "--variant", "dlmpc", "--quick", "--no-report")
+    assert code == 2 and "--variant dlmpc: the paper's method, which tsnr reproduce judges without --variant" in err
 
 
 @pytest.mark.parametrize("variant", ["dlmpc-nominal", "dmpc", "auxiliary"])

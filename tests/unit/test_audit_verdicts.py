@@ -74,6 +74,8 @@ def test_rests_on_names_the_axes_that_flip_with_the_nearest_flip_first():
      "controller.horizon]\n", ":4:", "controller.horizon is not declared under axes"),
     ("axis:\n  net.spacecraft_mass_kg: {values: [10], provenance: ours}\n", ":1:", "did you mean 'axes'"),
     ("axes:\n  net.spacecraft_mass_kg: {values: [10], provenance: ours}\n", ":2:", "at least two distinct values"),
+    # it said "empty config (no settings); to run the defaults, write `extends: base.yaml`"
+    ("# nothing yet\n", ": empty audit file", "an audit scans at least one axis"),
 ])
 def test_the_audit_file_is_checked_with_file_and_line(tmp_path, text, where, message):
     path = tmp_path / "audit.yaml"
@@ -118,3 +120,16 @@ def test_format_summary_says_how_many_entries_it_leaves_out():
            "... and 2 more (see the HTML)" in text
     assert "would hold with: controller.u_max_mps2 = 0.005946\n" in text
     assert "more" not in format_summary(_summary_doc(False), top=6)
+
+
+def test_claim_numbers_and_the_run_count_read_as_what_they_are():
+    from tsnr_cli.report.audit import computed_text
+    from tsnr_cli.report.tables import numbers_text
+
+    # "(claims 1-5)" titled the verdicts of claims [1, 5]
+    assert numbers_text([1, 5]) == "1, 5" and numbers_text([1, 2, 7]) == "1, 2, 7" and numbers_text([4]) == "4"
+    assert numbers_text([1, 2, 3, 4, 5]) == "1-5"
+    # "39 computed by this audit, the others reused" when none was reused
+    assert computed_text({"runs": 39, "computed": 39}) == "all computed by this audit"
+    assert computed_text({"runs": 39, "computed": 0}) == "all reused"
+    assert computed_text({"runs": 39, "computed": 3}) == "3 computed by this audit, the others reused"

@@ -92,6 +92,16 @@ class AuditFile:
     set_where: dict[str, str] = field(default_factory=dict)
 
 
+def _empty_yaml(path: Path) -> bool:
+    """Whether a file holds no YAML document (blank, or comments only)."""
+    import yaml
+
+    try:
+        return yaml.safe_load(path.read_bytes()) is None
+    except (yaml.YAMLError, OSError, ValueError):
+        return False  # load_raw names what is wrong with it
+
+
 def load_audit(path: str | Path) -> AuditFile:
     """Read and check an audit file's structure (each problem: one line with file:line)."""
     from tsnr_cli.config.loading import AUDIT_KEYS, file_kind, load_raw
@@ -99,6 +109,9 @@ def load_audit(path: str | Path) -> AuditFile:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such audit file (example: tsnr audit configs/paper/audit.yaml)")
+    if _empty_yaml(path):  # load_raw's advice for an empty config (extends: base.yaml) is no audit's
+        raise ConfigError(f"{path}: empty audit file (no claims, set, axes or maps); an audit scans at least one "
+                          f"axis (example: configs/paper/audit.yaml)")
     raw = load_raw(path)
     data = raw.data
 

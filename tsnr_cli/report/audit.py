@@ -145,6 +145,13 @@ def map_figure(m: dict, base_point: dict, metric_name: str, threshold: tuple[str
     return fig
 
 
+def computed_text(doc: dict) -> str:
+    """How many of the audit's distinct runs it computed itself, the others being reused."""
+    if doc["computed"] == doc["runs"]:
+        return "all computed by this audit"
+    return f"{doc['computed']} computed by this audit, the others reused" if doc["computed"] else "all reused"
+
+
 def _link(path: str, html: Path) -> str:
     return os.path.relpath(Path(path).resolve(), Path(html).resolve().parent)
 
@@ -200,7 +207,7 @@ def write_audit_document(doc: dict, html: Path, pdf: bool = False) -> list[Path]
     text = env.get_template("audit.html.j2").render(
         title="tsnr audit: what each verdict rests on", version=__version__, doc=doc, claims=claims, short=_short,
         generated=generated_now(), verdict_words=verdict_words, more_text=more_text, top=SUMMARY_TOP,
-        scan_legend=SCAN_LEGEND, map_legend=MAP_LEGEND)
+        scan_legend=SCAN_LEGEND, map_legend=MAP_LEGEND, computed=computed_text(doc))
     html.write_text(text)
     written = [html]
     if pdf:
@@ -223,14 +230,14 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     from tsnr_cli.experiments.audit import COUNTS, METRIC_NAMES, outlook, set_text, stored_threshold, verdict_words
     from tsnr_cli.report.document import _Pdf, generated_now
     from tsnr_cli.report.style import drawing_into, styled
-    from tsnr_cli.report.tables import Cell, Column, Table
+    from tsnr_cli.report.tables import Cell, Column, Table, numbers_text
 
     title = "tsnr audit" + (" (quick)" if doc["quick"] else "")
     pdf = _Pdf(path, title)
     mode = "quick mode: 20-s runs" if doc["quick"] else "the figure configs' runs"
     pdf.summary_page(f"{title}: what each verdict rests on", (
         f"Generated {generated_now()} by tsnr {__version__} from {doc['audit_file']} ({mode}): {doc['runs']} distinct "
-        f"runs ({doc['computed']} computed by this audit, the others reused), wall time {doc['wall_time_s']:.0f} s. "
+        f"runs ({computed_text(doc)}), wall time {doc['wall_time_s']:.0f} s. "
         f"Code {doc['code']['git_commit'] or 'outside git'}. Each claim is judged on its own figure config's runs, "
         "as tsnr reproduce judges it, with one axis value (a scan) or two (a map) changed."), [
         *([("every run with set", set_text(doc))] if doc.get("set") else []),
@@ -243,7 +250,8 @@ def _write_pdf(doc: dict, path: Path) -> Path:
     tables = []
     for first in range(0, len(doc["claims"]), 5):  # five claims a table: their texts wrap over several lines
         part = doc["claims"][first:first + 5]
-        tables.append(Table(f"audit-{first}", f"The verdicts (claims {part[0]['id']}-{part[-1]['id']})", columns,
+        tables.append(Table(f"audit-{first}", f"The verdicts (claim{'s' if len(part) > 1 else ''} "
+                            f"{numbers_text([c['id'] for c in part])})", columns,
                             [f"{c['id']}. {c['text']}" for c in part],
                             [[Cell(verdict_words(c["at_paper"])), Cell(": ".join(outlook(c)))] for c in part],
                             label_header="claim (paper)"))
@@ -261,7 +269,7 @@ def _write_pdf(doc: dict, path: Path) -> Path:
                 # the bottom 6 % is the legend's and the footer's (page number, title)
                 page = Figure(figsize=pdf.A4_LANDSCAPE, layout=ConstrainedLayoutEngine(rect=(0, 0.06, 1, 0.94)))
                 page.suptitle(f"Claim {c['id']}: {c['text']}", fontsize=11, weight="bold")
-                page.text(0.5, 0.032, "; ".join(dict.fromkeys(legend)).format(metric=name) + ".", ha="center",
+                page.text(0.5, 0.032, ". ".join(dict.fromkeys(legend)).format(metric=name) + ".", ha="center",
                           va="bottom", fontsize=8, color="0.25", wrap=True, in_layout=False)
                 slots = iter(page.subfigures(rows, cols).flat)
                 # each plot draws into the next slot of the page instead of a figure of its own

@@ -156,6 +156,14 @@ def verdict_text(v) -> str:
     return f"{text}; fragile, read as undecided: {v.fragile}" if v.fragile else text
 
 
+def numbers_text(numbers: Sequence[int]) -> str:
+    """'1-5' for consecutive numbers, else '1, 5' (a range read as every claim in it)."""
+    numbers = list(numbers)
+    if len(numbers) > 2 and numbers == list(range(numbers[0], numbers[-1] + 1)):
+        return f"{numbers[0]}-{numbers[-1]}"
+    return ", ".join(map(str, numbers))
+
+
 def claims_tables(verdicts: Sequence, per_table: int = 5) -> list[Table]:
     """The claims (:class:`~tsnr_cli.analysis.claims.Verdict`: claim, measured, threshold,
     verdict), ``per_table`` to a table (their texts wrap over several lines): the reproduce
@@ -164,7 +172,7 @@ def claims_tables(verdicts: Sequence, per_table: int = 5) -> list[Table]:
     tables = []
     for first in range(0, len(verdicts), per_table):
         part = verdicts[first:first + per_table]
-        numbers = f"{part[0].number}-{part[-1].number}" if len(part) > 1 else f"{part[0].number}"
+        numbers = numbers_text([v.number for v in part])
         tables.append(Table(f"claims-{first}", f"The paper's claim{'s' if len(part) > 1 else ''} ({numbers})", columns,
                             [f"{v.number}. {v.claim}" for v in part],
                             [[Cell(v.measured), Cell(v.threshold), Cell(verdict_text(v))] for v in part],
