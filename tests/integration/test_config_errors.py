@@ -32,6 +32,9 @@ CASES = [
      ["bad.yaml:3: runs[horizn-3]: controller.horizn: unknown key; did you mean 'horizon'?"]),
     ("runs-bad-value", "runs:\n  - {name: a, set: {controller.horizon: 3}}\n  - {name: b, set: {controller.horizon: -2}}\n", [],
      ["bad.yaml:4: runs[b]: controller.horizon: Input should be greater than or equal to 1 (got -2)"]),
+    # YAML keeps the last of two equal keys without a word
+    ("key-twice", "controller:\n  horizon: 3\n  horizon: 4\n", [],
+     ["bad.yaml:4: controller.horizon: given twice in the same section (first at line 3); keep one"]),
     # a value listed twice (it said "two runs share the name 'horizon-3'; give each a distinct name")
     ("grid-value-twice", "grid:\n  controller.horizon: [3, 5, 3]\n", [],
      ["bad.yaml:3: grid.controller.horizon: lists 3 twice; each value of a grid axis is one run (example: grid: "

@@ -65,10 +65,18 @@ class RunSpec:
 
 
 def _line_map(node, prefix: tuple, out: dict, file: str) -> None:
+    """The line of every key and list item; a key given twice in one mapping is refused (YAML
+    keeps the last one without a word: `horizon: 3` then `horizon: 4` ran with 4)."""
     if isinstance(node, yaml.MappingNode):
+        first: dict = {}
         for key, value in node.value:
             path = prefix + (key.value,)
-            out[path] = (file, key.start_mark.line + 1)
+            line = key.start_mark.line + 1
+            if key.value in first:
+                raise ConfigError(f"{file}:{line}: {'.'.join(map(str, path))}: given twice in the same section (first "
+                                  f"at line {first[key.value]}); keep one (YAML would silently take the last)")
+            first[key.value] = line
+            out[path] = (file, line)
             _line_map(value, path, out, file)
     elif isinstance(node, yaml.SequenceNode):
         for i, value in enumerate(node.value):
