@@ -358,3 +358,14 @@ def test_the_input_bound_warning_of_a_resolved_config_points_at_u_max(configs_di
     line = next(n for n, text in enumerate(path.read_text().splitlines(), 1) if "u_max_mps2: 0.001" in text)
     code, out, err = cli("validate", path)
     assert code == 0 and f"tsnr: warning: {path}:{line}: controller.u_max_mps2: the disturbance's own bound" in err
+
+
+def test_validate_of_several_files_checks_every_one(tmp_path, configs_dir, cli):
+    # it stopped at the first bad file: the ones after it were never checked
+    bad1 = write(tmp_path, configs_dir, "controller:\n  horizn: 3\n", "bad1.yaml")
+    bad2 = write(tmp_path, configs_dir, "controller:\n  horizon: 0\n", "bad2.yaml")
+    code, out, err = cli("validate", configs_dir / "f1.yaml", bad1, bad2, configs_dir / "f2.yaml")
+    assert code == 2
+    assert [ln.split(":")[0] for ln in err.splitlines() if ln.startswith("tsnr: error")] == ["tsnr"] * 2
+    assert "bad1.yaml:3: controller.horizn" in err and "bad2.yaml:3: controller.horizon" in err
+    assert "f1.yaml: ok" in out and "f2.yaml: ok" in out
