@@ -74,6 +74,11 @@ def test_rests_on_names_the_axes_that_flip_with_the_nearest_flip_first():
      "controller.horizon]\n", ":4:", "controller.horizon is not declared under axes"),
     ("axis:\n  net.spacecraft_mass_kg: {values: [10], provenance: ours}\n", ":1:", "did you mean 'axes'"),
     ("axes:\n  net.spacecraft_mass_kg: {values: [10], provenance: ours}\n", ":2:", "at least two distinct values"),
+    # a misspelt key of an axis read as the generic shape message
+    ("axes:\n  net.spacecraft_mass_kg:\n    vals: [10, 20]\n    provenance: ours\n", ":3:",
+     "axes.net.spacecraft_mass_kg.vals: unknown key; did you mean 'values'?"),
+    ("axes:\n  net.spacecraft_mass_kg: {values: [10, 20], provenance: ours, bse: 10}\n", ":2:",
+     "axes.net.spacecraft_mass_kg.bse: unknown key; did you mean 'base'?"),
     # it said "empty config (no settings); to run the defaults, write `extends: base.yaml`"
     ("# nothing yet\n", ": empty audit file", "an audit scans at least one axis"),
 ])

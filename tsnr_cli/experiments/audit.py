@@ -92,6 +92,10 @@ class AuditFile:
     set_where: dict[str, str] = field(default_factory=dict)
 
 
+#: the keys of an axis of an audit file
+AXIS_KEYS = ("values", "provenance", "base")
+
+
 def _empty_yaml(path: Path) -> bool:
     """Whether a file holds no YAML document (blank, or comments only)."""
     import yaml
@@ -149,7 +153,15 @@ def load_audit(path: str | Path) -> AuditFile:
     axes = {}
     for name, spec in axes_raw.items():
         key = ("axes", name)
-        if not isinstance(spec, dict) or set(spec) - {"values", "provenance", "base"} or "values" not in spec:
+        if isinstance(spec, dict):
+            for k in spec:  # a misspelt key is named (vals, bse read as the generic shape message)
+                if k not in AXIS_KEYS:
+                    import difflib
+
+                    guess = difflib.get_close_matches(str(k), AXIS_KEYS, n=1)
+                    raise fail(key + (k,), "unknown key; " + (f"did you mean '{guess[0]}'?" if guess else
+                                                             f"an axis takes {', '.join(AXIS_KEYS)}"))
+        if not isinstance(spec, dict) or "values" not in spec:
             raise fail(key, "must be {values: [...], provenance: paper|ours|reconstruction} and optionally base "
                        "(example: {values: [10, 20, 60], provenance: ours})")
         values = spec["values"]
