@@ -32,6 +32,9 @@ CASES = [
      ["bad.yaml:3: runs[horizn-3]: controller.horizn: unknown key; did you mean 'horizon'?"]),
     ("runs-bad-value", "runs:\n  - {name: a, set: {controller.horizon: 3}}\n  - {name: b, set: {controller.horizon: -2}}\n", [],
      ["bad.yaml:4: runs[b]: controller.horizon: Input should be greater than or equal to 1 (got -2)"]),
+    # damping alone is the auxiliary law's only without a bandwidth from the variant's preset
+    ("damping-without-bandwidth", "controller:\n  aux_damping: 0.5\n", [],
+     ["controller.aux_damping", "needs aux_bandwidth_radps as well"]),
     # YAML keeps the last of two equal keys without a word
     ("key-twice", "controller:\n  horizon: 3\n  horizon: 4\n", [],
      ["bad.yaml:4: controller.horizon: given twice in the same section (first at line 3); keep one"]),

@@ -128,6 +128,21 @@ def test_unsaturated_level_set_is_the_largest_one():
     assert abs(g[a] @ z) == pytest.approx(headroom[a], rel=1e-9)
 
 
+def test_an_input_bound_below_the_reference_input_says_there_is_no_unsaturated_set():
+    from tsnr_cli.model.theory import format_saturation
+
+    q_e, q_chi, _ = designed_lyapunov_weights(A, B, K_CERT, *OBS)
+    u_n_max = np.array([0.008, 0.0065, 0.0088])
+    sat = unsaturated_level_set(K_CERT, q_e, q_chi, 0.007, u_n_max, np.zeros((1, 6)), 0.0)
+    assert sat.level == 0.0
+    first = format_saturation(sat, ["S1"]).splitlines()[0]
+    # it said "unsaturated on V <= 0", a set that does not exist
+    assert first.startswith("Auxiliary law: no level set of V on which it is unsaturated: the reference input "
+                            "alone reaches u_max on axis x, z")
+    assert "unsaturated on V <=" in format_saturation(unsaturated_level_set(
+        K_CERT, q_e, q_chi, 0.02, u_n_max, np.zeros((1, 6)), 0.0), ["S1"])
+
+
 def test_saturation_report_of_the_paper_scenario_says_the_start_is_saturated():
     sat = saturation_level_set(ExperimentConfig(controller={"variant": "dlmpc-certified"}), 0.003)
     assert sat.level > 0 and not any(sat.initial_inside)  # 4 m initial errors at 0.02 m/s^2
@@ -195,3 +210,18 @@ def test_embedding_over_the_horizon_tracks_a_constant_disturbance_without_offset
     assert steady_state_error(embedding_horizon=True, input_deviation=True, terminal_cost=True) < 1e-5
     # the paper's first-step embedding leaves an offset of the order of f / (Q/R)
     assert steady_state_error() > 1e-3
+
+
+def test_the_certified_variant_takes_a_damping_alone_with_its_preset_bandwidth(configs_dir):
+    import warnings
+
+    from tsnr_cli import load_config
+    from tsnr_cli.model.design import auxiliary_gain
+
+    # refused: "needs aux_bandwidth_radps as well", though the preset gives the bandwidth
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c = load_config(configs_dir / "f3.yaml", {"controller.variant": "dlmpc-certified",
+                                                  "controller.aux_damping": 0.5}).controller
+    w = 0.1   # CERTIFIED_BANDWIDTH_RADPS
+    assert np.allclose(auxiliary_gain(c), np.hstack([w**2 * np.eye(3), 2 * 0.5 * w * np.eye(3)]))

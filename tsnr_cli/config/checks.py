@@ -109,7 +109,9 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         if backend_class(c.solver).paper_problem_only:
             return "controller.solver", (f"{c.solver} is the reference of the paper's problem only, not of this "
                                          f"variant's {', '.join(paper_only)}; valid example: solver: ipm (or clarabel)")
-    if c.aux_damping is not None and c.aux_bandwidth_radps is None:
+    # dlmpc-certified without gains of its own takes its preset bandwidth (model.design)
+    preset_bandwidth = c.variant == "dlmpc-certified" and not c.explicit_gain_fields()
+    if c.aux_damping is not None and c.aux_bandwidth_radps is None and not preset_bandwidth:
         return "controller.aux_damping", "needs aux_bandwidth_radps as well; valid example: aux_bandwidth_radps: 0.1"
     for key, n in (("Q", 6), ("R", 3), ("P", 6), ("Q_e", 6), ("Q_chi", 12)):
         mat = as_matrix(getattr(c, key), n)

@@ -610,8 +610,13 @@ def unsaturated_level_set(k_gain, q_e, q_chi, u_max: float, u_n_max, e0, rho: fl
 
 def format_saturation(sat: SaturationLevelSet, agent_labels: Sequence) -> str:
     """The saturation part of the ``tsnr check`` report (SaturationLevelSet in words)."""
-    lines = [f"Auxiliary law unsaturated on V <= {sat.level:.5g} (headroom u_max - max|u_n| per axis "
-             + ", ".join(f"{h:.4g}" for h in sat.headroom) + " m/s^2)."]
+    heads = ", ".join(f"{h:.4g}" for h in sat.headroom)
+    short = [a for a, h in zip("xyz", sat.headroom) if h <= 0]
+    if short:  # 'unsaturated on V <= 0' read as a set that exists
+        lines = [f"Auxiliary law: no level set of V on which it is unsaturated: the reference input alone reaches "
+                 f"u_max on axis {', '.join(short)} (headroom u_max - max|u_n| per axis {heads} m/s^2)."]
+    else:
+        lines = [f"Auxiliary law unsaturated on V <= {sat.level:.5g} (headroom u_max - max|u_n| per axis {heads} m/s^2)."]
     for lab, v, inside in zip(agent_labels, sat.initial, sat.initial_inside):
         lines.append(f"  {lab}: V(0) = {v:.5g}  {'inside' if inside else 'OUTSIDE: the law starts saturated'}")
     if math.isnan(sat.rho_level):
