@@ -265,7 +265,7 @@ def test_a_document_given_claims_heads_with_them_in_html_and_pdf(stored, tmp_pat
     pages = subprocess.run([PDFTOTEXT, "-layout", str(out["pdf"]), "-"], check=True, capture_output=True,
                            text=True).stdout.split("\f")
     flat = " ".join(pages[1].split())
-    assert "The paper's claims (4-5)" in flat and "NOT reproduced" in flat and "ratio <= 1.25" in flat
+    assert "The paper's claims (4, 5)" in flat and "NOT reproduced" in flat and "ratio <= 1.25" in flat
     # a document without claims has no such section
     assert 'id="claims"' not in render_report([stored["f1"]], tmp_path / "n.html")["html"].read_text()
 
