@@ -750,7 +750,7 @@ def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, 
                        origins: str | dict[str, str]) -> None:
     """A ``--set`` of a field the study varies between its runs would give every run that
     one value under names that say otherwise: refused, pointing at the study's own axis
-    (``origin``: how the message names the value, see :func:`set_where`)."""
+    (``origins``: how the message names each value, see :func:`origin_of` and :func:`set_where`)."""
     axes = list(dict.fromkeys(k for _, sets in runs for k in sets))
     for key, value in cli.items():
         origin = origin_of(origins, key)
