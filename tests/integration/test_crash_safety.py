@@ -300,6 +300,7 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
         time.sleep(0.05)
     workers = children_of(proc.pid)
     assert len(workers) >= 2
+    started = {p.name for p in out.glob("*.h5")}
     proc.send_signal(sig)
     proc.wait(timeout=60)
     deadline = time.time() + 10
@@ -307,10 +308,13 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
         time.sleep(0.1)
     assert not [p for p in workers if alive(p)], "workers outlived their parent"
     statuses = {load_result(p).attrs["status"] for p in out.glob("*.h5") if steps_on_disk(p) >= 0}
-    # the workers closed their runs on the way out: none is left 'running' (in two CI runs of
-    # the whole suite the SIGINT case found every run complete, which five runs of the module
-    # and of the suite up to it outside CI did not; a run left open would still fail here)
+    # the workers closed their runs on the way out: none is left 'running' (a run can end
+    # complete in the moments before its worker sees the signal)
     assert statuses and statuses <= {"complete", "interrupted"}, statuses
+    # a worker whose run a signal stopped takes no more work: it went on with the run queued
+    # for it, which ran to the end (SIGINT) or was killed mid-run by the watchdog (SIGKILL:
+    # 'killed while running', seen in CI)
+    assert {p.name for p in out.glob("*.h5")} <= started
     res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), capture_output=True, text=True,
                          timeout=300, env=env)
     assert res.returncode == 0, res.stderr

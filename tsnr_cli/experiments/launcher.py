@@ -32,10 +32,22 @@ def warm() -> None:
         run_loop(build_scenario(cfg), lambda record, step=True: None)
 
 
+#: set in a local pool's worker process (:func:`_init_worker`)
+_IN_POOL_WORKER = False
+
+
 def _init_worker(parent_pid: int) -> None:
-    """A local pool worker: dies with its parent (:func:`tsnr_cli.experiments.run.worker_init`), then warms up."""
+    """A local pool worker: dies with its parent (:func:`tsnr_cli.experiments.run.worker_init`), then warms up.
+
+    Ctrl-C is the parent's to handle: it stops its workers with SIGTERM (a terminal sends
+    SIGINT to the whole process group, which between runs would end a worker in a traceback)."""
+    import signal
+
     from tsnr_cli.experiments.run import worker_init
 
+    global _IN_POOL_WORKER
+    _IN_POOL_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     worker_init(parent_pid)
     warm()
 
@@ -228,6 +240,15 @@ def run_to_file(args):
     try:
         execute(spec, path, force)
         return str(path), None
+    except KeyboardInterrupt:
+        if _IN_POOL_WORKER:
+            # a signal stopped the run (the parent's SIGTERM, or its death) and its file is closed,
+            # marked interrupted; a worker that went on would start the calls queued for it, one
+            # of them to be killed mid-run by the watchdog ('killed while running', seen in CI)
+            import os
+
+            os._exit(1)
+        raise
     except TsnrError as exc:
         return str(path), str(exc)
     except Exception as exc:  # a bug in one run must not take the others down
