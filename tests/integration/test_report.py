@@ -330,3 +330,45 @@ def test_a_report_refuses_what_it_would_ignore_or_label_twice(stored, cli, tmp_p
     assert code == 2 and "a report of one run has no ratios to a baseline" in err and not (tmp_path / "a.html").exists()
     code, _, err = cli("report", stored["f1"], stored["f1"], "--out", tmp_path / "b.html")
     assert code == 2 and "given twice" in err and err.count("\n") == 1
+
+
+@pytest.fixture
+def no_step_net_run(configs_dir, tmp_path, monkeypatch):
+    """A net run stopped after its initial sample, before its first step (Ctrl-C while the
+    kernels load leaves one)."""
+    import tsnr_cli.sim.loop as loop
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.experiments.run import execute
+
+    real, calls = loop._neighbour_trajs, []
+
+    def stop_at_the_first_step(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:   # the first call is the warm-up's
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loop, "_neighbour_trajs", stop_at_the_first_step)
+    path = tmp_path / "stopped.h5"
+    with pytest.raises(KeyboardInterrupt):
+        execute(load_study(configs_dir / "f3.yaml", {"simulation.duration_s": 1.0})[0], path)
+    monkeypatch.undo()
+    return path
+
+
+def test_a_run_stopped_before_its_first_step_reports_without_a_traceback(no_step_net_run, stored, tmp_path, cli):
+    from tsnr_cli.analysis.metrics import summary
+    from tsnr_cli.io.results import load_result
+    from tsnr_cli.report.document import NO_STEPS
+
+    res = load_result(no_step_net_run)
+    assert res.n_steps == 0 and not res.complete
+    # the initial sample's error read as a steady-state RMS in index.csv and show --json
+    s = summary(res)
+    assert s["steps"] == 0 and all(np.all(np.isnan(v)) for k, v in s.items() if k not in ("complete", "steps"))
+    out = render_report([no_step_net_run], tmp_path / "one.html", pdf=True)   # IndexError in the tension figure
+    assert out["figures"] == [] and {x["reason"] for x in out["skipped"]} >= {NO_STEPS}
+    both = render_report([stored["net"], no_step_net_run], tmp_path / "two.html")
+    assert "net-tension" in [f["key"] for f in both["figures"]]
+    code, text, _ = cli("show", no_step_net_run, "--json")
+    assert code == 0 and '"centre_rms_m": null' in text

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from tsnr_cli.errors import AnalysisError, ResultFileError
@@ -177,7 +179,9 @@ SUMMARY_KEYS = ("time", "state", "reference", "input", "distance", "distance_pai
 def summary(res: Result, window: float = 0.3, settle_tol_m: float = 0.1) -> dict:
     """Headline metrics of a run (steady state = the last ``window`` of it); a run that
     failed with absurd values gives inf without numpy's overflow warnings."""
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"), warnings.catch_warnings():
+        if res.n_steps == 0:  # its per-step datasets are empty (numpy warns of their means); all nan
+            warnings.simplefilter("ignore", RuntimeWarning)
         return _summary(res, window, settle_tol_m)
 
 
@@ -223,4 +227,9 @@ def _summary(res: Result, window: float, settle_tol_m: float) -> dict:
             "fallback_share": fallbacks / path.size if path.size else float("nan"),
             "solver_violation_max": float(np.nanmax(res["solver/violation"])) if res["solver/violation"].size else 0.0,
         })
+    if res.n_steps == 0:
+        # stopped before its first step: the window is the initial sample alone, and numbers
+        # from it (the initial error as a 'steady-state RMS') read as results in an index or JSON
+        return {k: v if k in ("complete", "steps") else [float("nan")] * len(v) if isinstance(v, list) else float("nan")
+                for k, v in out.items()}
     return out

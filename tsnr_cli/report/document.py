@@ -66,6 +66,10 @@ class FigureSpec:
     skip: Callable[[list[Result]], str | None]
 
 
+#: why a report of runs that stored no control step draws no figure
+NO_STEPS = "no control step stored (the run stopped before its first step): nothing to draw"
+
+
 def _one(fn):
     return lambda rs, labs, window: [("", "", fn(rs, labs))]
 
@@ -666,7 +670,7 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
             skipped.append({"title": spec.title, "reason": "not part of this document; `tsnr report` of the same "
                                                             "files draws every figure"})
             continue
-        reason = spec.skip(results)
+        reason = NO_STEPS if not any(r.n_steps for r in results) else spec.skip(results)
         if reason:
             skipped.append({"title": spec.title, "reason": reason})
         else:

@@ -799,6 +799,8 @@ def solver_figure(results: Result | Sequence[Result], labels: Sequence[str] | No
         lo, hi = float(pos.min()), float(pos.max())
         bins = np.geomspace(lo * 0.95, hi * 1.05 if hi > lo else lo * 1.5, 40)
         for (res, lab, k), w in zip(rs_labs, walls):
+            if not w.size:  # a run stopped before its first step solved nothing
+                continue
             ax_h.hist(w[w > 0], bins=bins, histtype="step", lw=1.4, color=run_colour(k) if len(rs) > 1 else "black",
                       label=(f"#{k + 1} " if len(rs) > 1 else "") + f"{lab} (median {np.median(w):.3g} ms)")
         set_log(ax_h, "x")
@@ -889,7 +891,8 @@ def net_tension_figure(results: Result | Sequence[Result], labels: Sequence[str]
                 energies.append(e)
                 # a log axis draws no zeros: say so rather than list a line that is not there
                 none = " (0 throughout)" if e.size and not np.any(e) else ""
-                axd["energy"].plot(_step_time(res, e.shape[0]) + (t[0] - _step_time(res, 1)[0]), positive(e),
+                # at the step end, as the forces above (a run stopped before its first step has none)
+                axd["energy"].plot(_step_time(res, e.shape[0]) + res.config.simulation.dt_s, positive(e),
                                    color=c, ls=ls, lw=1.0, label=f"{name}{none}" + (f" ({lab})" if len(rs) > 1 else ""))
         _log_or_linear(axd["energy"], *energies)
     for n in range(n_cables):
