@@ -137,6 +137,14 @@ def handles_errors(fn):
         except KeyboardInterrupt:
             # every result file is closed as it stood (complete or marked incomplete)
             _fail("interrupted; finished runs are kept, unfinished ones are marked incomplete", code=130)
+        except BrokenPipeError:
+            # the reader of the output went away (`tsnr show ... | head -1`): as any Unix tool, stop
+            # quietly; stdout is pointed at devnull so that Python's flush at exit raises nothing
+            import os
+            import sys
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise typer.Exit(141)  # 128 + SIGPIPE, what a shell reports for a tool killed by it
         except FileExistsError as exc:  # mkdir of an output directory where a file is
             _fail(f"{exc.filename}: a file, not a directory; give another output directory", code=2)
         except OSError as exc:  # a document or file the system refuses to write (full disk, permissions)

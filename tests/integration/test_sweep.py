@@ -335,3 +335,29 @@ def test_a_sweep_of_one_run_counts_it_in_the_singular(configs_dir, tmp_path, cli
     code, out, _ = cli("sweep", configs_dir / "f1.yaml", "-q", "--out", tmp_path / "one", "--set",
                        "simulation.duration_s=0.2", "--set", "simulation.plant=discrete")
     assert code == 0 and out.startswith("1 run: 1 computed, 0 copied, 0 reused, 0 failed; index "), out
+
+
+def test_report_of_a_sweep_that_did_not_end_says_how_to_finish_it(tmp_path, cli):
+    half = tmp_path / "half"
+    half.mkdir()
+    (half / "run-0.h5").write_bytes(b"")   # a run the sweep had started; it writes index.csv at its end
+    code, _, err = cli("report", half)
+    assert code == 2 and "no index.csv, which a sweep writes when it ends: this one did not end" in err
+    assert f"tsnr report {half}/*.h5" in err
+
+
+def test_a_reader_that_goes_away_ends_the_output_quietly(configs_dir, tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "r.h5"
+    subprocess.run([sys.executable, "-m", "tsnr_cli.cli", "run", configs_dir / "f1.yaml", "-q", "-o", path, "--set",
+                    "simulation.duration_s=0.5", "--set", "simulation.plant=discrete"], check=True, capture_output=True)
+    # `tsnr show A A A ... | head -1`: it said 'output: cannot be written (Broken pipe)' with exit 3
+    show = subprocess.Popen([sys.executable, "-m", "tsnr_cli.cli", "show", *[path] * 400], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    show.stdout.readline()
+    show.stdout.close()
+    with show.stderr:
+        err = show.stderr.read().decode()
+    assert show.wait(timeout=60) == 141 and err == "", err

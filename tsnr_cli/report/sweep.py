@@ -60,6 +60,10 @@ def load_sweep(sweep_dir: Path) -> tuple[list[SweepRun], list[str]]:
 
     index = Path(sweep_dir) / "index.csv"
     if not index.exists():
+        if any(Path(sweep_dir).glob("*.h5")):  # a sweep writes its index at the end: this one stopped before
+            raise ResultFileError(f"{sweep_dir}: no index.csv, which a sweep writes when it ends: this one did not "
+                                  f"end; run the same `tsnr sweep SWEEP.yaml -o {sweep_dir}` again to finish it (its "
+                                  f"complete runs are kept), or report its files: tsnr report {sweep_dir}/*.h5")
         raise ResultFileError(f"{sweep_dir}: no index.csv; this is not a sweep directory (run `tsnr sweep SWEEP.yaml` first)")
     with index.open(newline="") as fh:
         reader = csv.DictReader(fh)
