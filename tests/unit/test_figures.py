@@ -321,6 +321,11 @@ def test_baseline_is_found_by_label_or_file_name(rng, runs):
     assert resolve_baseline("b.h5", runs, labels) == 1
     with pytest.raises(ReportError, match="variant=dlmpc"):
         resolve_baseline("nope", runs, labels)
+    # a run name the runs share picked the first of them without a word
+    twins = [make_result(rng, "f3"), make_result(rng, "f3", **{"controller.horizon": 8})]
+    with pytest.raises(ReportError, match="baseline 'f3' names 2 of the runs; give a label or file name that names one"):
+        resolve_baseline("f3", twins, run_labels(twins))
+    assert resolve_baseline("horizon=8", twins, run_labels(twins)) == 1
 
 
 def test_pdf_table_headers_break_dotted_names_at_their_dots():

@@ -197,11 +197,17 @@ def resolve_baseline(baseline: str | None, results: Sequence[Result], labels: Se
     """
     if baseline is None:
         return 0
-    for i, (res, lab) in enumerate(zip(results, labels)):
-        p = Path(res.path)
-        if baseline in (lab, run_name(res), p.name, p.stem, str(p)) or Path(baseline).resolve() == p.resolve():
-            return i
     choices = "; ".join(f"{lab!r} ({Path(r.path).name})" for r, lab in zip(results, labels))
+    # a path names one file; otherwise every run a name fits (a run name shared by several
+    # picked the first of them without a word)
+    found = [i for i, res in enumerate(results) if Path(baseline).resolve() == Path(res.path).resolve()]
+    found = found or [i for i, (res, lab) in enumerate(zip(results, labels))
+                      if baseline in (lab, run_name(res), Path(res.path).name, Path(res.path).stem, str(res.path))]
+    if len(found) > 1:
+        raise ReportError(f"baseline {baseline!r} names {len(found)} of the runs; give a label or file name that "
+                          f"names one: {choices}")
+    if found:
+        return found[0]
     raise ReportError(f"baseline {baseline!r} is none of the runs; give a label or file name: {choices}")
 
 
