@@ -314,6 +314,20 @@ def test_best_marks_leave_out_an_interrupted_run(rng):
     assert all(row[j].ratio is None for row in acc.rows)
 
 
+def test_runs_that_differ_in_one_item_of_a_list_are_labelled_by_it(rng):
+    # a Monte Carlo draw of one initial coordinate spelt out all twelve, crowding the legends
+    base = [[0.0, -6.0, 5.0], [0.0, -2.0, 5.0], [0.0, 2.0, 5.0], [0.0, 6.0, 5.0]]
+    moved = [row[:] for row in base]
+    moved[3][0] = 0.25
+    rs = [make_result(rng, "a", **{"formation.initial_positions_m": base}),
+          make_result(rng, "b", **{"formation.initial_positions_m": moved})]
+    assert run_labels(rs) == ["initial_positions_m.3.0=0", "initial_positions_m.3.0=0.25"]
+    # many items apart: the whole value, as before
+    shifted = [[x + 1.0 for x in row] for row in base]
+    many = [rs[0], make_result(rng, "c", **{"formation.initial_positions_m": shifted})]
+    assert run_labels(many)[1].startswith("initial_positions_m=[[1.0,-5.0,6.0]")
+
+
 def test_baseline_is_found_by_label_or_file_name(rng, runs):
     labels = run_labels(runs)
     assert resolve_baseline(None, runs, labels) == 0

@@ -156,9 +156,18 @@ def run_labels(results: Sequence[Result], max_keys: int = 3) -> list[str]:
     else:
         flats = [flatten_config(r.config_dict) for r in results]
         shown = keys[:max_keys]
+        # a list field that differs in a few items is labelled by those items (a Monte Carlo
+        # draw of one initial coordinate spelt out all twelve, crowding every legend)
+        items = {k: _differing_items([f.get(k, _MISSING) for f in flats]) for k in shown}
         labels = []
         for flat in flats:
-            parts = [f"{short_name(k, keys)}={format_value(flat.get(k, _MISSING))}" for k in shown]
+            parts = []
+            for k in shown:
+                if items[k]:
+                    parts += [f"{short_name(k, keys)}.{'.'.join(map(str, at))}={format_value(_item(flat[k], at))}"
+                              for at in items[k]]
+                else:
+                    parts.append(f"{short_name(k, keys)}={format_value(flat.get(k, _MISSING))}")
             label = ", ".join(parts)
             if len(keys) > max_keys:
                 label += f" (+{len(keys) - max_keys})"
@@ -170,6 +179,29 @@ def run_labels(results: Sequence[Result], max_keys: int = 3) -> list[str]:
     stems = [Path(r.path).stem for r in results]
     tags = stems if len(set(stems)) == len(stems) else [f"{Path(r.path).parent.name}/{Path(r.path).stem}" for r in results]
     return [f"{lab} [{tag}]" if seen[lab] > 1 else lab for lab, tag in zip(labels, tags)]
+
+
+def _item(value, at: tuple):
+    for i in at:
+        value = value[i]
+    return value
+
+
+def _differing_items(values: list, most: int = 2) -> list[tuple]:
+    """The index paths at which lists of one nested shape differ, when there are at most
+    ``most`` of them (else [], and the whole value labels the run)."""
+    def leaves(v, at=()):
+        if isinstance(v, (list, tuple)):
+            return [leaf for i, x in enumerate(v) for leaf in leaves(x, at + (i,))]
+        return [(at, v)]
+
+    if not all(isinstance(v, (list, tuple)) for v in values):
+        return []
+    flat = [leaves(v) for v in values]
+    if len({tuple(at for at, _ in f) for f in flat}) != 1:   # shapes differ
+        return []
+    differ = [at for n, (at, _) in enumerate(flat[0]) if len({json.dumps(f[n][1], default=str) for f in flat}) > 1]
+    return differ if 0 < len(differ) <= most else []
 
 
 def difference_rows(results: Sequence[Result]) -> tuple[list[str], list[list[str]]]:
