@@ -90,12 +90,16 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Ex
 def _load_specs(path: str | Path, overrides: dict[str, Any] | None) -> tuple[list[RunSpec], RawConfig]:
     from tsnr_cli.config.loading import load_raw, load_study as _load
 
-    if overrides is not None and not (isinstance(overrides, dict) and all(isinstance(k, str) for k in overrides)):
-        # a list of --set texts ran into a ValueError of dict() with no word of the argument
-        raise ConfigError(f"overrides must map dotted keys to values, got {overrides!r}; valid example: "
-                          f"load_config('configs/f3.yaml', {{'simulation.duration_s': 20}})")
+    if overrides is not None:  # a list of --set texts ran into a ValueError of dict()
+        _require_changes(overrides, "overrides", "load_config('configs/f3.yaml', {'simulation.duration_s': 20})")
     raw = load_raw(path)
     return _load(path, overrides or {}, origin="overrides", raw=raw), raw
+
+
+def _require_changes(value: Any, what: str, example: str) -> None:
+    """Refuse anything but a mapping of dotted keys (``what``: the argument as messages name it)."""
+    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+        raise ConfigError(f"{what} must map dotted keys to values, got {value!r}; valid example: {example}")
 
 
 def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentConfig:
@@ -115,9 +119,9 @@ def with_changes(cfg: ExperimentConfig, changes: dict[str, Any]) -> ExperimentCo
 
     if isinstance(cfg, _RunSpec):  # a run of load_study: its config (run() takes either)
         cfg = cfg.config
-    example = "valid example: with_changes(cfg, {'simulation.duration_s': 20})"
-    if not isinstance(changes, dict) or not all(isinstance(k, str) for k in changes):
-        raise ConfigError(f"with_changes: changes must map dotted keys to values, got {changes!r}; {example}")
+    call = "with_changes(cfg, {'simulation.duration_s': 20})"
+    example = f"valid example: {call}"
+    _require_changes(changes, "with_changes: changes", call)
     for key, value in changes.items():
         if key.split(".")[0] in STUDY_KEYS:
             raise ConfigError(f"{set_where('changes', key, value)}: {key.split('.')[0]} declares several runs, and with_changes "
