@@ -290,15 +290,13 @@ def validate(
     from tsnr_cli.config.loading import dump_config, load_study
     from tsnr_cli.model.disturbances import design_bound
 
-    failed = 0
+    status = 0
     for config in configs:
         try:
             specs = load_study(config, set_)
         except TsnrError as exc:  # this file's one line; the files after it are still checked
-            if len(configs) == 1:
-                raise
             typer.echo(f"tsnr: error: {exc}", err=True)
-            failed += 1
+            status = max(status, exc.exit_status)
             continue
         _warn(specs)
         for spec in specs:
@@ -313,8 +311,8 @@ def validate(
             )
             if full:
                 typer.echo(dump_config(c))
-    if failed:
-        raise typer.Exit(2)
+    if status:
+        raise typer.Exit(status)
 
 
 @app.command()

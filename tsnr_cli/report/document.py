@@ -575,18 +575,20 @@ def _render(job: _Job, pdf_path: Path | None):
 # --------------------------------------------------------------------------- entry point
 
 
-def _load(paths: Sequence[Path | str]) -> list[Result]:
+def _load(paths: Sequence[Path | str | Result]) -> list[Result]:
+    """The results of ``paths``, loaded here unless a caller loaded them already."""
     if not paths:
         raise ReportError("no result files given; pass one or more .h5 files written by `tsnr run`")
     seen = {}
     for p in paths:
-        if Path(p).resolve() in seen:  # a comparison of a run with itself, labelled twice alike
-            raise ReportError(f"{p}: given twice (as {seen[Path(p).resolve()]} too); give each result file once")
-        seen[Path(p).resolve()] = p
-    return [load_result(p) for p in paths]
+        path = Path(p.path if isinstance(p, Result) else p)
+        if path.resolve() in seen:  # a comparison of a run with itself, labelled twice alike
+            raise ReportError(f"{path}: given twice (as {seen[path.resolve()]} too); give each result file once")
+        seen[path.resolve()] = path
+    return [p if isinstance(p, Result) else load_result(p) for p in paths]
 
 
-def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: str | None = None,
+def render_report(paths: Sequence[Path | str | Result], out_html: Path, pdf: bool = False, title: str | None = None,
                   baseline: str | None = None, window: float = 0.3,
                   figures: Sequence[str] | None = None, claims: Sequence | None = None) -> dict:
     """Write a report of stored runs: a self-contained HTML file and optionally a PDF.
@@ -598,7 +600,7 @@ def render_report(paths: list[Path], out_html: Path, pdf: bool = False, title: s
     Parameters
     ----------
     paths : list of Path
-        Result files written by ``tsnr run``.
+        Result files written by ``tsnr run`` (or their loaded :class:`Result` objects).
     out_html : Path
         The HTML file to write (its folder is created).
     pdf : bool

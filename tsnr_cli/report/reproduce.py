@@ -36,8 +36,8 @@ def figure_document(args):
     from tsnr_cli.report import render_report
 
     paths, target, pdf, title, figures, config_name = args
-    claims = claims_of(config_name, [load_result(p) for p in paths])
-    render_report(paths, target, pdf=pdf, title=title, figures=figures, claims=claims)
+    results = [load_result(p) for p in paths]  # loaded once, for the claims and the document
+    render_report(results, target, pdf=pdf, title=title, figures=figures, claims=claims_of(config_name, results))
     return target
 
 
