@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -47,9 +48,12 @@ def main() -> None:
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="tsnr-bench-docs-"))
     times = {"pool": [], "after": []}
-    for n in range(args.repeats):
-        for mode in (("pool", "after") if n % 2 == 0 else ("after", "pool")):
-            times[mode].append(timed(mode, work, n, not args.full))
+    try:
+        for n in range(args.repeats):
+            for mode in (("pool", "after") if n % 2 == 0 else ("after", "pool")):
+                times[mode].append(timed(mode, work, n, not args.full))
+    finally:  # every repetition's runs and documents: hundreds of MB with --full
+        shutil.rmtree(work, ignore_errors=True)
     pool, after = statistics.median(times["pool"]), statistics.median(times["after"])
     for mode in ("pool", "after"):
         print(f"documents {mode:5s}  median {statistics.median(times[mode]):6.1f} s   runs: "
