@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 
 from tsnr_cli.config.loading import load_study
-from tsnr_cli.experiments.cache import is_current, physics_key
+from tsnr_cli.experiments.cache import computed_file, is_current, physics_key
 from tsnr_cli.experiments.launcher import Launcher, launch, plan
 from tsnr_cli.io.results import load_result
 
@@ -36,7 +36,7 @@ def test_same_physics_is_computed_once_and_copied(tmp_path, configs_dir):
                                                                   ("complete", None, None)]
     with h5py.File(paths[0]) as a, h5py.File(paths[1]) as b, h5py.File(paths[2]) as c:
         assert "computed_as" not in a.attrs and "computed_as" not in c.attrs
-        assert b.attrs["computed_as"] == paths[0].name
+        assert b.attrs["computed_as"] == str(paths[0].resolve())
         assert b.attrs["name"] == specs[1].name and a.attrs["name"] == specs[0].name
         assert "controller.embedding" in b.attrs["overrides"]
     first, copy, other = (load_result(p) for p in paths)
@@ -44,6 +44,15 @@ def test_same_physics_is_computed_once_and_copied(tmp_path, configs_dir):
     assert not np.array_equal(first.data["state"], other.data["state"])
     assert all(is_current(p, s) for p, s in zip(paths, specs))
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_the_computed_file_of_a_run_and_of_its_copies_is_the_same(tmp_path):
+    """A copy names the computed file by its absolute path; files written before that hold
+    the bare name of a file beside them, which still resolves to the same file."""
+    own = tmp_path / "d" / "copy.h5"
+    assert computed_file({}, own) == own.resolve()
+    assert computed_file({"computed_as": str(tmp_path / "e" / "run.h5")}, own) == (tmp_path / "e" / "run.h5")
+    assert computed_file({"computed_as": "run.h5"}, own) == (tmp_path / "d" / "run.h5").resolve()
 
 
 def test_reproduce_copies_a_missing_run_from_its_stored_twin(tmp_path, configs_dir):
@@ -62,7 +71,7 @@ def test_reproduce_copies_a_missing_run_from_its_stored_twin(tmp_path, configs_d
     assert any("copies of stored runs" in line for line in lines), lines
     assert not any("running" in line for line in lines), lines
     with h5py.File(paths[1]) as b:
-        assert b.attrs["computed_as"] == paths[0].name
+        assert b.attrs["computed_as"] == str(paths[0].resolve())
     assert is_current(paths[1], specs[1])
 
 
@@ -132,7 +141,7 @@ def test_the_run_store_shares_runs_between_commands_by_their_physics(tmp_path, c
         assert p.copied == {0: entry} and p.computed == [1]
         p.run(launcher)
     with h5py.File(later) as f:
-        assert f.attrs["computed_as"] == first.name and f.attrs["name"] == specs[1].name
+        assert f.attrs["computed_as"] == str(first.resolve()) and f.attrs["name"] == specs[1].name
     assert np.array_equal(load_result(first).data["state"], load_result(later).data["state"])
     assert store.find(specs[2]) is not None         # what the second plan computed was added
     # an entry that is not a complete run is never used

@@ -316,11 +316,13 @@ def test_runs_copied_from_the_run_store_are_counted_and_indexed_as_copies(sweep_
     assert [row["copy_of"] for row in computed] == [""] * 8
     with open(tmp_path / "b" / "index.csv") as fh:
         rows = list(csv.DictReader(fh))
-    # each copy names the run it was computed as (the store keeps that run's name)
-    assert [(row["status"], row["copy_of"]) for row in rows] == [("complete", row["file"]) for row in computed]
+    # each copy names the file it was computed as, relative to its own directory (the bare
+    # name, the same as the row's own file, did not say it was another directory's)
+    assert [(row["status"], row["copy_of"]) for row in rows] == [("complete", f"../a/{row['file']}")
+                                                                  for row in computed]
     for row in rows:
         assert np.array_equal(load_result(tmp_path / "b" / row["file"])["state"],
-                              load_result(tmp_path / "a" / row["copy_of"])["state"])
+                              load_result(tmp_path / "b" / row["copy_of"])["state"])
     # a rerun reuses every file and writes the same index (it said 'reused' and lost copy_of)
     again = (tmp_path / "b" / "index.csv").read_text()
     code, out, _ = cli("sweep", path, "-q", "--out", tmp_path / "b")

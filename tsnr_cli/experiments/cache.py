@@ -67,8 +67,19 @@ def copy_run(source: Path, spec: RunSpec, path: Path) -> None:
         with h5py.File(tmp, "r+") as f:
             for key, value in spec_attrs(spec).items():
                 f.attrs[key] = value
-            f.attrs["computed_as"] = str(f.attrs.get("computed_as", source.name))
+            f.attrs["computed_as"] = str(f.attrs.get("computed_as", Path(source).resolve()))
         tmp.replace(path)
+
+
+def computed_file(attrs: dict, path: str | Path) -> Path:
+    """The file that was computed for the data of the run at ``path``: its ``computed_as``
+    when it is a copy (an absolute path; older files hold a bare name, of a file beside it),
+    else the file itself. Equal for a run and all its copies."""
+    own = Path(path).resolve()
+    name = attrs.get("computed_as")
+    if not name:
+        return own
+    return own.parent / Path(str(name))  # an absolute path stays itself
 
 
 #: where runs are shared between commands unless TSNR_STORE names another directory
@@ -120,5 +131,5 @@ class RunStore:
         shutil.copyfile(computed, tmp)
         with h5py.File(tmp, "r+") as f:
             f.attrs["physics_key"] = physics_key(spec)
-            f.attrs["computed_as"] = str(f.attrs.get("computed_as", Path(computed).name))
+            f.attrs["computed_as"] = str(f.attrs.get("computed_as", Path(computed).resolve()))
         tmp.replace(target)

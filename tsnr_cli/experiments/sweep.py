@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import os
 import re
 from pathlib import Path
 
@@ -68,11 +69,12 @@ def index_entry(oc) -> tuple[str, dict]:
     """(status, headline metrics) of one run's outcome, read from its file: the file's own
     status (``complete`` also for a file this sweep reused, so that a rerun writes the same
     index), and with the metrics ``copy_of``, the run a copy was computed as (its
-    ``computed_as``, empty for a run computed as itself).
+    ``computed_as`` relative to the sweep directory, empty for a run computed as itself).
 
     ``tsnr sweep`` calls it as each run finishes, so that with parallel workers the parent
     reads the files while the workers compute, not all at the end."""
     from tsnr_cli.analysis.metrics import SUMMARY_KEYS, summary
+    from tsnr_cli.experiments.cache import computed_file
     from tsnr_cli.io.results import load_result
 
     status = "complete" if oc.error is None else f"failed: {oc.error}"
@@ -80,7 +82,10 @@ def index_entry(oc) -> tuple[str, dict]:
         return status, {}
     try:
         res = load_result(oc.path, SUMMARY_KEYS)
-        metrics = {**summary(res, INDEX_WINDOW), "copy_of": str(res.attrs.get("computed_as", ""))}
+        copy_of = ""
+        if res.attrs.get("computed_as"):  # relative to this directory: a name when beside it
+            copy_of = os.path.relpath(computed_file(res.attrs, oc.path), oc.path.parent.resolve())
+        metrics = {**summary(res, INDEX_WINDOW), "copy_of": copy_of}
         if not res.complete:
             status = res.attrs.get("status", "incomplete")
         return status, metrics

@@ -125,6 +125,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
     from tsnr_cli.about import __version__
     from tsnr_cli.analysis.claims import tally
     from tsnr_cli.analysis.diagnosis import diagnose
+    from tsnr_cli.experiments.cache import computed_file
     from tsnr_cli.report.document import _png, generated_now
     from tsnr_cli.io.results import load_result
     from tsnr_cli.report.sweep import axis_figure
@@ -138,7 +139,7 @@ def _summary_html(studies, sensitivity, verdicts, changes, notes, mode, fig_docs
             res = load_result(path)
             if res.is_auxiliary:
                 continue
-            computed = str(res.attrs.get("computed_as", Path(path).name))
+            computed = computed_file(res.attrs, path)
             if computed in seen and seen[computed]["run"] == name:
                 break   # diagnosed above, for an earlier claim
             if computed in seen:
