@@ -321,6 +321,30 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
     assert index_rows(out / "index.csv") == expected
 
 
+def test_ctrl_c_of_a_dask_local_cluster_sweep_prints_tsnrs_line_only(uninterrupted_sweep, tmp_path):
+    """Ctrl-C reaches the terminal's whole process group: the LocalCluster's workers each
+    printed Dask's KeyboardInterrupt traceback, and the scheduler its warnings about the
+    cancelled tasks, before tsnr's one line."""
+    pytest.importorskip("distributed")
+    cfg, _ = uninterrupted_sweep
+    out = tmp_path / "out"
+    env = {**os.environ, "TSNR_STORE": str(tmp_path / "store")}
+    proc = subprocess.Popen(tsnr("sweep", cfg, "--cluster", "local", "--jobs", "2", "-o", out, "-q"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)   # a group of its own, as a terminal's job
+    deadline = time.time() + 120
+    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the sweep ended before the signal"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.strip().splitlines() == ["tsnr: error: interrupted; finished runs are kept, unfinished ones are "
+                                        "marked incomplete"], err
+    statuses = {load_result(p).attrs["status"] for p in out.glob("*.h5") if steps_on_disk(p) >= 0}
+    assert statuses and statuses <= {"complete", "interrupted"}, statuses
+
+
 def test_sweep_recomputes_truncated_and_corrupted_files(uninterrupted_sweep, tmp_path):
     cfg, expected = uninterrupted_sweep
     out = tmp_path / "out"

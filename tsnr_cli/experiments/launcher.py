@@ -206,6 +206,8 @@ class Launcher:
                                 "repository (or pip install 'dask[distributed]')")
 
     def _connect(self):
+        import logging
+
         self.check(self.scheduler, self.cluster)
         from distributed import Client, LocalCluster, WorkerPlugin
 
@@ -218,17 +220,36 @@ class Launcher:
         else:
             # ":0": a free port for the scheduler's HTTP server; None still binds 8787, so a second
             # sweep (or test run) on the same machine failed with "Port 8787 is already in use"
+            # silence_logs: Dask's warnings about the tasks a Ctrl-C cancels repeated tsnr's own line
             self._local = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(self._local)
 
         class WarmWorker(WorkerPlugin):
-            """Loads tsnr's kernels once per Dask worker, as the local pool's initializer does."""
+            """Loads tsnr's kernels once per Dask worker, as the local pool's initializer does.
+            The workers of a LocalCluster also leave Ctrl-C to this process, as the pool's do:
+            the terminal sends SIGINT to them too, and each printed Dask's traceback before
+            tsnr's one line (this process closes the cluster, which stops them)."""
+
+            def __init__(self, local: bool):
+                self.local = local
 
             def setup(self, worker):
+                if self.local:
+                    import signal
+
+                    signal.signal(signal.SIGINT, signal.SIG_IGN)
                 warm()
 
-        client.register_plugin(WarmWorker(), name="tsnr-warm")
+            def teardown(self, worker):
+                # the worker is closing (the cluster closes, or it was told to): the run in
+                # progress closes its file marked interrupted, as a pool worker's does on SIGTERM,
+                # instead of being killed 4 s later and left 'killed while running'
+                from tsnr_cli.experiments.run import STOP_RUNS
+
+                STOP_RUNS.set()
+
+        client.register_plugin(WarmWorker(self._local is not None), name="tsnr-warm")
         return client
 
 

@@ -9,6 +9,7 @@ import json
 import os
 import re
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -42,6 +43,12 @@ def refuse_existing(path: Path, force: bool, python: bool = False) -> None:
         if python:
             raise TsnrError(f"{path} exists; pass force=True to overwrite it (or another out_path)")
         raise TsnrError(f"{path} exists; pass --force to overwrite it (or --out another file or directory)")
+
+
+#: set to stop the runs of this process from another thread (a Dask worker closing: its runs
+#: execute in threads, where no signal handler of theirs can be installed): the run in
+#: progress stops between steps and closes its file marked interrupted, as on a signal
+STOP_RUNS = threading.Event()
 
 
 def _now() -> str:
@@ -133,7 +140,7 @@ def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
         # absurd but valid inputs overflow; run_loop stops on the first non-finite value
         # with a message, so numpy's warnings would only repeat it
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop))
+            run_loop(sc, writer.append, progress, should_stop=lambda: bool(stop) or STOP_RUNS.is_set())
         status = "complete"
     except ResultWriteError as exc:
         write_failure = f"failed: {exc}"
@@ -160,8 +167,6 @@ def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
 
 
 def _main_thread() -> bool:
-    import threading
-
     return threading.current_thread() is threading.main_thread()
 
 
@@ -174,7 +179,6 @@ def worker_init(parent_pid: int) -> None:
     closes its file marked interrupted, and exits for good ``grace_s`` later.
     """
     import sys
-    import threading
 
     if sys.platform.startswith("linux"):
         import ctypes
