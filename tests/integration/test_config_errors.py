@@ -30,6 +30,9 @@ CASES = [
      ["bad.yaml:3: runs[horizon-0]: controller.horizon: Input should be greater than or equal to 1 (got 0)"]),
     ("grid-misspelt-axis", "grid:\n  controller.horizn: [3, 6]\n", [],
      ["bad.yaml:3: runs[horizn-3]: controller.horizn: unknown key; did you mean 'horizon'?"]),
+    # a zip item on a line of its own is named at that line (it named the axis)
+    ("zip-bad-item", "zip:\n  controller.horizon:\n  - 3\n  - 0\n  simulation.seed: [1, 2]\n", [],
+     ["bad.yaml:5: runs[horizon-0_seed-2]: controller.horizon: Input should be greater than or equal to 1 (got 0)"]),
     ("runs-bad-value", "runs:\n  - {name: a, set: {controller.horizon: 3}}\n  - {name: b, set: {controller.horizon: -2}}\n", [],
      ["bad.yaml:4: runs[b]: controller.horizon: Input should be greater than or equal to 1 (got -2)"]),
     # damping alone is the auxiliary law's only without a bandwidth from the variant's preset

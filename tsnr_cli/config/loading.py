@@ -488,8 +488,9 @@ def _study_error(raw: RawConfig, config_file: str, key: tuple, message: str) -> 
     return ConfigError(f"{_where(raw.sources, key, config_file)}: {'.'.join(map(str, key))}: {message}")
 
 
-def _combine(base: list[tuple[str, dict]], extra: list[tuple[str, dict]]) -> list[tuple[str, dict]]:
-    return [("_".join(p for p in (l0, l1) if p), {**s0, **s1}) for l0, s0 in base for l1, s1 in extra]
+def _combine(base: list[tuple[str, dict, dict]], extra: list[tuple[str, dict, dict]]) -> list[tuple[str, dict, dict]]:
+    return [("_".join(p for p in (l0, l1) if p), {**s0, **s1}, {**a0, **a1})
+            for l0, s0, a0 in base for l1, s1, a1 in extra]
 
 
 def _draw(rng, spec, where) -> Any:
@@ -522,14 +523,16 @@ def _bad_axis(section: str, axes: Any) -> tuple:
     return (section, bad[0]) if bad else (section,)
 
 
-def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
-    """(label, dotted overrides) of each run a file declares; one unlabelled run when none.
+def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict, dict]]:
+    """(label, dotted overrides, where) of each run a file declares; one unlabelled run when
+    none. ``where`` gives each override's place in the file (its ``runs`` entry, grid or zip
+    list item, draw), the key path of :func:`_where`.
 
     ``runs`` (named override sets), ``zip`` (paired lists), ``grid`` (cartesian product)
     and ``monte_carlo`` (seeded draws) multiply in that order.
     """
     data = raw.data
-    out: list[tuple[str, dict]] = [("", {})]
+    out: list[tuple[str, dict, dict]] = [("", {}, {})]
     runs = data.get("runs")
     if runs is not None:
         if not isinstance(runs, list) or not runs:
@@ -542,7 +545,7 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
                                    "(example: {name: dmpc, set: {controller.variant: dmpc}})")
             sets = item.get("set", {}) or {}
             label = str(item.get("name") or "_".join(_axis_label(k, v) for k, v in sets.items()) or f"run{i}")
-            named.append((label, dict(sets)))
+            named.append((label, dict(sets), {k: ("runs", i, "set", k) for k in sets}))
         out = named
     zipped = data.get("zip")
     if zipped is not None:
@@ -553,8 +556,8 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
         if len(lengths) != 1:
             raise _study_error(raw, config_file, ("zip",), f"lists have different lengths {sorted(lengths)}; zip pairs them one to one")
         keys = list(zipped)
-        rows = [("_".join(_axis_label(k, zipped[k][i]) for k in keys), {k: zipped[k][i] for k in keys})
-                for i in range(lengths.pop())]
+        rows = [("_".join(_axis_label(k, zipped[k][i]) for k in keys), {k: zipped[k][i] for k in keys},
+                 {k: ("zip", k, i) for k in keys}) for i in range(lengths.pop())]
         out = _combine(out, rows)
     grid = data.get("grid")
     if grid is not None:
@@ -568,20 +571,21 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict]]:
                 raise _study_error(raw, config_file, ("grid", k), f"lists {twice[0]!r} twice; each value of a grid "
                                    f"axis is one run (example: grid: {{{k}: {once}}})")
         keys = list(grid)
-        combos = [("_".join(_axis_label(k, v) for k, v in zip(keys, combo)), dict(zip(keys, combo)))
-                  for combo in itertools.product(*(grid[k] for k in keys))]
+        combos = [("_".join(_axis_label(k, grid[k][i]) for k, i in zip(keys, at)), {k: grid[k][i] for k, i in zip(keys, at)},
+                   {k: ("grid", k, i) for k, i in zip(keys, at)})
+                  for at in itertools.product(*(range(len(grid[k])) for k in keys))]
         out = _combine(out, combos)
     mc = data.get("monte_carlo")
     if mc is not None:
         out = _combine(out, _monte_carlo(raw, config_file, mc))
-    labels = [label for label, _ in out]
+    labels = [label for label, _, _ in out]
     dupes = {x for x in labels if labels.count(x) > 1}
     if dupes:
         raise ConfigError(f"{config_file}: runs: two runs share the name {sorted(dupes)[0]!r}; give each a distinct name")
     return out
 
 
-def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, dict]]:
+def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, dict, dict]]:
     """Seeded draws: sample j uses numpy default_rng([seed, j]) and draws the keys in file order."""
     import numpy as np
 
@@ -610,7 +614,8 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
             def where(msg, dotted=dotted):
                 return _study_error(raw, config_file, key + ("draws", dotted), msg)
             sets[dotted] = _draw(rng, spec, where)
-        rows.append((f"mc{j:0{width}d}", sets))
+        at = {k: key + (("vary_seed",) if k == "simulation.seed" and k not in draws else ("draws", k)) for k in sets}
+        rows.append((f"mc{j:0{width}d}", sets, at))
     return rows
 
 
@@ -644,10 +649,11 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
         _refuse_study_axes(runs, raw, cli, path, origin)
     specs = []
     only = label
-    for label, sets in runs:
+    for label, sets, at in runs:
         if only is not None and label != only:
             continue
-        r = apply_overrides(raw, sets, origin=_run_set_origins(raw, label, sets, str(path))) if sets else raw
+        origins = {k: f"{_where(raw.sources, at[k], str(path))}: runs[{label}]" for k in sets}
+        r = apply_overrides(raw, sets, origin=origins) if sets else raw
         r = apply_overrides(r, cli, origin=origin) if cli else r
         stem = raw.data.get("name") or path.stem
         name = f"{stem}-{label}" if label else None
@@ -720,53 +726,27 @@ def _not_a_section(value: Any, model, loc: tuple, origin: str) -> str:
             f"valid example: with_changes(cfg, {{{f'{dotted}.{key}'!r}: {example!r}}})")
 
 
-def _run_set_origins(raw: RawConfig, label: str, sets: dict, config_file: str) -> dict[str, str]:
-    """Where each value a study gives run ``label`` is written: ``FILE:LINE: runs[label]``, the
-    line of its grid or zip list item, its draw, or its entry under ``runs`` (a bad value of
-    a grid was named by the file alone)."""
-    data = raw.data
-    grid, zipped = data.get("grid") or {}, data.get("zip") or {}
-    mc = data.get("monte_carlo") or {}
-    out = {}
-    for key, value in sets.items():
-        if key in grid:
-            at = ("grid", key, grid[key].index(value)) if value in grid[key] else ("grid", key)
-        elif key in zipped:
-            at = ("zip", key)
-        elif key in (mc.get("draws") or {}):
-            at = ("monte_carlo", "draws", key)
-        elif key == "simulation.seed" and mc.get("vary_seed"):
-            at = ("monte_carlo", "vary_seed")
-        else:  # the first entry of runs that sets this value under a name the label starts with
-            items = [(i, item) for i, item in enumerate(data.get("runs") or [])
-                     if isinstance(item, dict) and (item.get("set") or {}).get(key, object()) == value]
-            named = [i for i, item in items if label.startswith(str(item.get("name") or ""))]
-            at = ("runs", named[0], "set", key) if named else ("runs",)
-        out[key] = f"{_where(raw.sources, at, config_file)}: runs[{label}]"
-    return out
-
-
-def _refuse_study_axes(runs: list[tuple[str, dict]], raw: RawConfig, cli: dict, path: Path,
+def _refuse_study_axes(runs: list[tuple[str, dict, dict]], raw: RawConfig, cli: dict, path: Path,
                        origins: str | dict[str, str]) -> None:
     """A ``--set`` of a field the study varies between its runs would give every run that
     one value under names that say otherwise: refused, pointing at the study's own axis
     (``origins``: how the message names each value, see :func:`origin_of` and :func:`set_where`)."""
-    axes = list(dict.fromkeys(k for _, sets in runs for k in sets))
+    axes: dict[str, tuple] = {}  # each varied field, and where the study sets it
+    for _, sets, at in runs:
+        for k in sets:
+            axes.setdefault(k, at[k])
     for key, value in cli.items():
         origin = origin_of(origins, key)
-        for axis in axes:
+        for axis, at in axes.items():
             if not fields_overlap(key, axis):
                 continue
-            data = raw.data
             # (section, key, the value as YAML, and as Python)
-            if axis in (data.get("grid") or {}):
-                where, ex_key, ex_yaml, ex_py = "grid", f"grid.{axis}", "[...]", "[...]"
-            elif axis in (data.get("zip") or {}):
-                where, ex_key, ex_yaml, ex_py = "zip", f"zip.{axis}", "[...]", "[...]"
-            elif axis == "simulation.seed" and (data.get("monte_carlo") or {}).get("vary_seed"):
+            if at[0] in ("grid", "zip"):
+                where, ex_key, ex_yaml, ex_py = at[0], f"{at[0]}.{axis}", "[...]", "[...]"
+            elif at[:2] == ("monte_carlo", "vary_seed"):
                 # vary_seed gives sample j the seed j; without it a --set seed reaches every run
                 where, ex_key, ex_yaml, ex_py = "monte_carlo, vary_seed", "monte_carlo.vary_seed", "false", "False"
-            elif axis in ((data.get("monte_carlo") or {}).get("draws") or {}):
+            elif at[0] == "monte_carlo":
                 where, ex_key, ex_yaml, ex_py = ("monte_carlo", f"monte_carlo.draws.{axis}", "{uniform: [0, 1]}",
                                                  "{'uniform': [0, 1]}")
             else:
