@@ -104,6 +104,26 @@ def test_local_pool_and_dask_cluster_give_identical_results(sweep_file, tmp_path
             assert np.array_equal(ra[key], rb[key]), (a.path.name, key)
 
 
+def test_a_second_sweep_on_the_same_dask_scheduler_runs_to_the_end(sweep_file, tmp_path):
+    """Each sweep registers tsnr's worker plugin, which replaces the one already there: the old
+    one's teardown (that stops the runs of a closing worker) must not stop the runs to come."""
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    from distributed import Client
+
+    specs = load_study(sweep_file())[:2]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        with Client(cluster) as client:
+            workers = client.run(os.getpid)
+        for out in ("first", "second"):
+            outcomes = run_sweep(specs, tmp_path / out, scheduler=cluster.scheduler_address)
+            assert [(o.status, load_result(o.path).attrs["status"]) for o in outcomes] == [("complete", "complete")] * 2
+        # the same worker process ran both: a stopped run had ended it, and Dask retried on a new one
+        with Client(cluster) as client:
+            assert client.run(os.getpid) == workers
+
+
 def test_resume_after_kill_reruns_only_what_is_missing(sweep_file, tmp_path):
     path = sweep_file(duration=20.0)
     out = tmp_path / "resume"

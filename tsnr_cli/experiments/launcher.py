@@ -209,7 +209,7 @@ class Launcher:
         import logging
 
         self.check(self.scheduler, self.cluster)
-        from distributed import Client, LocalCluster, WorkerPlugin
+        from distributed import Client, LocalCluster
 
         if self.scheduler:
             try:
@@ -225,32 +225,39 @@ class Launcher:
                                        dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(self._local)
 
-        class WarmWorker(WorkerPlugin):
-            """Loads tsnr's kernels once per Dask worker, as the local pool's initializer does.
-            The workers of a LocalCluster also leave Ctrl-C to this process, as the pool's do:
-            the terminal sends SIGINT to them too, and each printed Dask's traceback before
-            tsnr's one line (this process closes the cluster, which stops them)."""
+        client.register_plugin(warm_worker_plugin(local=self._local is not None), name="tsnr-warm")
+        return client
 
-            def __init__(self, local: bool):
-                self.local = local
 
-            def setup(self, worker):
-                if self.local:
-                    import signal
+def warm_worker_plugin(local: bool):
+    """The Dask worker plugin of tsnr: it loads the kernels once per worker, as the local
+    pool's initializer does. ``local``: the workers are a LocalCluster's, started by this
+    process, and leave Ctrl-C to it, as the pool's do (the terminal sends SIGINT to them
+    too, and each printed Dask's traceback before tsnr's one line; this process closes the
+    cluster, which stops them)."""
+    from distributed import WorkerPlugin
 
-                    signal.signal(signal.SIGINT, signal.SIG_IGN)
-                warm()
+    class WarmWorker(WorkerPlugin):
+        def setup(self, worker):
+            if local:
+                import signal
 
-            def teardown(self, worker):
-                # the worker is closing (the cluster closes, or it was told to): the run in
-                # progress closes its file marked interrupted, as a pool worker's does on SIGTERM,
-                # instead of being killed 4 s later and left 'killed while running'
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+            warm()
+
+        def teardown(self, worker):
+            # the worker is closing (the cluster closes, or it was told to): the run in
+            # progress closes its file marked interrupted, as a pool worker's does on SIGTERM,
+            # instead of being killed 4 s later and left 'killed while running'. Not when the
+            # plugin is only replaced (a second sweep on the same scheduler registers it anew)
+            from distributed.core import Status
+
+            if worker.status in (Status.closing, Status.closing_gracefully, Status.closed):
                 from tsnr_cli.experiments.run import STOP_RUNS
 
                 STOP_RUNS.set()
 
-        client.register_plugin(WarmWorker(self._local is not None), name="tsnr-warm")
-        return client
+    return WarmWorker()
 
 
 def run_to_file(args):
@@ -269,6 +276,10 @@ def run_to_file(args):
             import os
 
             os._exit(1)
+        from tsnr_cli.experiments.run import STOP_RUNS
+
+        if STOP_RUNS.is_set():  # in a Dask worker's thread: raised, it would end the worker process
+            return str(path), "interrupted: its Dask worker closed"
         raise
     except TsnrError as exc:
         return str(path), str(exc)
