@@ -47,6 +47,17 @@ def test_reproduce_with_a_variant_replaces_only_the_proposed_method(configs_dir,
             assert dump_config(again[0].config) == dump_config(spec.config), spec.name
 
 
+def test_reproduce_with_the_variant_judges_every_claim(cli, configs_dir, tmp_path):
+    """The whole command: claim 4 looked up fig 8's embedding-on run as True, while under the
+    variant it records 'horizon', and the command ended in a KeyError traceback."""
+    code, out, err = cli("reproduce", "--variant", "dlmpc-certified", "--quick", "--no-report", "--configs",
+                         configs_dir / "paper", "--out", tmp_path / "rv")
+    assert code == 0, err
+    rows = [line.split()[0] for line in out.splitlines() if line[:5].strip().isdigit()]
+    assert rows == [str(n) for n in range(1, 10)], out
+    assert "variant: tracking RMS" in out and "with, " in out     # claim 4's measured line, the variant's
+
+
 def test_an_audit_of_a_variant_judges_the_runs_reproduce_variant_makes(configs_dir, tmp_path):
     """set: {controller.variant: X} in an audit is X as the proposed method, as tsnr reproduce
     --variant X makes it: fig 8's embedding-on run was X with 'first' (the literal override)

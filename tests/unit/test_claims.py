@@ -93,6 +93,26 @@ def test_claim8_judges_whichever_variant_stands_in_for_the_proposed_method():
     assert not v.reproduced and v.value == 1.5 and "(dlmpc tracking RMS 3.0000 m)" in v.measured
 
 
+def test_claim4_takes_the_embedding_mode_a_variant_records_as_on():
+    """Under --variant dlmpc-certified the embedding-on run records controller.embedding:
+    horizon (the variant's own mode), and claim 4 looked it up as True (a KeyError that
+    ended the command in a traceback)."""
+    import json
+
+    def run(embedding, offset):
+        zeros6 = np.zeros((T.size, 1, 6))
+        state = zeros6.copy()
+        state[:, 0, 0] = offset
+        data = {"time": T, "state": state, "reference": zeros6, "input": np.zeros((T.size - 1, 1, 3)),
+                "distance": np.zeros((T.size, 0))}
+        return Result(Path(f"emb-{embedding}.h5"), {"name": f"emb-{embedding}",
+                                                     "overrides": json.dumps({"controller.embedding": embedding})}, data)
+
+    for on in (True, "horizon", "first"):
+        v = claims.claim4([run(on, 1.0), run(False, 2.0)])
+        assert v.reproduced and v.value == 0.5 and v.runs == [f"emb-{on}", "emb-False"]
+
+
 def test_an_error_that_never_leaves_its_level_is_untimed_and_undecided():
     """The observer starts on the true state: the error is 0 and only later rises to its
     steady level, so 'settles after 0.0 s' held claim 3 without testing it."""

@@ -189,7 +189,10 @@ def claim3(runs):
 
 def claim4(runs):
     by = _by(runs, "controller.embedding")
-    on, off = by[True], by[False]
+    # "on" is true, or the mode a variant's preset embeds with ("horizon" under --variant
+    # dlmpc-certified, whose fig 8 run records it), against the run with it off
+    off = by[False]
+    on = next(res for value, res in by.items() if value is not False)
     r_on, r_off = tracking_rms(on), tracking_rms(off)
     ratio = r_on / r_off
 
