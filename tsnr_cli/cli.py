@@ -769,6 +769,8 @@ def audit(
         raise TsnrError(f"--trajectories {trajectories}: only the screening uses trajectories (example: --screen morris "
                         f"--trajectories {trajectories})")
     trajectories = 4 if trajectories is None else trajectories
+    if screen is not None:
+        au.require_salib()
     html = output_file(html, Path("reports/audit.html"), "--html")  # before the runs, not after them
     Launcher.check(scheduler, cluster)
     spec = au.load_audit(audit_file)

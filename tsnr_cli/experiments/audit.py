@@ -644,14 +644,21 @@ def configs_fingerprint(configs_dir: Path, audit_file: Path | None = None) -> st
     return h.hexdigest()
 
 
+def require_salib() -> None:
+    """Refuse ``--screen morris`` without SALib: the command checks it before any run (the
+    screening comes after the scans, and it said so only after computing all of them)."""
+    import importlib.util
+
+    if importlib.util.find_spec("SALib") is None:
+        raise TsnrError("--screen morris needs SALib: pip install '.[audit]' in tsnr's repository (or pip install SALib)")
+
+
 def _morris(a: Audit, claims, axes, scan_values, trajectories: int) -> dict:
     """SALib's Morris screening of every claim's metric over the numeric axes it can be
     scanned on, within their scanned ranges (log-scaled for axes spanning a decade)."""
-    try:
-        from SALib.analyze import morris as analyze
-        from SALib.sample import morris as sample
-    except ImportError:
-        raise TsnrError("--screen morris needs SALib: pip install '.[audit]' in tsnr's repository (or pip install SALib)") from None
+    require_salib()
+    from SALib.analyze import morris as analyze
+    from SALib.sample import morris as sample
     import numpy as np
 
     problems = {}
