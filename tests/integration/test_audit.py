@@ -196,6 +196,18 @@ def test_morris_screening_ranks_the_numeric_axes_by_their_effect(tmp_path, cli):
     assert "Morris screening" in err
 
 
+def test_the_screening_without_salib_is_refused_before_any_run(tmp_path, cli, monkeypatch):
+    # it said so after computing every scan (39 runs for a small audit, 19 min for the full one)
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "SALib" else find_spec(name, *a))
+    code, _, err = cli("audit", "--quick", "--screen", "morris", "-o", tmp_path / "never")
+    assert code == 2 and err.strip() == ("tsnr: error: --screen morris needs SALib: pip install '.[audit]' in tsnr's "
+                                         "repository (or pip install SALib)")
+    assert not (tmp_path / "never").exists()
+
+
 def test_trajectories_without_the_screening_is_refused(tmp_path, cli):
     # it was accepted and ignored: the audit ran its scans without any screening
     code, _, err = cli("audit", "--quick", "--trajectories", "3", "-o", tmp_path / "never")
