@@ -33,6 +33,17 @@ CASES = [
     # a zip item on a line of its own is named at that line (it named the axis)
     ("zip-bad-item", "zip:\n  controller.horizon:\n  - 3\n  - 0\n  simulation.seed: [1, 2]\n", [],
      ["bad.yaml:5: runs[horizon-0_seed-2]: controller.horizon: Input should be greater than or equal to 1 (got 0)"]),
+    # two sections on one field: the later replaced the earlier's values under its names
+    ("grid-and-draw-on-one-field", "grid:\n  communication.delay_steps: [0, 2]\nmonte_carlo:\n  samples: 2\n"
+     "  draws:\n    communication.delay_steps: {integers: [0, 3]}\n", [],
+     ["bad.yaml:7: monte_carlo.draws.communication.delay_steps: grid.communication.delay_steps (line 3) varies "
+      "communication.delay_steps already: each run would use one value under a name saying the other; vary a field "
+      "in one place (valid example: keep grid.communication.delay_steps and remove this one)"]),
+    ("zip-seed-and-vary-seed", "zip:\n  simulation.seed: [1, 2]\nmonte_carlo: {samples: 2, vary_seed: true}\n", [],
+     ["bad.yaml:4: monte_carlo.vary_seed: zip.simulation.seed (line 3) varies simulation.seed already"]),
+    ("samples-all-alike", "monte_carlo: {samples: 5}\n", [],
+     ["bad.yaml:2: monte_carlo.samples: 5 samples with neither draws nor vary_seed are the same run each time "
+      "(valid example: monte_carlo: {samples: 5, vary_seed: true})"]),
     ("runs-bad-value", "runs:\n  - {name: a, set: {controller.horizon: 3}}\n  - {name: b, set: {controller.horizon: -2}}\n", [],
      ["bad.yaml:4: runs[b]: controller.horizon: Input should be greater than or equal to 1 (got -2)"]),
     # damping alone is the auxiliary law's only without a bandwidth from the variant's preset

@@ -578,11 +578,38 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict, dict]
     mc = data.get("monte_carlo")
     if mc is not None:
         out = _combine(out, _monte_carlo(raw, config_file, mc))
+    _refuse_a_field_varied_twice(raw, config_file)
     labels = [label for label, _, _ in out]
     dupes = {x for x in labels if labels.count(x) > 1}
     if dupes:
         raise ConfigError(f"{config_file}: runs: two runs share the name {sorted(dupes)[0]!r}; give each a distinct name")
     return out
+
+
+def _refuse_a_field_varied_twice(raw: RawConfig, config_file: str) -> None:
+    """A field two sections vary (``grid`` and ``monte_carlo.draws``, ``zip`` and
+    ``vary_seed`` ...): the later one's value silently replaced the earlier's, so every run
+    was named after a value it did not use (validate said nothing)."""
+    data = raw.data
+    places = []  # (section, key path of the setting, field)
+    for i, item in enumerate(data.get("runs") or []):
+        places += [("runs", ("runs", i, "set", k), k) for k in item.get("set") or {}]
+    for section in ("zip", "grid"):
+        places += [(section, (section, k), k) for k in data.get(section) or {}]
+    mc = data.get("monte_carlo") or {}
+    if mc.get("vary_seed"):
+        places.append(("vary_seed", ("monte_carlo", "vary_seed"), "simulation.seed"))
+    places += [("draws", ("monte_carlo", "draws", k), k) for k in mc.get("draws") or {}]
+    for n, (section, at, field) in enumerate(places):
+        for section0, at0, field0 in places[:n]:
+            if section0 != section and fields_overlap(field, field0):
+                first = ".".join(map(str, at0))
+                there, here = _where(raw.sources, at0, config_file), _where(raw.sources, at, config_file)
+                if there.rpartition(":")[0] == here.rpartition(":")[0]:  # the same file: its line
+                    there = f"line {there.rpartition(':')[2]}"
+                raise _study_error(raw, config_file, at, f"{first} ({there}) varies "
+                                   f"{field0} already: each run would use one value under a name saying the other; "
+                                   f"vary a field in one place (valid example: keep {first} and remove this one)")
 
 
 def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, dict, dict]]:
@@ -604,6 +631,11 @@ def _monte_carlo(raw: RawConfig, config_file: str, mc: Any) -> list[tuple[str, d
         raise _study_error(raw, config_file, key + ("seed",), "must be an integer (example: seed: 2026)")
     if not isinstance(mc.get("vary_seed", False), bool):
         raise _study_error(raw, config_file, key + ("vary_seed",), "must be true or false (example: vary_seed: true)")
+    if mc["samples"] > 1 and not draws and not mc.get("vary_seed", False):
+        # every sample would be the same run under another name
+        raise _study_error(raw, config_file, key + ("samples",), f"{mc['samples']} samples with neither draws nor "
+                           "vary_seed are the same run each time (valid example: monte_carlo: {samples: "
+                           f"{mc['samples']}, vary_seed: true}})")
     seed = int(mc.get("seed", 0))
     width = len(str(mc["samples"] - 1))
     rows = []
