@@ -8,6 +8,7 @@ tsnr_cli.analysis.metrics), so a figure that plotted the wrong dataset, axis or 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -423,3 +424,21 @@ def test_the_steady_state_band_survives_the_html_png(rng):
 
     inside, outside = modal_colour(t[-1] - 0.1 * (t[-1] - t[0])), modal_colour(t[0] + 0.3 * (t[-1] - t[0]))
     assert np.abs(inside - outside).max() >= 10, (inside, outside)
+
+
+def test_sweep_log_axes_label_their_ticks_without_mathtext():
+    """The sweep report's log axes took matplotlib's default tick labels, mathtext ($10^{-1}$),
+    which needs the STIX and Computer Modern fonts: with a font cache that lacks them every
+    sweep report printed some twenty findfont warnings."""
+    from tsnr_cli.report.sweep import SweepRun, axis_figure, solver_time_figure
+
+    def labels(fig):
+        fig.canvas.draw()
+        return [t.get_text() for ax in fig.axes for t in [*ax.get_xticklabels(), *ax.get_yticklabels(),
+                                                          *ax.get_xticklabels(minor=True), *ax.get_yticklabels(minor=True)]]
+
+    runs = [SweepRun({"run": f"r{i}"}, {"a": i}, {"centre_rms_m": 10.0 ** -i, "formation_rms_m": 10.0 ** i,
+                                                  "min_distance_m": 1.0, "fallback_share": 0.0}, Path("x"), True)
+            for i in range(3)]
+    texts = labels(axis_figure(runs, "a")) + labels(solver_time_figure(np.logspace(-2, 1, 200)))
+    assert any("10" in t for t in texts) and not any("$" in t for t in texts), texts

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from tsnr_cli.errors import ResultFileError
-from tsnr_cli.report.style import new_figure, run_colour, styled
+from tsnr_cli.report.style import new_figure, run_colour, set_log, styled
 
 METRICS = (
     ("centre_rms_m", "centre error RMS [m]", True),
@@ -131,7 +131,7 @@ def axis_figure(runs: list[SweepRun], axis: str, left_out: int = 0):
             ax.set_ylabel(label)
             fin = y[np.isfinite(y)]
             if log and fin.size and np.all(fin > 0) and fin.max() > 10 * fin.min():
-                ax.set_yscale("log")
+                set_log(ax, "y")  # Unicode tick labels: matplotlib's default ones are mathtext
         axs[0].legend(loc="best")
         axs[-1].set_xlabel(axis)
         fig.suptitle(f"Metrics against {axis} ({len(runs)} run{'s' * (len(runs) != 1)}"
@@ -151,7 +151,7 @@ def solver_time_figure(times_ms: np.ndarray):
         if t.size:
             bins = np.logspace(np.log10(t.min()), np.log10(t.max()) + 1e-9, 60)
             ax.hist(t, bins=bins, color=run_colour(0))
-            ax.set_xscale("log")
+            set_log(ax, "x")
             for q, ls in ((50, "-"), (95, "--")):
                 v = np.percentile(t, q)
                 ax.axvline(v, color="k", ls=ls, lw=1, label=f"p{q} = {v:.3g} ms")
