@@ -209,34 +209,51 @@ def run(
         _fail(f"{len(failed)} of {len(results)} runs failed; first: {failed[0].path}: {failed[0].error}", code=1)
 
 
+def _progress_console():
+    """Where progress bars draw: standard error, so that standard output holds only what a
+    command produces (``path=$(tsnr run ...)`` got the bar's last line before the path)."""
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
 class _progress:
-    """A rich progress bar over control steps showing simulated time, rate and ETA."""
+    """A rich progress bar over control steps showing simulated time, rate and ETA. It
+    starts at the call for step 0 (the run's file created), so that a run refused before
+    (a held lock, a directory that cannot be written) prints its one line and no bar."""
 
     def __init__(self, spec):
         self.spec = spec
+        self.bar = None
 
     def __enter__(self):
+        return self
+
+    def _start(self):
+        import time
+
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        from tsnr_cli.kernel_compile import cache_status, first_compile_hint
 
         self.dt = self.spec.config.simulation.dt_s
         self.bar = Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("t = {task.fields[sim_t]:7.1f} s"), TextColumn("{task.fields[rate]:6.0f} steps/s"),
-            TimeRemainingColumn(), transient=False,
+            TimeRemainingColumn(), transient=False, console=_progress_console(),
         )
         self.bar.__enter__()
         # the first step loads (on a fresh install: compiles) the numba kernels
-        from tsnr_cli.kernel_compile import cache_status, first_compile_hint
-
         doing = first_compile_hint() if cache_status()[0] else "loading kernels"
         self.task = self.bar.add_task(f"{self.spec.name}: {doing}", total=None, sim_t=0.0, rate=0.0)
-        import time
-
         self.time = time
         self.t0 = time.perf_counter()
-        return self
 
     def __call__(self, k, total):
+        if self.bar is None:
+            self._start()
+        if k == 0:
+            return
         if k == 1:
             self.t0 = self.time.perf_counter()  # rate and ETA without the one-off loading
             self.bar.update(self.task, description=self.spec.name, completed=k, total=total)
@@ -246,7 +263,8 @@ class _progress:
         self.bar.update(self.task, completed=k, total=total, sim_t=k * self.dt, rate=(k - 1) / elapsed)
 
     def __exit__(self, *exc):
-        self.bar.__exit__(*exc)
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
         return False
 
 
@@ -529,7 +547,7 @@ def animate(
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         bar = Progress(TextColumn(f"[bold]{target.name}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
-                       TimeRemainingColumn(), transient=True)
+                       TimeRemainingColumn(), transient=True, console=_progress_console())
         task = bar.add_task("frames", total=None)
 
         def progress(done, total):
@@ -593,7 +611,7 @@ def _sweep(sweep_file, set_, out, jobs, scheduler, cluster, quiet, launcher) -> 
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         bar = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(),
-                       TextColumn("{task.fields[note]}"), TimeRemainingColumn())
+                       TextColumn("{task.fields[note]}"), TimeRemainingColumn(), console=_progress_console())
         bar.start()
         task = bar.add_task("sweep", total=len(specs), note="")
 

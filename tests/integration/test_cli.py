@@ -138,3 +138,16 @@ def test_show_config_prints_the_stored_config_to_run_again(result, cli, tmp_path
                            ((tmp_path / "missing.h5", "--config"), "no such result file")):
         code, out, err = cli("show", *args)
         assert code == 2 and out == "" and err.count("\n") == 1 and fragment in err, (args, err)
+
+
+def test_run_writes_only_the_result_path_to_stdout_and_its_bar_to_stderr(configs_dir, tmp_path):
+    """`path=$(tsnr run ...)` got the progress bar's last line before the path, and a run
+    refused before its file existed drew a 'loading kernels 0/?' bar above its error."""
+    cmd = [sys.executable, "-m", "tsnr_cli.cli", "run", str(configs_dir / "f3.yaml"), "--set", "simulation.duration_s=1"]
+    res = subprocess.run([*cmd, "-o", str(tmp_path / "r.h5")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and res.stdout == f"{tmp_path / 'r.h5'}\n", res.stdout
+    assert "10/10" in res.stderr and "centre RMS" in res.stderr
+    res = subprocess.run([*cmd, "-o", "/proc/x.h5"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 3 and res.stdout == ""
+    assert res.stderr.strip().splitlines() == ["tsnr: error: /proc/x.h5: cannot create the lock file beside the result "
+                                               "(No such file or directory)"], res.stderr

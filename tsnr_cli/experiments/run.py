@@ -122,6 +122,8 @@ def _execute_locked(spec: RunSpec, path: Path, progress) -> None:
     }
     static = static_records(sc)
     writer = RunWriter(path, attrs, result_layout(sc, static), static)
+    if progress is not None:
+        progress(0, sc.n_steps)  # the file exists: a progress bar may start
     t0 = time.perf_counter()
     status, write_failure = "interrupted", None
 
