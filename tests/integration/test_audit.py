@@ -370,3 +370,11 @@ def test_an_audit_away_from_the_figure_configs_says_how_to_point_at_them(tmp_pat
     (tmp_path / "a.yaml").write_text("claims: [2]\naxes:\n  controller.horizon: {values: [4, 8], provenance: paper}\n")
     code, _, err = cli("audit", "a.yaml", "--quick", "-o", tmp_path / "out")
     assert code == 2 and "figure config not found" in err and "--configs" in err
+
+
+def test_a_missing_audit_file_says_where_it_was_looked_for(tmp_path, cli, monkeypatch):
+    # outside the repository root the default file is not found: say so, as reproduce does
+    monkeypatch.chdir(tmp_path)
+    code, _, err = cli("audit", "--quick")
+    assert code == 2 and err.strip() == ("tsnr: error: configs/paper/audit.yaml: no such audit file; run from the "
+                                         "repository root or name one (example: tsnr audit configs/paper/audit.yaml)")

@@ -23,6 +23,10 @@ CASES = [
     # sets inside it (it said "--set simulation.duration_s=5: simulation is not a section")
     ("scalar-section-under-set", "simulation: 5\n", ["--set", "simulation.duration_s=5"],
      ["bad.yaml:2: simulation: 5 is not a section, so --set simulation.duration_s=5 cannot set anything inside it"]),
+    # a list item past the end names the list's range (it said only 'no list item 9 to set')
+    ("set-past-a-list", "", ["--set", "formation.initial_positions_m.9.0=1"],
+     ["--set formation.initial_positions_m.9.0=1: formation.initial_positions_m: no list item 9 to set; the list has "
+      "4 items, 0-3 (valid example: formation.initial_positions_m.3.0)"]),
     ("set-inside-a-field", "", ["--set", "simulation.duration_s.x=5"],
      ["--set simulation.duration_s.x=5: simulation.duration_s is not a section"]),
     # a study's bad value names its own line (it named the file alone) and the run

@@ -303,6 +303,15 @@ def test_an_unknown_cluster_is_refused_before_any_work(configs_dir, cli):
             "--scheduler (valid example: --cluster local)")
 
 
+def test_a_cluster_and_a_scheduler_together_are_refused_before_any_work(configs_dir, cli):
+    """The scheduler won, silently, and its address failed after a 20-s timeout."""
+    code, out, err = cli("sweep", configs_dir / "sweeps/seeds_f1.yaml", "--cluster", "local", "--scheduler",
+                         "tcp://127.0.0.1:1")
+    assert code == 2 and out == "" and err.strip() == (
+        "tsnr: error: --cluster local and --scheduler tcp://127.0.0.1:1: one or the other (valid example: "
+        "--cluster local --jobs 4, or --scheduler tcp://10.0.0.5:8786)")
+
+
 def test_the_axis_caption_says_what_the_figure_drew():
     from tsnr_cli.report.sweep import SweepRun, axis_caption, axis_figure
 

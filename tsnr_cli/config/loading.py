@@ -207,12 +207,20 @@ def set_dotted(data: dict, path: tuple, value: Any, origin: str, sources: dict |
                                f"{origin} cannot set anything inside it")
         return ConfigError(f"{origin}: {'.'.join(map(str, at))} is not a section")
 
+    def no_item(n: int, lst) -> ConfigError:
+        at = ".".join(map(str, path[:n]))
+        if not isinstance(lst, list) or not lst:
+            return ConfigError(f"{origin}: {at}: no list item {path[n]} to set")
+        rest = "." + ".".join(map(str, path[n + 1:])) if path[n + 1:] else ""
+        return ConfigError(f"{origin}: {at}: no list item {path[n]} to set; the list has {len(lst)} item"
+                           f"{'s' * (len(lst) != 1)}, 0-{len(lst) - 1} (valid example: {at}.{len(lst) - 1}{rest})")
+
     node = data
     for i, part in enumerate(path[:-1]):
         nxt = path[i + 1]
         if isinstance(part, int):
             if not isinstance(node, list) or part >= len(node):
-                raise ConfigError(f"{origin}: {'.'.join(map(str, path[:i + 1]))}: no list item {part} to set")
+                raise no_item(i, node)
             node = node[part]
             continue
         if not isinstance(node, dict):
@@ -223,7 +231,7 @@ def set_dotted(data: dict, path: tuple, value: Any, origin: str, sources: dict |
     last = path[-1]
     if isinstance(last, int):
         if not isinstance(node, list) or last >= len(node):
-            raise ConfigError(f"{origin}: {'.'.join(map(str, path))}: no list item {last} to set")
+            raise no_item(len(path) - 1, node)
         node[last] = value
     elif isinstance(node, dict):
         node[last] = value

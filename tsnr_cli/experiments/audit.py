@@ -112,7 +112,8 @@ def load_audit(path: str | Path) -> AuditFile:
 
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path}: no such audit file (example: tsnr audit configs/paper/audit.yaml)")
+        raise ConfigError(f"{path}: no such audit file; run from the repository root or name one (example: tsnr "
+                          "audit configs/paper/audit.yaml)")
     if _empty_yaml(path):  # load_raw's advice for an empty config (extends: base.yaml) is no audit's
         raise ConfigError(f"{path}: empty audit file (no claims, set, axes or maps); an audit scans at least one "
                           f"axis (example: configs/paper/audit.yaml)")

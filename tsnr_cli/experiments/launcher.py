@@ -195,6 +195,9 @@ class Launcher:
     def check(scheduler: str | None = None, cluster: str | None = None) -> None:
         """Refuse a cluster name tsnr does not build, or Dask when it is not installed: the
         commands call it before any work (a progress bar, a study loaded) to fail at once."""
+        if scheduler and cluster:  # the scheduler took over, and its address failed 20 s later
+            raise TsnrError(f"--cluster {cluster} and --scheduler {scheduler}: one or the other (valid example: "
+                            "--cluster local --jobs 4, or --scheduler tcp://10.0.0.5:8786)")
         if cluster not in (None, "local"):
             raise TsnrError(f"--cluster {cluster!r}: only 'local' is built in; start other clusters yourself "
                             "and pass --scheduler (valid example: --cluster local)")
