@@ -378,3 +378,14 @@ def test_a_missing_audit_file_says_where_it_was_looked_for(tmp_path, cli, monkey
     code, _, err = cli("audit", "--quick")
     assert code == 2 and err.strip() == ("tsnr: error: configs/paper/audit.yaml: no such audit file; run from the "
                                          "repository root or name one (example: tsnr audit configs/paper/audit.yaml)")
+
+
+def test_a_map_of_a_misspelt_axis_names_the_declared_spelling(tmp_path, cli):
+    # it said only "not declared under axes", never naming the typo two lines above
+    audit = tmp_path / "a.yaml"
+    audit.write_text("claims: [1]\naxes:\n  net.spacecraft_mas_kg: {values: [20, 40], provenance: paper}\n"
+                     "  controller.u_max_mps2: {values: [0.02, 0.05], provenance: paper}\n"
+                     "maps:\n  - [net.spacecraft_mass_kg, controller.u_max_mps2]\n")
+    code, _, err = cli("audit", audit, "--quick", "--configs", REPO / "configs" / "paper", "-o", tmp_path / "out")
+    assert code == 2 and err.strip() == (f"tsnr: error: {audit}:6: maps.0: net.spacecraft_mass_kg is not declared under "
+                                         f"axes; axes declares net.spacecraft_mas_kg ({audit}:3): is one of them misspelt?")

@@ -182,7 +182,13 @@ def load_audit(path: str | Path) -> AuditFile:
                        "[net.spacecraft_mass_kg, controller.u_max_mps2])")
         for a in names:
             if a not in axes:
-                raise fail(key, f"{a} is not declared under axes; declare it there first")
+                import difflib
+
+                near = difflib.get_close_matches(a, list(axes), n=1)
+                # a misspelt axis is the likelier mistake than an undeclared one: name it
+                hint = (f"; axes declares {near[0]} ({axes[near[0]].where}): is one of them misspelt?" if near
+                        else "; declare it there first")
+                raise fail(key, f"{a} is not declared under axes{hint}")
         if only is not None and not (isinstance(only, list) and set(only) <= set(claims)):
             raise fail(key + ("claims",), f"must list claims of the audit {claims} (got {only!r})")
         maps.append(Map((names[0], names[1]), only, where(*key)))
