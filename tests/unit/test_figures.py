@@ -296,6 +296,18 @@ def test_best_marks_and_ratios_to_the_baseline(rng):
     assert all(not c.best and c.ratio is None for t in single for row in t.rows for c in row)
 
 
+def test_the_auxiliary_law_gets_no_solve_time_mark(rng):
+    """It solves nothing: the time of its closed-form input took the best solve-time mark."""
+    aux = make_result(rng, "aux", **{"controller.variant": "auxiliary"})
+    aux.data["solver/wall_time_s"] = np.full_like(aux.data["solver/wall_time_s"], 1e-6)
+    rs = [aux, make_result(rng, "a"), make_result(rng, "b", **{"simulation.seed": 3})]
+    effort = {t.key: t for t in metric_tables(rs, run_labels(rs), window=0.3, baseline=1)}["effort"]
+    j = [c.key for c in effort.columns].index("solve_ms_median")
+    assert effort.rows[0][j].text == "n/a (no solver)" and not effort.rows[0][j].best
+    medians = [metrics.summary(r)["solve_ms_median"] for r in rs[1:]]
+    assert effort.best_rows("solve_ms_median") == [1 + int(np.argmin(medians))]
+
+
 def test_best_marks_leave_out_an_interrupted_run(rng):
     """An interrupted run's metrics cover the steps it stored: it got the best tracking error
     of a comparison for having stopped early. Best marks compare complete runs only, and say so."""

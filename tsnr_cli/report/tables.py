@@ -89,6 +89,12 @@ def _get(key: str) -> Callable[[dict, Result], object]:
     return lambda s, r: s.get(key)
 
 
+def _solve_time(key: str) -> Callable[[dict, Result], object]:
+    """A solve-time metric; none for the auxiliary law, which solves nothing (the time of its
+    closed-form input took the best mark of a comparison)."""
+    return lambda s, r: "n/a (no solver)" if r.is_auxiliary else s.get(key)
+
+
 def _fallbacks(s: dict, res: Result):
     if "fallback_count" not in s:
         return None
@@ -128,9 +134,9 @@ SAFETY = [
 EFFORT = [
     Column("fuel_total_mps", "fuel total Δv [m/s]", "min", _get("fuel_total_mps")),
     Column("fuel_mps", "Δv per spacecraft [m/s]", None, _fuel_each),
-    Column("solve_ms_median", "solve median [ms]", "min", _get("solve_ms_median"), "{:.3g}"),
-    Column("solve_ms_p95", "solve p95 [ms]", "min", _get("solve_ms_p95"), "{:.3g}"),
-    Column("solve_ms_max", "solve max [ms]", "min", _get("solve_ms_max"), "{:.3g}"),
+    Column("solve_ms_median", "solve median [ms]", "min", _solve_time("solve_ms_median"), "{:.3g}"),
+    Column("solve_ms_p95", "solve p95 [ms]", "min", _solve_time("solve_ms_p95"), "{:.3g}"),
+    Column("solve_ms_max", "solve max [ms]", "min", _solve_time("solve_ms_max"), "{:.3g}"),
     Column("fallback_count", "fallbacks [steps×agents]", "min", _fallbacks, "{:.0f}"),
     Column("completion", "completion", None, _completion),
 ]
