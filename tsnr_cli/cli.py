@@ -669,10 +669,7 @@ def reproduce(
     if variant is not None:
         # fig 13 (claim 8) compares the proposed method with these: none of them can take its place
         others = [v for v in VARIANT_PRESETS if v != "dlmpc" and v not in COMPARED_VARIANTS]
-        if variant in COMPARED_VARIANTS:
-            raise ConfigError(f"--variant {variant}: one of the methods fig 13 compares the proposed one with "
-                              f"({', '.join(COMPARED_VARIANTS)}), so it cannot take its place; valid example: "
-                              f"--variant {others[0]}")
+        rp.refuse_compared_variant(variant, f"--variant {variant}", f"--variant {others[0]}")
         if variant not in others:
             import difflib
 

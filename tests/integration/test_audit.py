@@ -389,3 +389,17 @@ def test_a_map_of_a_misspelt_axis_names_the_declared_spelling(tmp_path, cli):
     code, _, err = cli("audit", audit, "--quick", "--configs", REPO / "configs" / "paper", "-o", tmp_path / "out")
     assert code == 2 and err.strip() == (f"tsnr: error: {audit}:6: maps.0: net.spacecraft_mass_kg is not declared under "
                                          f"axes; axes declares net.spacecraft_mas_kg ({audit}:3): is one of them misspelt?")
+
+
+def test_a_variant_fig_13_compares_with_is_refused_as_the_proposed_method(tmp_path, cli):
+    # `tsnr reproduce --variant dmpc` refused it and the audit ran it (38 runs), judging claim
+    # 8 with dmpc compared with itself
+    audit = tmp_path / "a.yaml"
+    audit.write_text("claims: [4, 8]\nset: {controller.variant: dmpc}\n"
+                     "axes:\n  controller.horizon: {values: [6, 8], provenance: paper}\n")
+    code, _, err = cli("audit", audit, "--quick", "--configs", REPO / "configs" / "paper", "-o", tmp_path / "out")
+    assert code == 2 and err.strip() == (
+        f"tsnr: error: {audit}:2: set.controller.variant: dmpc: one of the methods fig 13 compares the proposed one "
+        "with (dlmpc-nominal, dmpc, auxiliary), so it cannot take its place; valid example: set: {controller.variant: "
+        "dlmpc-certified}")
+    assert not (tmp_path / "out").exists()

@@ -377,6 +377,10 @@ class Audit:
         self.variant = audit.set.get(VARIANT_KEY)
         self.fields = {k: v for k, v in audit.set.items() if k != VARIANT_KEY}
         if self.variant is not None:   # its value checked by the schema, with the audit file's line
+            from tsnr_cli.experiments.reproduce import refuse_compared_variant
+
+            refuse_compared_variant(self.variant, f"{audit.set_where[VARIANT_KEY]}: set.{VARIANT_KEY}: {self.variant}",
+                                    "set: {controller.variant: dlmpc-certified}")
             first = self.files[audit.claims[0]]
             load_study(first, {VARIANT_KEY: self.variant}, origin=audit.set_where[VARIANT_KEY], axes_overridable=True)
         for key, w in audit.set_where.items():

@@ -75,6 +75,17 @@ def with_variant(studies: list[Study], variant: str) -> list[Study]:
     return out
 
 
+def refuse_compared_variant(variant: str, where: str, example: str) -> None:
+    """A variant fig 13 (claim 8) compares the proposed method with cannot take its place:
+    ``tsnr reproduce --variant`` and an audit's ``set: {controller.variant: ...}`` refuse it
+    alike (``where``: how the message names the value; ``example``: a valid one)."""
+    from tsnr_cli.analysis.claims import COMPARED_VARIANTS
+
+    if variant in COMPARED_VARIANTS:
+        raise ConfigError(f"{where}: one of the methods fig 13 compares the proposed one with "
+                          f"({', '.join(COMPARED_VARIANTS)}), so it cannot take its place; valid example: {example}")
+
+
 def as_variant(spec, variant: str):
     """A run with ``variant`` as the proposed method: a run of ``dlmpc`` becomes a run of
     ``variant`` with everything else its config says, and an explicit ``controller.embedding:
