@@ -320,12 +320,15 @@ def validate(
         for spec in specs:
             c = spec.config
             emb, con, aux = c.controller.resolved_flags()
+            # the auxiliary law optimises nothing: a horizon, embedding and contraction would be no facts of it
+            law = (f"the saturated feedback uhat alone, from {aux}" if c.controller.variant == "auxiliary" else
+                   f"N={c.controller.horizon}, embedding {c.controller.embedding_mode()}, contraction {con}, "
+                   f"uhat from {aux}")
             typer.echo(
                 f"{config}: ok  {spec.name}: {c.n_agents} agents, plant {c.simulation.plant}, "
                 f"{c.simulation.duration_s:g} s at dt {c.simulation.dt_s:g} s, reference {c.reference.name}, "
                 f"disturbance {c.disturbance.kind} (fbar {design_bound(c.disturbance, c.n_agents):.4g} m/s^2), "
-                f"controller {c.controller.variant} (N={c.controller.horizon}, embedding {c.controller.embedding_mode()}, "
-                f"contraction {con}, uhat from {aux}), delay {c.communication.delay_steps} steps"
+                f"controller {c.controller.variant} ({law}), delay {c.communication.delay_steps} steps"
             )
             if full:
                 typer.echo(dump_config(c))

@@ -151,3 +151,11 @@ def test_run_writes_only_the_result_path_to_stdout_and_its_bar_to_stderr(configs
     assert res.returncode == 3 and res.stdout == ""
     assert res.stderr.strip().splitlines() == ["tsnr: error: /proc/x.h5: cannot create the lock file beside the result "
                                                "(No such file or directory)"], res.stderr
+
+
+def test_validate_describes_the_auxiliary_law_without_a_horizon(configs_dir, cli):
+    # it said "N=6, embedding first, contraction worst_case" of a law that optimises nothing
+    code, out, _ = cli("validate", configs_dir / "compare.yaml")
+    aux = [line for line in out.splitlines() if "compare-variant-auxiliary" in line]
+    assert code == 0 and len(aux) == 1 and "controller auxiliary (the saturated feedback uhat alone, from observer)" in aux[0]
+    assert "N=6" in [line for line in out.splitlines() if "compare-variant-dmpc" in line][0]
