@@ -2,6 +2,7 @@
 
 import csv
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -253,6 +254,12 @@ def test_sweep_report_is_computed_from_the_stored_runs(sweep_file, tmp_path, cli
     for axis in ("disturbance.kind", "formation.initial_positions_m.3.0", "disturbance.f1.amplitude_mps2"):
         assert f"Metrics against {axis}" in html
     assert 'data-figure="solver-time"' in html and "8 (8 completed" in html
+    # the PDF's figure pages are numbered and titled as the HTML's figures (they had captions only)
+    from pypdf import PdfReader
+
+    text = " ".join(p.extract_text() for p in PdfReader(tmp_path / "sweep.pdf").pages)
+    n = html.count("<figcaption><strong>Figure ")
+    assert [int(k) for k in re.findall(r"Figure (\d+)\. (?:Metrics against|Solver time across)", text)] == list(range(1, n + 1))
     # each caption says what its figure drew (the draws are shared by the two kinds: 2 runs a value)
     def caption(axis):
         fig = html[html.index(f"Metrics against {axis}."):]

@@ -230,8 +230,10 @@ def render_sweep_report(sweep_dir: Path, out_html: Path, pdf: bool = False, titl
         doc.summary_page(title, f"Generated {generated} by tsnr {__version__} from the {len(runs)} runs listed in "
                                 f"{sweep_dir}/index.csv; nothing was simulated for this document.", summary_items)
         doc.tables_pages([worst_table])
-        for f in figures:
+        for number, f in enumerate(figures, 1):
             fig = f["fig"]
+            # numbered as in the HTML, whose caption carries "Figure N. title"
+            fig.suptitle(f"Figure {number}. {fig.get_suptitle()}", fontsize=12, weight="bold")
             # the HTML shows the caption under the image; the PDF page carries it below the
             # plots (the layout was frozen by the PNG's draw: laid out again with it)
             fig.set_layout_engine("constrained")
