@@ -115,6 +115,8 @@ def animate(path: Path, out: Path, fps: int = 20, max_frames: int = 300, progres
                     trail = state[: k + 1, i].copy()
                     trail[np.any(np.abs(trail - mid) > half, axis=1)] = np.nan
                     ax.plot(*trail.T, color=agent_colour(i), lw=0.8, alpha=0.55)
+                # the thin lines in the legend too (each is drawn in its spacecraft's colour)
+                ax.plot([], [], [], color="0.45", lw=0.8, alpha=0.55, label="paths so far")
                 net_view(ax, mid, half, labelpad=2)
                 ax.set_title(f"{name}: net and spacecraft, t = {times[s]:.1f} s{note}", fontsize=10)
                 ax.legend(loc="upper left", fontsize=7.5, ncols=2, frameon=False)
