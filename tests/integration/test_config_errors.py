@@ -306,7 +306,7 @@ def test_a_set_of_a_field_the_study_varies_is_refused_and_its_axis_can_be_set_in
     assert code == 0, err
     # a field no run sets is an ordinary override
     code, out, err = cli("validate", configs_dir / "compare.yaml", "--set", "controller.horizon=4")
-    assert code == 0 and out.count("N=4") == 4
+    assert code == 0 and out.count("N=4") == 3      # the three MPC variants (the auxiliary law has no horizon)
 
 
 @pytest.mark.parametrize("setting, field", [("controller.horizon=yes", "controller.horizon"),
