@@ -608,15 +608,15 @@ def _refuse_a_field_varied_twice(raw: RawConfig, config_file: str) -> None:
     if mc.get("vary_seed"):
         places.append(("vary_seed", ("monte_carlo", "vary_seed"), "simulation.seed"))
     places += [("draws", ("monte_carlo", "draws", k), k) for k in mc.get("draws") or {}]
-    for n, (section, at, field) in enumerate(places):
-        for section0, at0, field0 in places[:n]:
-            if section0 != section and fields_overlap(field, field0):
+    for n, (section, at, varied) in enumerate(places):
+        for section0, at0, varied0 in places[:n]:
+            if section0 != section and fields_overlap(varied, varied0):
                 first = ".".join(map(str, at0))
                 there, here = _where(raw.sources, at0, config_file), _where(raw.sources, at, config_file)
                 if there.rpartition(":")[0] == here.rpartition(":")[0]:  # the same file: its line
                     there = f"line {there.rpartition(':')[2]}"
                 raise _study_error(raw, config_file, at, f"{first} ({there}) varies "
-                                   f"{field0} already: each run would use one value under a name saying the other; "
+                                   f"{varied0} already: each run would use one value under a name saying the other; "
                                    f"vary a field in one place (valid example: keep {first} and remove this one)")
 
 
