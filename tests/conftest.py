@@ -52,6 +52,20 @@ def _run_store(tmp_path_factory):
         os.environ["TSNR_STORE"] = old
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _sigint_not_ignored():
+    """The Ctrl-C tests send SIGINT to the tsnr processes they start. A test session started in
+    the background of a non-interactive shell (``bash .ci/run &``) inherits SIGINT ignored, and
+    so did every tsnr it started: Python then raises no KeyboardInterrupt, and the sweeps ran on
+    as if the signal were lost. A signal with a handler (not ignored) is reset to its default
+    in a child process, so the children start as from a terminal."""
+    import signal
+
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+
+
 class _Browser:
     """A headless Chromium; :meth:`open` loads a document and records what it fetches from
     outside (a document must need nothing but itself and local files)."""
