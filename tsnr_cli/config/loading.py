@@ -579,9 +579,10 @@ def _study_runs(raw: RawConfig, config_file: str) -> list[tuple[str, dict, dict]
                 raise _study_error(raw, config_file, ("grid", k), f"lists {twice[0]!r} twice; each value of a grid "
                                    f"axis is one run (example: grid: {{{k}: {once}}})")
         keys = list(grid)
-        combos = [("_".join(_axis_label(k, grid[k][i]) for k, i in zip(keys, at)), {k: grid[k][i] for k, i in zip(keys, at)},
-                   {k: ("grid", k, i) for k, i in zip(keys, at)})
-                  for at in itertools.product(*(range(len(grid[k])) for k in keys))]
+        # one run per combination of item indices (the index is the item's place in the file)
+        combos = [("_".join(_axis_label(k, grid[k][i]) for k, i in zip(keys, idx)), {k: grid[k][i] for k, i in zip(keys, idx)},
+                   {k: ("grid", k, i) for k, i in zip(keys, idx)})
+                  for idx in itertools.product(*(range(len(grid[k])) for k in keys))]
         out = _combine(out, combos)
     mc = data.get("monte_carlo")
     if mc is not None:
