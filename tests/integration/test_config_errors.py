@@ -96,8 +96,14 @@ CASES = [
     ("ae-not-schur", "controller:\n  gain_position: -1.0\n", [], ["controller.gain_position", "A_e = A - B K is not Schur",
      "at dt_s = 0.1 s", "valid example: gain_position: 9.4, gain_velocity: 10.4"]),
     # the paper's K is not Schur at dt = 0.2 s: the example is a design that is (it offered the failing K)
-    ("ae-not-schur-at-this-dt", "simulation:\n  dt_s: 0.2\n", [], ["A_e = A - B K is not Schur at dt_s = 0.2 s",
-     "valid example: aux_bandwidth_radps: 2"]),
+    # no gain written: dt_s is named, and the example is a period at which this K holds (or a design that does)
+    ("ae-not-schur-at-this-dt", "simulation:\n  dt_s: 0.2\n", [], ["bad.yaml:3: simulation.dt_s: the auxiliary error matrix "
+     "A_e = A - B K is not Schur at dt_s = 0.2 s", "valid example: dt_s: 0.1 (or controller.aux_bandwidth_radps: 2)"]),
+    # the field that set K is named at its line (it was always gain_position, at the section's line)
+    ("ae-not-schur-velocity-gain", "controller:\n  variant: dlmpc\n  gain_velocity: 25.0\n", [],
+     ["bad.yaml:4: controller.gain_velocity: the auxiliary error matrix", "valid example: gain_position: 9.4, gain_velocity: 10.4"]),
+    ("ae-not-schur-bandwidth", "controller:\n  aux_bandwidth_radps: 30.0\n", [],
+     ["bad.yaml:3: controller.aux_bandwidth_radps: the auxiliary error matrix", "valid example: aux_bandwidth_radps: 3.066"]),
     # the radius in a few digits, not fixed-point (a 200-digit number for a huge gain)
     ("ae-not-schur-huge-gain", "controller:\n  gain_position: 1.0e+200\n", [], ["(spectral radius 5e+197 >= 1)"]),
     ("gain-given-twice", "controller:\n  gain_position: 9.4\n  aux_bandwidth_radps: 3.066\n", [],

@@ -129,19 +129,30 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
                                   "valid example: a_psi: 0.5 with c_psi: -0.75 and d_psi: '-A'")
     rad = spectral_radius(auxiliary_error_matrices(a_d, b_d, auxiliary_gain(c))[0])
     if rad >= 1.0:
-        # an example that holds at this dt_s: the paper's K where it does, else the widest
-        # bandwidth design (K_p = w^2, K_v = 2 zeta w) of a few that does
-        def schur(kp, kv):
-            return spectral_radius(auxiliary_error_matrices(a_d, b_d, np.hstack([kp * np.eye(3), kv * np.eye(3)]))[0]) < 1
+        # name the field that set K, or dt_s when none did (the preset K fails at this
+        # period); the example holds at this dt_s: the paper's K where it does, else the
+        # widest bandwidth design (K_p = w^2, K_v = 2 zeta w) of a few that does
+        def schur(k_gain, dt=sim.dt_s):
+            return spectral_radius(auxiliary_error_matrices(*discretise(sim.orbit_rate_radps, dt), k_gain)[0]) < 1
 
-        if schur(*PAPER_GAIN):
+        def gain(kp, kv):
+            return np.hstack([kp * np.eye(3), kv * np.eye(3)])
+
+        written = given or [k for k in ("aux_bandwidth_radps", "aux_damping") if getattr(c, k) is not None]
+        damping = PAPER_DAMPING if c.aux_damping is None else c.aux_damping
+        fits = [w for w in (3.066, 2.0, 1.5, 1.0, 0.5, 0.2, 0.1) if schur(gain(w * w, 2.0 * damping * w))]
+        design = f"aux_bandwidth_radps: {fits[0]:g}" if fits else None
+        if given and schur(gain(*PAPER_GAIN)):
             example = f"gain_position: {PAPER_GAIN[0]:g}, gain_velocity: {PAPER_GAIN[1]:g}"
+        elif written:
+            example = f"{design} without {', '.join(given)}" if design and given else design or "a smaller dt_s"
         else:
-            fits = [w for w in (3.066, 2.0, 1.5, 1.0, 0.5, 0.2, 0.1) if schur(w * w, 2.0 * PAPER_DAMPING * w)]
-            drop = f" without {', '.join(given)}" if given else ""
-            example = f"aux_bandwidth_radps: {fits[0]:g}{drop}" if fits else "a smaller dt_s"
-        return "controller.gain_position", (f"the auxiliary error matrix A_e = A - B K is not Schur at dt_s = "
-                                            f"{sim.dt_s:g} s (spectral radius {rad:.6g} >= 1); valid example: {example}")
+            shorter = [dt for dt in (0.1, 0.05, 0.02, 0.01) if dt < sim.dt_s and schur(auxiliary_gain(c), dt)]
+            options = [f"dt_s: {dt:g}" for dt in shorter[:1]] + [f"controller.{design}" for _ in fits[:1]]
+            example = (options[0] + "".join(f" (or {o})" for o in options[1:])) if options else "a smaller dt_s"
+        field = f"controller.{written[0]}" if written else "simulation.dt_s"
+        return field, (f"the auxiliary error matrix A_e = A - B K is not Schur at dt_s = {sim.dt_s:g} s (spectral "
+                       f"radius {rad:.6g} >= 1); valid example: {example}")
     if sim.plant == "net":
         # the rules only the net's geometry decides (4 spacecraft, a formation plane, cables
         # that start unstretched, a requested sub-step below the stability limit), checked
