@@ -135,7 +135,33 @@ CASES = [
     ("net-substep-above-limit", "simulation:\n  plant: net\nnet:\n  substep_s: 0.001\n", [],
      ["bad.yaml:5", "net.substep_s", "exceeds the stability limit"]),
     ("negative-delay", "communication:\n  delay_steps: -1\n", [], ["communication.delay_steps", "greater than or equal to 0"]),
+    # a required field (no default) and a null-default one take a value they accept as the
+    # example (the first ended in a traceback, the second showed the field's description)
+    ("custom-term-without-kind", "reference:\n  name: custom\n  x:\n  - coeffs: [0.0, 1.0]\n", [],
+     ["bad.yaml:5: reference.x.0.kind: Field required; valid example: kind: poly"]),
+    ("custom-term-bad-kind", "reference:\n  name: custom\n  x:\n  - kind: sine\n", [],
+     ["bad.yaml:5: reference.x.0.kind", "(got 'sine'); valid example: kind: poly"]),
+    ("aux-state-bad", "controller:\n  aux_state: x\n", [], ["controller.aux_state", "valid example: aux_state: observer"]),
 ]
+
+
+def test_every_field_has_a_concrete_example():
+    """Each field of the schema, at any depth, offers a value as its example, not its description."""
+    from tsnr_cli.config.loading import _example, _first_model
+    from tsnr_cli.config.schema import ExperimentConfig
+
+    def walk(model, prefix=()):
+        for name, fld in model.model_fields.items():
+            yield prefix + (name,)
+            sub = _first_model(fld.annotation)
+            if sub is not None:
+                yield from walk(sub, prefix + (name,))
+
+    locs = list(walk(ExperimentConfig))
+    assert len(locs) > 100
+    for loc in locs:
+        example = _example(loc)
+        assert example.startswith(f"{loc[-1]}: ") and "<" not in example, (loc, example)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])

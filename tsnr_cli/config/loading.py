@@ -12,7 +12,7 @@ import itertools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_args, get_origin
+from typing import Any, Literal, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ValidationError
@@ -343,16 +343,29 @@ def _example(loc: tuple) -> str:
     default = fld.examples[0] if fld.examples else fld.get_default(call_default_factory=True)
     if isinstance(default, BaseModel):
         default = default.model_dump(mode="json")
+    if default is None or fld.is_required():  # null means "the preset", or no default: a value it accepts
+        default = _first_literal(fld.annotation)
     if default is None:
         args = [a for a in get_args(fld.annotation) if a is not type(None)]
-        desc = fld.description or ""
-        return f"{keys[-1]}: <{desc or args}>"
+        return f"{keys[-1]}: <{fld.description or args}>"
     shown = yaml.safe_dump(default, default_flow_style=True, width=10_000).strip()
     if shown.endswith("..."):
         shown = shown[:-3].strip()
     if len(shown) > 120:
         shown = shown[:117] + "..."
     return f"{keys[-1]}: {shown}"
+
+
+def _first_literal(ann):
+    """The first value of the first ``Literal`` in ``ann`` (through Optional, Union,
+    Annotated), or None."""
+    if get_origin(ann) is Literal:
+        return get_args(ann)[0]
+    for arg in get_args(ann):
+        found = _first_literal(arg)
+        if found is not None:
+            return found
+    return None
 
 
 def _set_under(sources: dict, loc: tuple) -> list[tuple]:

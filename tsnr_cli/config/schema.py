@@ -269,7 +269,7 @@ class ControllerConfig(Strict):
         None, description="Lyapunov contraction constraint; null = the variant's preset"
     )
     aux_state: Literal["observer", "measured"] | None = Field(
-        None, description="State the auxiliary law uses (x_o or x); null = the variant's preset"
+        None, description="State the auxiliary law uses: observer (x_o) or measured (x); null = the variant's preset"
     )
     horizon: int = Field(6, ge=1, le=200, description="Prediction horizon N [steps]")
     gain_position: float | None = Field(
