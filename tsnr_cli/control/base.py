@@ -21,7 +21,7 @@ class StepSolution:
     ``x_pred`` is the broadcast prediction x~(1..N|k) (N, 6); ``path`` one of
     :data:`PATHS`; ``f_l`` the contraction value of the applied first input (nan when
     the contraction is off); ``active_min`` / ``active_max`` flag the safety constraints
-    (one per neighbour, any prediction step) that are active within 1e-6 m;
+    (one per neighbour, any prediction step) that are active within 1e-6 m, or violated;
     ``violation`` the largest constraint violation of the returned plan (0 when none).
     """
 

@@ -373,7 +373,7 @@ def evaluate(u_seq, a, b, c, apow, gam, p_w, q_w, r_w, a_i0, a_nb, d_nb, tau_seq
 
     ``out`` receives ``[J, f_l, box excess, min-distance deficit, max-distance excess,
     scaled contraction excess]``; ``x_pred`` the prediction; the flags mark neighbours whose
-    distance is within 1e-6 m of a bound at some step. ``f_l`` is the SPEC 7 value of the
+    distance is within 1e-6 m of a bound, or beyond it, at some step. ``f_l`` is the SPEC 7 value of the
     first input (nan when the contraction is off); the scaled excess is ``max(0, c_s f_l)``.
     ``u_ref`` and ``drift`` as in :func:`prepare`; ``term`` (6, 6) is the terminal weight
     ``Pf - W`` on ``x~(N) - tau(N)`` (zeros without a terminal cost).

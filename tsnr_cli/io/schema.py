@@ -70,8 +70,8 @@ DATASETS: tuple[DatasetSpec, ...] = (
     DatasetSpec("solver/violation", "step", ("M",), "float64", "mixed",
                 "largest constraint violation of the applied plan: input box [m/s^2], distance [m] or scaled "
                 "contraction excess, whichever is largest"),
-    DatasetSpec("solver/active_min", "step", ("M", "M"), "bool", "", "active minimum-distance constraints (i, j)"),
-    DatasetSpec("solver/active_max", "step", ("M", "M"), "bool", "", "active maximum-distance constraints (i, j)"),
+    DatasetSpec("solver/active_min", "step", ("M", "M"), "bool", "", "minimum-distance constraints (i, j) active or violated (within 1e-6 m of R_min + rho_ij, or below)"),
+    DatasetSpec("solver/active_max", "step", ("M", "M"), "bool", "", "maximum-distance constraints (i, j) active or violated (within 1e-6 m of R_max - rho_ij, or above)"),
     DatasetSpec("net/cable_tension", "step", ("M",), "float64", "N", "tension of each spacecraft's cable at the step end",
                 "net"),
     DatasetSpec("net/force_on_spacecraft", "step", ("M", 3), "float64", "N", "net force on each spacecraft, step mean",
