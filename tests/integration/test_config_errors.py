@@ -119,7 +119,7 @@ CASES = [
     ("nonpositive-relax-penalty", "controller:\n  relax_penalty: 0\n", [], ["controller.relax_penalty", "greater than 0"]),
     ("ipopt-paper-problem-only", "controller:\n  variant: dlmpc-certified\n  solver: ipopt\n", [],
      ["controller.solver", "paper's problem only", "solver: ipm"]),
-    ("set-bad-plant", "", ["--set", "simulation.plant=nett"], ["--set simulation.plant='nett'", "simulation.plant", "'discrete'"]),
+    ("set-bad-plant", "", ["--set", "simulation.plant=nett"], ["--set simulation.plant=nett: simulation.plant", "'discrete'", "(got nett)"]),
     ("set-unknown-key", "", ["--set", "controller.horizon_steps=3"], ["controller.horizon_steps", "did you mean 'horizon'"]),
     ("set-malformed", "", ["--set", "controller.horizon"], ["expected dotted.key=value"]),
     ("yaml-syntax", "controller:\n  horizon: [6\n", [], ["bad.yaml:", "YAML syntax error"]),
@@ -352,6 +352,31 @@ def test_a_yes_no_value_is_not_taken_as_a_number(configs_dir, cli, setting, fiel
     assert f"{field}: a yes/no value where a number is expected" in err and "valid example" in err
 
 
+YES_NO = ("a yes/no value where a number is expected (YAML reads yes, no, on, off, true and false as booleans)")
+
+
+@pytest.mark.parametrize("config, setting, says", [
+    ("f1.yaml", "simulation.duration_s=yes", f"--set simulation.duration_s=yes: simulation.duration_s: {YES_NO} "
+     "(got yes); valid example: duration_s: 100.0"),
+    ("f1.yaml", "simulation.duration_s=off", f"--set simulation.duration_s=off: simulation.duration_s: {YES_NO} (got off)"),
+    ("f1.yaml", "controller.horizon=1e1", "--set controller.horizon=1e1: controller.horizon: a whole number is expected "
+     "(YAML reads 1e1 as text, not as a number) (got 1e1); valid example: horizon: 6"),
+    ("f1.yaml", "simulation={duration_s: yes}", f"--set simulation.duration_s=yes: simulation.duration_s: {YES_NO} (got yes)"),
+    ("f1.yaml", "controller.horizon='1e1'", """--set "controller.horizon='1e1'": controller.horizon: """),
+    ("f1.yaml", "controller.horizon=", "--set controller.horizon=: controller.horizon: Input should be a valid integer "
+     "(got nothing)"),
+    ("f1.yaml", "a..b=3", "--set a..b=3: expected dotted.key=value"),
+    ("sweeps/seeds_f1.yaml", "grid.controller.horizon=[3, yes]", f"controller.horizon: {YES_NO} (got yes)"),
+])
+def test_a_set_value_is_echoed_as_typed(configs_dir, cli, config, setting, says):
+    """--set simulation.duration_s=yes said '--set simulation.duration_s=True: ... (got True)',
+    and --set controller.horizon=1e1 "--set controller.horizon='1e1'" with pydantic's 'unable to
+    parse string as an integer': the message echoes what was typed."""
+    code, out, err = cli("validate", configs_dir / config, "--set", setting)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("tsnr: error: ") and says in err, err
+
+
 def test_yes_no_values_stay_booleans_where_a_flag_is_expected(configs_dir, cli):
     code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", "output.record_prediction=yes")
     assert code == 0, err
@@ -388,7 +413,7 @@ def test_a_mapping_for_a_section_sets_its_entries_and_keeps_the_rest(configs_dir
 
 
 @pytest.mark.parametrize("setting, says", [
-    ("monte_carlo.samples=yes", "--set monte_carlo.samples=True: monte_carlo.samples: must be a positive integer"),
+    ("monte_carlo.samples=yes", "--set monte_carlo.samples=yes: monte_carlo.samples: must be a positive integer"),
     ("monte_carlo.seed=yes", "monte_carlo.seed: must be an integer"),
     ("monte_carlo.vary_seed=5", "monte_carlo.vary_seed: must be true or false"),
     ("monte_carlo.draws.formation.initial_positions_m.3.0={uniform: [yes, 1]}", "uniform takes two numbers"),

@@ -10,6 +10,7 @@ import copy
 import difflib
 import itertools
 import re
+import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
@@ -46,6 +47,7 @@ class RawConfig:
     sources: dict[tuple, Source] = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
     texts: dict[str, str] = field(default_factory=dict)
+    typed: dict[tuple, str] = field(default_factory=dict)  # a --set value's text as typed, by key path
 
 
 @dataclass
@@ -168,10 +170,12 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> RawConfig:
 # --------------------------------------------------------------------------- overrides
 
 
-def _parse_path(dotted: str) -> tuple:
+def _parse_path(dotted: str, text: str | None = None) -> tuple:
+    """The key path of a dotted key; ``text``: the ``--set`` it came in, which a message names."""
     parts = dotted.split(".")
     if not dotted or any(p == "" for p in parts):
-        raise ConfigError(f"--set {dotted!r}: expected dotted.key=value (example: --set simulation.duration_s=10)")
+        raise ConfigError(f"--set {_shell(dotted if text is None else text)}: expected dotted.key=value (example: "
+                          "--set simulation.duration_s=10)")
     return tuple(int(p) if p.isdigit() else p for p in parts)
 
 
@@ -242,15 +246,45 @@ def set_dotted(data: dict, path: tuple, value: Any, origin: str, sources: dict |
 def parse_override(text: str) -> tuple[str, Any]:
     """``"a.b=value"`` -> (``"a.b"``, YAML-parsed value)."""
     if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected dotted.key=value (example: --set simulation.duration_s=10)")
+        raise ConfigError(f"--set {_shell(text)}: expected dotted.key=value (example: --set simulation.duration_s=10)")
     key, _, raw = text.partition("=")
     key = key.strip()
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError:
-        raise ConfigError(f"--set {text!r}: the value is not valid YAML (example: --set controller.Q=[5,5,5,1,1,1])") from None
-    _parse_path(key)
+        raise ConfigError(f"--set {_shell(text)}: the value is not valid YAML (example: --set "
+                          "'controller.Q=[5,5,5,1,1,1]')") from None
+    _parse_path(key, text)
     return key, value
+
+
+def _shell(text: str) -> str:
+    """A ``--set`` text as it is typed in a shell: bare when it can be, else quoted."""
+    if "'" in text and not set('"$`\\') & set(text):
+        return f'"{text}"'
+    return shlex.quote(text)
+
+
+def _typed_texts(text: str, prefix: tuple) -> dict[tuple, str]:
+    """The text of a ``--set`` value, and of each entry and item in it, as typed, by key path
+    from ``prefix``: messages echo what the user typed (``yes``, ``1e1``), not what YAML made
+    of it (True, '1e1')."""
+    out: dict[tuple, str] = {}
+
+    def walk(node, path: tuple) -> None:
+        out[path] = text[node.start_mark.index:node.end_mark.index]
+        if isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                walk(value, path + (int(key.value) if key.value.isdigit() else key.value,))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, value in enumerate(node.value):
+                walk(value, path + (i,))
+
+    node = yaml.compose(text)
+    if node is None:  # nothing typed (YAML reads it as null)
+        return {prefix: text}
+    walk(node, prefix)
+    return out
 
 
 def _leaves(key: str, value: Any) -> list[tuple[str, Any]]:
@@ -269,11 +303,12 @@ def _leaves(key: str, value: Any) -> list[tuple[str, Any]]:
 CALLER_ORIGINS = ("--set", "overrides", "changes")
 
 
-def set_where(origin: str, key: str, value: Any) -> str:
-    """Where messages say a value came from: ``--set key=value`` on the command line,
-    ``overrides {'key': value}`` in Python, else ``origin`` itself."""
+def set_where(origin: str, key: str, value: Any, typed: str | None = None) -> str:
+    """Where messages say a value came from: ``--set key=value`` on the command line (the
+    value as typed, when ``typed`` gives it, quoted as a shell would need it), ``overrides
+    {'key': value}`` in Python, else ``origin`` itself."""
     if origin == "--set":
-        return f"--set {key}={value!r}"
+        return f"--set {_shell(f'{key}={value!r}' if typed is None else f'{key}={typed}')}"
     return f"{origin} {{{key!r}: {value!r}}}" if origin in CALLER_ORIGINS else origin
 
 
@@ -288,17 +323,24 @@ def set_by_caller(where: str) -> bool:
     return where.startswith(tuple(f"{o} " for o in CALLER_ORIGINS))
 
 
-def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str | dict[str, str] = "--set") -> RawConfig:
+def apply_overrides(raw: RawConfig, overrides: dict[str, Any], origin: str | dict[str, str] = "--set",
+                    typed: dict[str, str] | None = None) -> RawConfig:
+    """``raw`` with ``overrides`` set; ``typed``: the value of each override as the user typed
+    it (``--set`` texts), which messages echo."""
     data = copy.deepcopy(raw.data)
-    sources = dict(raw.sources)
-    for key, value, where in [(leaf, v, set_where(origin_of(origin, k), leaf, v))
-                              for k, top in overrides.items() for leaf, v in _leaves(k, top)]:
-        path = _override_path(key)
-        set_dotted(data, path, value, where, sources)
-        for k in [k for k in sources if k[: len(path)] == path]:
-            del sources[k]
-        sources[path] = (where, None)
-    return RawConfig(data, sources, raw.files, raw.texts)
+    sources, given = dict(raw.sources), dict(raw.typed)
+    for k, top in overrides.items():
+        texts = _typed_texts(typed[k], _override_path(k)) if typed and k in typed else {}
+        for key, value in _leaves(k, top):
+            path = _override_path(key)
+            where = set_where(origin_of(origin, k), key, value, texts.get(path))
+            set_dotted(data, path, value, where, sources)
+            for d in (sources, given):
+                for old in [old for old in d if old[: len(path)] == path]:
+                    del d[old]
+            sources[path] = (where, None)
+            given.update((p, t) for p, t in texts.items() if p[: len(path)] == path)
+    return RawConfig(data, sources, raw.files, raw.texts, given)
 
 
 # --------------------------------------------------------------------------- validation errors
@@ -405,8 +447,9 @@ def _warning(sources: dict, fields: list[str], config_file: str, msg: str) -> st
     return f"{_where(sources, loc, config_file)}: {'.'.join(map(str, loc))}: {msg}"
 
 
-def _short(value: Any) -> str:
-    text = repr(value)
+def _short(value: Any, typed: str | None = None) -> str:
+    """The value as messages show it: as typed when ``typed`` gives it, else its repr; cut at 60."""
+    text = repr(value) if typed is None else typed or "nothing"
     return text if len(text) <= 60 else text[:57] + "..."
 
 
@@ -434,8 +477,21 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         err = errs[0]
     msgs = list(dict.fromkeys(_strip(e["msg"]) for e in errs))
     msg = msgs[0] if len(msgs) == 1 else "; or ".join(msgs)
-    shown = "" if err["type"] == "missing" else f" (got {_short(err.get('input'))})"
+    typed = raw.typed.get(loc)
+    # 1e1 is a number to the user, text to YAML (a value given in Python is what it was given as)
+    if err["type"] == "int_parsing" and _reads_as_float(err.get("input")) and not where.startswith(
+            ("overrides ", "changes ", "<python>")):
+        msg = f"a whole number is expected (YAML reads {typed or err['input']} as text, not as a number)"
+    shown = "" if err["type"] == "missing" else f" (got {_short(err.get('input'), typed)})"
     return f"{where}: {dotted}: {msg}{shown}; valid example: {_example(loc)}{more}"
+
+
+def _reads_as_float(value: Any) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return isinstance(value, str)
 
 
 def _strip(msg: str) -> str:
@@ -693,22 +749,27 @@ def load_study(path: str | Path, overrides: list[str] | dict[str, Any] | None = 
         raise ConfigError(f"{path}: an audit file, not an experiment config; `tsnr audit {path}` runs it, and "
                           f"this command takes an experiment config (example: configs/f3.yaml)")
     cli = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides or [])
+    # the values as typed (``yes``, not True), for messages
+    typed = {} if isinstance(overrides, dict) else {o.partition("=")[0].strip(): o.partition("=")[2].strip()
+                                                    for o in overrides or []}
     # overrides of the study itself (grid.*, monte_carlo.samples ...) change the expansion
     study_sets = {k: v for k, v in cli.items() if k.split(".")[0] in STUDY_KEYS}
     cli = {k: v for k, v in cli.items() if k not in study_sets}
     if study_sets:
-        raw = apply_overrides(raw, study_sets, origin)
+        raw = apply_overrides(raw, study_sets, origin, typed)
     runs = _study_runs(raw, str(path))
     if not axes_overridable:
-        _refuse_study_axes(runs, raw, cli, path, origin)
+        _refuse_study_axes(runs, raw, cli, path, origin, typed)
     specs = []
     only = label
     for label, sets, at in runs:
         if only is not None and label != only:
             continue
         origins = {k: f"{_where(raw.sources, at[k], str(path))}: runs[{label}]" for k in sets}
-        r = apply_overrides(raw, sets, origin=origins) if sets else raw
-        r = apply_overrides(r, cli, origin=origin) if cli else r
+        # a study axis a --set gave (--set 'grid.controller.horizon=[3, yes]'): its items as typed
+        typed_sets = {k: raw.typed[at[k]] for k in sets if at[k] in raw.typed}
+        r = apply_overrides(raw, sets, origin=origins, typed=typed_sets) if sets else raw
+        r = apply_overrides(r, cli, origin=origin, typed=typed) if cli else r
         stem = raw.data.get("name") or path.stem
         name = f"{stem}-{label}" if label else None
         cfg = validate(r, str(path), name=name)
@@ -781,7 +842,7 @@ def _not_a_section(value: Any, model, loc: tuple, origin: str) -> str:
 
 
 def _refuse_study_axes(runs: list[tuple[str, dict, dict]], raw: RawConfig, cli: dict, path: Path,
-                       origins: str | dict[str, str]) -> None:
+                       origins: str | dict[str, str], typed: dict[str, str]) -> None:
     """A ``--set`` of a field the study varies between its runs would give every run that
     one value under names that say otherwise: refused, pointing at the study's own axis
     (``origins``: how the message names each value, see :func:`origin_of` and :func:`set_where`)."""
@@ -806,7 +867,7 @@ def _refuse_study_axes(runs: list[tuple[str, dict, dict]], raw: RawConfig, cli: 
             else:
                 where, ex_key, ex_yaml, ex_py = "runs", "runs", "[{name: mine, set: {...}}]", "[{'name': 'mine', 'set': {...}}]"
             example = f"--set '{ex_key}={ex_yaml}'" if origin == "--set" else f"{origin} {{{ex_key!r}: {ex_py}}}"
-            raise ConfigError(f"{set_where(origin, key, value)}: {path} varies {axis} between its runs ({where}), so one "
+            raise ConfigError(f"{set_where(origin, key, value, typed.get(key))}: {path} varies {axis} between its runs ({where}), so one "
                               f"value for all of them would leave each run named after a value it does not use; change "
                               f"the study's own axis instead (valid example: {example}), or run a config without it")
 
