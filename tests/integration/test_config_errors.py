@@ -123,6 +123,19 @@ CASES = [
     ("set-unknown-key", "", ["--set", "controller.horizon_steps=3"], ["controller.horizon_steps", "did you mean 'horizon'"]),
     ("set-malformed", "", ["--set", "controller.horizon"], ["expected dotted.key=value"]),
     ("yaml-syntax", "controller:\n  horizon: [6\n", [], ["bad.yaml:", "YAML syntax error"]),
+    # an unclosed [ was reported at the next line alone, without a valid example
+    ("yaml-unclosed-bracket", "simulation:\n  duration_s: 30\n  dt_s: [0.1\ncontroller: {}\n", [],
+     ["bad.yaml:5: YAML syntax error: expected ',' or ']', but got ':' (in the flow sequence opened at line 4); "
+      "valid example: dt_s: 0.1"]),
+    ("yaml-bad-indent", "simulation:\n  duration_s: 30\n dt_s: 0.1\n", [],
+     ["bad.yaml:4: YAML syntax error: expected <block end>, but found '<block mapping start>' (in the block mapping "
+      "that starts at line 1); valid example: `  dt_s: 0.1` (indented as the line before it)"]),
+    ("yaml-key-without-colon", "simulation:\n  duration_s: 30\n  dt_s\ncontroller: {}\n", [],
+     ["bad.yaml:5: YAML syntax error: could not find expected ':' (in the key that starts at line 4); "
+      "valid example: dt_s: 0.1"]),
+    ("yaml-unclosed-brace", "simulation: {duration_s: 30\ncontroller: {}\n", [],
+     ["bad.yaml:3: YAML syntax error: expected ',' or '}', but got ':' (in the flow mapping opened at line 2); "
+      "valid example: `  key: value`"]),
     ("net-needs-four", "formation:\n  offsets_m: [[0,-6,6],[0,6,6]]\n  initial_positions_m: [[0,-6,5],[0,6,5]]\n"
      "topology:\n  adjacency: [[0,0,0],[1,0,1],[0,1,0]]\nsimulation:\n  plant: net\n", [], ["simulation.plant", "4 spacecraft, got 2"]),
     ("theorem1-infeasible", "safety:\n  tightening: theorem1\n", [], ["safety.tightening", "Theorem 1 fails", "delta1"]),
@@ -177,6 +190,15 @@ def test_bad_config_is_one_clear_line(case, tmp_path, configs_dir, cli):
     assert "Traceback" not in err
     for piece in expected:
         assert piece in msg, f"{piece!r} not in {msg!r}"
+
+
+def test_a_yaml_syntax_error_of_an_audit_file_names_where_its_construct_opened(tmp_path, cli):
+    """Audit files are read by the same loader as configs, and say the same."""
+    path = tmp_path / "audit.yaml"
+    path.write_text("claims: [1, 2\naxes: {}\n")
+    code, out, err = cli("audit", path)
+    assert code == 2 and err.strip() == (f"tsnr: error: {path}:2: YAML syntax error: expected ',' or ']', but got ':' "
+                                         "(in the flow sequence opened at line 1); valid example: `  key: value`")
 
 
 def test_field_errors_name_the_file_and_line(tmp_path, configs_dir, cli):

@@ -100,10 +100,7 @@ def _read_yaml(path: Path) -> tuple[dict, dict, str]:
         data = yaml.safe_load(text)
         node = yaml.compose(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"{label}:{mark.line + 1}" if mark else label
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{where}: YAML syntax error: {problem}") from None
+        raise ConfigError(_syntax_error(exc, label, text)) from None
     if data is None:
         raise ConfigError(f"{label}: empty config (no settings); to run the defaults, write `extends: base.yaml`")
     if not isinstance(data, dict):
@@ -111,6 +108,48 @@ def _read_yaml(path: Path) -> tuple[dict, dict, str]:
     lines: dict = {}
     _line_map(node, (), lines, label)
     return data, lines, text
+
+
+def _syntax_error(exc: yaml.YAMLError, label: str, text: str) -> str:
+    """One line for a YAML syntax error: where the parser stopped, where the construct it was
+    in started (an unclosed ``[`` on line 3 was reported at line 4 alone), a valid example."""
+    lines = text.splitlines() or [""]
+    pm, cm = getattr(exc, "problem_mark", None), getattr(exc, "context_mark", None)
+    context = getattr(exc, "context", None) or ""
+    where = f"{label}:{min(pm.line + 1, len(lines))}" if pm else label
+    said = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    if cm is not None and context.startswith("while "):
+        what = re.sub(r"^while \w+ (an? )?(simple )?", "", context)
+        said += f" (in the {what} {'opened' if 'flow' in what or 'quoted' in what else 'that starts'} at line {cm.line + 1})"
+    elif cm is not None and context:
+        said += f" ({context}, line {cm.line + 1})"
+    # a block (indentation) problem is the line the parser stopped at; other constructs start at the context
+    block = "block" in context
+    at = pm if block or cm is None else cm
+    line = lines[min(at.line, len(lines) - 1)] if at else ""
+    key = re.match(r"\s*(?:-\s+)?([A-Za-z_]\w*)\s*(:|$)", line)  # a key, or a word a ':' should follow
+    if block and line.strip():
+        before = next((b for b in reversed(lines[:at.line]) if b.strip() and not b.lstrip().startswith("#")), "")
+        example = f"`{before[:len(before) - len(before.lstrip())]}{line.strip()}` (indented as the line before it)"
+    else:
+        example = (_field_example(key.group(1)) if key else None) or "`  key: value`"
+    return f"{where}: YAML syntax error: {said}; valid example: {example}"
+
+
+def _field_example(name: str) -> str | None:
+    """The schema's example of the field (no section) of that name, when all fields so named agree."""
+    found = set()
+
+    def walk(model, loc: tuple) -> None:
+        for key, fld in model.model_fields.items():
+            sub = _first_model(fld.annotation)
+            if sub is not None:
+                walk(sub, loc + (key,))
+            elif key == name:
+                found.add(_example(loc + (key,)))
+
+    walk(ExperimentConfig, ())
+    return found.pop() if len(found) == 1 else None
 
 
 def _config_text(raw: bytes, label: str) -> str:
