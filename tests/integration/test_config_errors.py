@@ -61,10 +61,10 @@ CASES = [
      ["bad.yaml:3: grid.controller.horizon: lists 3 twice; each value of a grid axis is one run (example: grid: "
       "{controller.horizon: [3, 5]})"]),
     ("misspelt-section", "simulaton:\n  dt_s: 0.1\n", [], ["bad.yaml:2", "simulaton", "did you mean 'simulation'"]),
-    ("wrong-type", "simulation:\n  duration_s: long\n", [], ["bad.yaml:3", "simulation.duration_s", "'long'", "valid example: duration_s: 100.0"]),
+    ("wrong-type", "simulation:\n  duration_s: long\n", [], ["bad.yaml:3", "simulation.duration_s", "(got long)", "valid example: duration_s: 100.0"]),
     ("negative-dt", "simulation:\n  dt_s: -0.1\n", [], ["simulation.dt_s", "greater than 0", "-0.1", "dt_s: 0.1"]),
     ("duration-not-multiple", "simulation:\n  duration_s: 10.05\n", [], ["simulation.duration_s", "not a multiple", "duration_s: 10"]),
-    ("bad-variant", "controller:\n  variant: mpc\n", [], ["controller.variant", "'dlmpc'", "'mpc'", "variant: dlmpc"]),
+    ("bad-variant", "controller:\n  variant: mpc\n", [], ["controller.variant", "'dlmpc'", "(got mpc)", "variant: dlmpc"]),
     ("adjacency-shape", "topology:\n  adjacency: [[0,0,0],[1,0,0],[0,1,0]]\n", [], ["topology.adjacency", "must be 5x5", "3 rows",
      "valid example: adjacency: [[0,0,0,0,0],[1,0,0,0,0],[0,1,0,0,0],[0,0,1,0,0],[0,0,0,1,0]]"]),
     # a ragged matrix names its short row (it said "must be 5x5 ..., got 5x5")
@@ -81,8 +81,8 @@ CASES = [
       "initial_positions_m: [[0, -6, 6]"]),
     # .nan and .inf are refused where the config is read (they reached the run and failed, or ran on to NaN results)
     ("nan-gain", "controller:\n  gain_position: .nan\n", [], ["controller.gain_position", "finite number", "gain_position: 9.4"]),
-    ("inf-duration", "simulation:\n  duration_s: .inf\n", [], ["simulation.duration_s", "finite number (got inf)"]),
-    ("nan-in-a-union", "observer:\n  a_psi: .nan\n", [], ["observer.a_psi: Input should be a finite number (got nan)"]),
+    ("inf-duration", "simulation:\n  duration_s: .inf\n", [], ["simulation.duration_s", "finite number (got .inf)"]),
+    ("nan-in-a-union", "observer:\n  a_psi: .nan\n", [], ["observer.a_psi: Input should be a finite number (got .nan)"]),
     ("inf-f1-amplitude", "disturbance:\n  kind: f1\n  f1:\n    amplitude_mps2: .inf\n", [], ["disturbance.f1.amplitude_mps2", "finite"]),
     ("nan-in-a-list", "formation:\n  offsets_m: [[0,-6,.nan],[0,-6,-6],[0,6,-6],[0,6,6]]\n", [], ["formation.offsets_m.0.2", "finite"]),
     ("inf-u-max", "controller:\n  u_max_mps2: .inf\n", [], ["controller.u_max_mps2", "finite"]),
@@ -113,9 +113,9 @@ CASES = [
     ("q-bad-shape", "controller:\n  Q: [1, 2, 3]\n", [], ["controller.Q", "6 numbers"]),
     # the rules on the controller's fields live here alone (not in MPCSettings)
     ("r-not-pd", "controller:\n  R: 0.0\n", [], ["controller.R", "not positive definite", "R: 1.0"]),
-    ("bad-contraction", "controller:\n  contraction: worst\n", [], ["bad.yaml:3", "controller.contraction", "'worst'"]),
-    ("bad-on-infeasible", "controller:\n  on_infeasible: stop\n", [], ["controller.on_infeasible", "'stop'"]),
-    ("bad-solver", "controller:\n  solver: osqp\n", [], ["controller.solver", "'osqp'", "'ipm'"]),
+    ("bad-contraction", "controller:\n  contraction: worst\n", [], ["bad.yaml:3", "controller.contraction", "(got worst)"]),
+    ("bad-on-infeasible", "controller:\n  on_infeasible: stop\n", [], ["controller.on_infeasible", "(got stop)"]),
+    ("bad-solver", "controller:\n  solver: osqp\n", [], ["controller.solver", "(got osqp)", "'ipm'"]),
     ("nonpositive-relax-penalty", "controller:\n  relax_penalty: 0\n", [], ["controller.relax_penalty", "greater than 0"]),
     ("ipopt-paper-problem-only", "controller:\n  variant: dlmpc-certified\n  solver: ipopt\n", [],
      ["controller.solver", "paper's problem only", "solver: ipm"]),
@@ -153,8 +153,17 @@ CASES = [
     ("custom-term-without-kind", "reference:\n  name: custom\n  x:\n  - coeffs: [0.0, 1.0]\n", [],
      ["bad.yaml:5: reference.x.0.kind: Field required; valid example: kind: poly"]),
     ("custom-term-bad-kind", "reference:\n  name: custom\n  x:\n  - kind: sine\n", [],
-     ["bad.yaml:5: reference.x.0.kind", "(got 'sine'); valid example: kind: poly"]),
+     ["bad.yaml:5: reference.x.0.kind", "(got sine); valid example: kind: poly"]),
     ("aux-state-bad", "controller:\n  aux_state: x\n", [], ["controller.aux_state", "valid example: aux_state: observer"]),
+    # a file's value is echoed as typed, as a --set's is (it said "(got True)" for yes)
+    ("file-value-as-typed", "controller:\n  horizon: yes\n", [], ["bad.yaml:3: controller.horizon: a yes/no value", "(got yes)"]),
+    # a yes/no among numbers is that entry, at its line (it was the whole list, at the list's line)
+    ("bool-in-a-list", "formation:\n  offsets_m:\n  - [0, -6, 6]\n  - [0, -6, -6]\n  - [0, 6, -6]\n  - [0, 6, no]\n", [],
+     ["bad.yaml:7: formation.offsets_m.3.2: a yes/no value", "(got no)"]),
+    # ... and a --set's, the --set (it was blamed on base.yaml's list)
+    ("set-bool-in-a-list", "", ["--set", "formation.initial_positions_m.0=[0, true, 1]"],
+     ["--set 'formation.initial_positions_m.0=[0, true, 1]': formation.initial_positions_m.0.1: a yes/no value",
+      "(got true)"]),
 ]
 
 
@@ -366,7 +375,7 @@ def test_a_set_of_a_field_the_study_varies_is_refused_and_its_axis_can_be_set_in
 @pytest.mark.parametrize("setting, field", [("controller.horizon=yes", "controller.horizon"),
                                             ("controller.u_max_mps2=on", "controller.u_max_mps2"),
                                             ("simulation.duration_s=true", "simulation.duration_s"),
-                                            ("formation.initial_positions_m.0=[0, true, 1]", "formation.initial_positions_m")])
+                                            ("formation.initial_positions_m.0=[0, true, 1]", "formation.initial_positions_m.0.1")])
 def test_a_yes_no_value_is_not_taken_as_a_number(configs_dir, cli, setting, field):
     """YAML reads yes/on/true as booleans, which pydantic took as 1: horizon: yes ran with N = 1."""
     code, out, err = cli("validate", configs_dir / "f3.yaml", "--set", setting)

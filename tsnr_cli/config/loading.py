@@ -47,7 +47,7 @@ class RawConfig:
     sources: dict[tuple, Source] = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
     texts: dict[str, str] = field(default_factory=dict)
-    typed: dict[tuple, str] = field(default_factory=dict)  # a --set value's text as typed, by key path
+    typed: dict[tuple, str] = field(default_factory=dict)  # a value's text as typed (file or --set), by key path
 
 
 @dataclass
@@ -87,7 +87,7 @@ def _line_map(node, prefix: tuple, out: dict, file: str) -> None:
             _line_map(value, path, out, file)
 
 
-def _read_yaml(path: Path) -> tuple[dict, dict, str]:
+def _read_yaml(path: Path) -> tuple[dict, dict, str, dict]:
     label = str(path)
     try:
         raw = path.read_bytes()
@@ -107,7 +107,7 @@ def _read_yaml(path: Path) -> tuple[dict, dict, str]:
         raise ConfigError(f"{label}:1: the top level must be a mapping of sections (example: 'simulation: {{duration_s: 10}}')")
     lines: dict = {}
     _line_map(node, (), lines, label)
-    return data, lines, text
+    return data, lines, text, _node_texts(node, text, ())
 
 
 def _syntax_error(exc: yaml.YAMLError, label: str, text: str) -> str:
@@ -188,10 +188,10 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> RawConfig:
     if resolved in _chain:
         cycle = " -> ".join(str(p.name) for p in (*_chain, resolved))
         raise ConfigError(f"{path}: extends forms a cycle ({cycle}); remove one of the extends lines")
-    data, lines, text = _read_yaml(path)
+    data, lines, text, typed = _read_yaml(path)
     parent_ref = data.pop("extends", None)
     if parent_ref is None:
-        return RawConfig(data, lines, [str(path)], {str(path): text})
+        return RawConfig(data, lines, [str(path)], {str(path): text}, typed)
     if not isinstance(parent_ref, str):
         line = lines.get(("extends",), (str(path), None))[1]
         raise ConfigError(f"{path}:{line}: extends: must be one relative file name (example: extends: base.yaml)")
@@ -203,7 +203,8 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> RawConfig:
     for key in STUDY_KEYS[1:]:  # a study's runs are its own, not inherited
         parent.data.pop(key, None)
     sources = {**parent.sources, **lines}  # the file that set a key last is where it is
-    return RawConfig(_merge(parent.data, data), sources, parent.files + [str(path)], {**parent.texts, str(path): text})
+    return RawConfig(_merge(parent.data, data), sources, parent.files + [str(path)], {**parent.texts, str(path): text},
+                     {**parent.typed, **typed})
 
 
 # --------------------------------------------------------------------------- overrides
@@ -308,10 +309,21 @@ def _typed_texts(text: str, prefix: tuple) -> dict[tuple, str]:
     """The text of a ``--set`` value, and of each entry and item in it, as typed, by key path
     from ``prefix``: messages echo what the user typed (``yes``, ``1e1``), not what YAML made
     of it (True, '1e1')."""
+    node = yaml.compose(text)
+    if node is None:  # nothing typed (YAML reads it as null)
+        return {prefix: text}
+    return _node_texts(node, text, prefix)
+
+
+def _node_texts(node, text: str, prefix: tuple) -> dict[tuple, str]:
+    """The source text of ``node`` and of every entry and item in it (those on one line), by
+    key path from ``prefix``."""
     out: dict[tuple, str] = {}
 
     def walk(node, path: tuple) -> None:
-        out[path] = text[node.start_mark.index:node.end_mark.index]
+        typed = text[node.start_mark.index:node.end_mark.index]
+        if "\n" not in typed:
+            out[path] = typed
         if isinstance(node, yaml.MappingNode):
             for key, value in node.value:
                 walk(value, path + (int(key.value) if key.value.isdigit() else key.value,))
@@ -319,9 +331,6 @@ def _typed_texts(text: str, prefix: tuple) -> dict[tuple, str]:
             for i, value in enumerate(node.value):
                 walk(value, path + (i,))
 
-    node = yaml.compose(text)
-    if node is None:  # nothing typed (YAML reads it as null)
-        return {prefix: text}
     walk(node, prefix)
     return out
 
@@ -499,6 +508,10 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         by_loc.setdefault(_clean_loc(e["loc"]), []).append(e)
     loc, errs = next(iter(by_loc.items()))
     err = errs[0]
+    inner = _first_bool(err.get("input")) if isinstance(err.get("input"), (list, tuple)) else None
+    if err["type"] == "value_error" and inner is not None:  # a yes/no among numbers: that entry, at its line
+        path, value = inner
+        loc, err = loc + path, {**err, "input": value}
     dotted = ".".join(map(str, loc)) or "(top level)"
     where = _where(raw.sources, loc, fallback)
     n_more = len(by_loc) - 1
@@ -523,6 +536,18 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         msg = f"a whole number is expected (YAML reads {typed or err['input']} as text, not as a number)"
     shown = "" if err["type"] == "missing" else f" (got {_short(err.get('input'), typed)})"
     return f"{where}: {dotted}: {msg}{shown}; valid example: {_example(loc)}{more}"
+
+
+def _first_bool(value: Any, path: tuple = ()) -> tuple[tuple, bool] | None:
+    """(index path, value) of the first boolean in nested lists, or None."""
+    if isinstance(value, bool):
+        return path, value
+    if isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            found = _first_bool(item, path + (i,))
+            if found is not None:
+                return found
+    return None
 
 
 def _reads_as_float(value: Any) -> bool:
