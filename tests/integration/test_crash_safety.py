@@ -373,7 +373,7 @@ def test_absurd_disturbance_stops_with_one_line_and_keeps_the_steps_before(confi
     assert code == 2, err
     lines = err.splitlines()
     assert len(lines) == 2 and "Traceback" not in err
-    assert lines[0].startswith("tsnr: warning: --set disturbance.constant.value_mps2=['1e200', 0, 0]: "
+    assert lines[0].startswith("tsnr: warning: --set 'disturbance.constant.value_mps2=[1e200,0,0]': "
                                "disturbance.constant.value_mps2: the disturbance's own bound per axis |f| <= 1e+200 "
                                "m/s^2 exceeds the input bound")
     assert lines[1] == ("tsnr: error: step 2 (t = 0.200 s): the Lyapunov value of spacecraft 1 is not finite; "

@@ -144,12 +144,16 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         design = f"aux_bandwidth_radps: {fits[0]:g}" if fits else None
         if given and schur(gain(*PAPER_GAIN)):
             example = f"gain_position: {PAPER_GAIN[0]:g}, gain_velocity: {PAPER_GAIN[1]:g}"
-        elif written:
-            example = f"{design} without {', '.join(given)}" if design and given else design or "a smaller dt_s"
-        else:
+        elif written:  # a bandwidth design that holds, in place of what was written
+            example = design or "a smaller dt_s"
+            if design and given:
+                example += f" without {', '.join(given)}"
+        else:  # the same K at a shorter period, or a design that holds at this one
             shorter = [dt for dt in (0.1, 0.05, 0.02, 0.01) if dt < sim.dt_s and schur(auxiliary_gain(c), dt)]
-            options = [f"dt_s: {dt:g}" for dt in shorter[:1]] + [f"controller.{design}" for _ in fits[:1]]
-            example = (options[0] + "".join(f" (or {o})" for o in options[1:])) if options else "a smaller dt_s"
+            example = f"dt_s: {shorter[0]:g}" if shorter else None
+            if design:
+                example = f"{example} (or controller.{design})" if example else f"controller.{design}"
+            example = example or "a smaller dt_s"
         field = f"controller.{written[0]}" if written else "simulation.dt_s"
         return field, (f"the auxiliary error matrix A_e = A - B K is not Schur at dt_s = {sim.dt_s:g} s (spectral "
                        f"radius {rad:.6g} >= 1); valid example: {example}")
