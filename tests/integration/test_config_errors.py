@@ -136,6 +136,18 @@ CASES = [
     ("yaml-unclosed-brace", "simulation: {duration_s: 30\ncontroller: {}\n", [],
      ["bad.yaml:3: YAML syntax error: expected ',' or '}', but got ':' (in the flow mapping opened at line 2); "
       "valid example: `  key: value`"]),
+    # a tab, a line indented too deep and a key without its colon say so, with the line as it should read
+    ("yaml-tab", "simulation:\n\tdt_s: 0.1\n", [],
+     ["bad.yaml:3: YAML syntax error: found character '\\t' that cannot start any token (YAML indents with spaces, "
+      "not tabs); valid example: `  dt_s: 0.1` (spaces)"]),
+    ("yaml-too-deep", "simulation:\n  duration_s: 10\n    dt_s: 0.1\n", [],
+     ["bad.yaml:4: YAML syntax error: mapping values are not allowed here (a line indented deeper than the one before "
+      "it, or a ': ' in a value that needs quotes); valid example: `  dt_s: 0.1` (indented as the line before it)"]),
+    ("yaml-no-colon-then-a-key", "simulation:\n  duration_s 10\n  dt_s: 0.1\n", [],
+     ["bad.yaml:3: YAML syntax error: 'duration_s' has no ': ' after it, so YAML reads on into line 4; valid example: "
+      "duration_s: 10"]),
+    ("no-colon-alone", "simulation:\n  duration_s 10\n", [],
+     ["bad.yaml:2: simulation: 'duration_s 10' is a key without its colon; valid example: duration_s: 10"]),
     ("net-needs-four", "formation:\n  offsets_m: [[0,-6,6],[0,6,6]]\n  initial_positions_m: [[0,-6,5],[0,6,5]]\n"
      "topology:\n  adjacency: [[0,0,0],[1,0,1],[0,1,0]]\nsimulation:\n  plant: net\n", [], ["simulation.plant", "4 spacecraft, got 2"]),
     ("theorem1-infeasible", "safety:\n  tightening: theorem1\n", [], ["safety.tightening", "Theorem 1 fails", "delta1"]),

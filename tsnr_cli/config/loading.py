@@ -123,12 +123,26 @@ def _syntax_error(exc: yaml.YAMLError, label: str, text: str) -> str:
         said += f" (in the {what} {'opened' if 'flow' in what or 'quoted' in what else 'that starts'} at line {cm.line + 1})"
     elif cm is not None and context:
         said += f" ({context}, line {cm.line + 1})"
+    tab = "'\\t'" in said
+    deeper = said.startswith("mapping values are not allowed")
+    if deeper and pm is not None:  # `duration_s 10` then `dt_s: 0.1`: YAML reads on into one text
+        before = [(n, b) for n, b in enumerate(lines[:pm.line]) if b.strip() and not b.lstrip().startswith("#")]
+        bare = re.fullmatch(r"\s*(\w+)\s+([^:#]+?)\s*", before[-1][1]) if before else None
+        if bare:
+            return (f"{label}:{before[-1][0] + 1}: YAML syntax error: {bare.group(1)!r} has no ': ' after it, so YAML "
+                    f"reads on into line {pm.line + 1}; valid example: {bare.group(1)}: {bare.group(2)}")
+    if tab:
+        said += " (YAML indents with spaces, not tabs)"
+    elif deeper:
+        said += " (a line indented deeper than the one before it, or a ': ' in a value that needs quotes)"
     # a block (indentation) problem is the line the parser stopped at; other constructs start at the context
-    block = "block" in context
-    at = pm if block or cm is None else cm
+    block = "block" in context or deeper
+    at = pm if block or tab or cm is None else cm
     line = lines[min(at.line, len(lines) - 1)] if at else ""
     key = re.match(r"\s*(?:-\s+)?([A-Za-z_]\w*)\s*(:|$)", line)  # a key, or a word a ':' should follow
-    if block and line.strip():
+    if tab and line.strip():
+        example = f"`{line.replace(chr(9), '  ')}` (spaces)"
+    elif block and line.strip():
         before = next((b for b in reversed(lines[:at.line]) if b.strip() and not b.lstrip().startswith("#")), "")
         example = f"`{before[:len(before) - len(before.lstrip())]}{line.strip()}` (indented as the line before it)"
     else:
@@ -524,6 +538,12 @@ def format_validation_error(exc: ValidationError, raw: RawConfig, fallback: str)
         guess = difflib.get_close_matches(str(loc[-1]), known, n=1, cutoff=0.6)
         hint = f"did you mean '{guess[0]}'?" if guess else f"valid keys here: {', '.join(known)}"
         return f"{where}: {dotted}: unknown key; {hint}{more}"
+    value = err.get("input")
+    section = _model_fields_at(loc) if err["type"] == "model_type" and isinstance(value, str) else None
+    written = re.fullmatch(r"(\w+)\s+(\S.*)", value.strip()) if section else None
+    if written and written.group(1) in section.model_fields:  # `duration_s 10` under simulation:
+        return (f"{where}: {dotted}: {value.strip()!r} is a key without its colon; valid example: "
+                f"{written.group(1)}: {written.group(2)}{more}")
     if any(e["type"] == "finite_number" for e in errs):  # .nan / .inf: the other branches do not matter
         errs = [e for e in errs if e["type"] == "finite_number"]
         err = errs[0]
