@@ -17,17 +17,25 @@ from tsnr_cli.io.results import load_result
 GOLDEN = Path(__file__).parent / "golden"
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
+# Tolerances hold on any CPU, not only the one that wrote the files. Another CPU's BLAS and
+# FMA use round differently (state 1e-14 apart after a few steps); the interior point stops
+# at a residual of 1e-10, and where the contraction cone's tip is nearly active its answer
+# is only as accurate as the square root of that, so such a step moves the input by up to
+# 7e-7 m/s^2 (measured between the machine that wrote the files and an AMD EPYC one, same
+# package versions; the paths stay the same). 1e-5 m/s^2 is 0.05 % of u_max and still
+# fails on a change of fbar by 0.3 % (input 1e-4 apart); x_e's 1e-8 on one of a_psi by 0.02 %.
+SOLVER = {"state": 1e-6, "input": 1e-5, "distance": 1e-6}
 # (name, config, overrides, {dataset: absolute tolerance})
 CASES = [
     ("dlmpc_f2_discrete", "f2.yaml", ["simulation.plant=discrete", "simulation.duration_s=10", "output.record_prediction=false"],
-     {"state": 1e-7, "input": 1e-7, "observer/x_e": 1e-9, "distance": 1e-7}),
+     {**SOLVER, "observer/x_e": 1e-8}),
     ("dlmpc_f3_discrete_delay2", "f3.yaml", ["simulation.plant=discrete", "simulation.duration_s=10",
                                              "communication.delay_steps=2", "output.record_prediction=false"],
-     {"state": 1e-7, "input": 1e-7, "distance": 1e-7}),
+     SOLVER),
     ("certified_f3_discrete_theorem1", "f3.yaml", ["controller.variant=dlmpc-certified", "simulation.plant=discrete",
                                                    "simulation.duration_s=10", "safety.tightening=theorem1",
                                                    "output.record_prediction=false"],
-     {"state": 1e-7, "input": 1e-7, "observer/x_e": 1e-9, "distance": 1e-7}),
+     {**SOLVER, "observer/x_e": 1e-8}),
     ("auxiliary_f2_net", "f2.yaml", ["controller.variant=auxiliary", "simulation.duration_s=2", "net.record_every=5",
                                      "output.record_prediction=false"],
      {"state": 1e-7, "input": 1e-7, "net/cable_tension": 1e-3, "net/force_on_spacecraft": 1e-3}),

@@ -74,8 +74,9 @@ DATASETS: tuple[DatasetSpec, ...] = (
     DatasetSpec("solver/active_max", "step", ("M", "M"), "bool", "", "maximum-distance constraints (i, j) active or violated (within 1e-6 m of R_max - rho_ij, or above)"),
     DatasetSpec("net/cable_tension", "step", ("M",), "float64", "N", "tension of each spacecraft's cable at the step end",
                 "net"),
-    DatasetSpec("net/force_on_spacecraft", "step", ("M", 3), "float64", "N", "net force on each spacecraft, step mean",
-                "net"),
+    DatasetSpec("net/force_on_spacecraft", "step", ("M", 3), "float64", "N",
+                "force the cable transmits at each spacecraft (m_sc / (m_sc + cable half-mass) times tension "
+                "minus that half-mass's inertia; it enters f as force / m_sc), step mean", "net"),
     DatasetSpec("net/energy_kinetic", "step", (), "float64", "J", "kinetic energy of the net nodes at the step end", "net"),
     DatasetSpec("net/energy_elastic", "step", (), "float64", "J", "elastic energy of every element at the step end",
                 "net"),
