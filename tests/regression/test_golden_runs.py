@@ -17,13 +17,14 @@ from tsnr_cli.io.results import load_result
 GOLDEN = Path(__file__).parent / "golden"
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
-# Tolerances hold on any CPU, not only the one that wrote the files. Another CPU's BLAS and
-# FMA use round differently (state 1e-14 apart after a few steps); the interior point stops
-# at a residual of 1e-10, and where the contraction cone's tip is nearly active its answer
-# is only as accurate as the square root of that, so such a step moves the input by up to
-# 7e-7 m/s^2 (measured between the machine that wrote the files and an AMD EPYC one, same
-# package versions; the paths stay the same). 1e-5 m/s^2 is 0.05 % of u_max and still
-# fails on a change of fbar by 0.3 % (input 1e-4 apart); x_e's 1e-8 on one of a_psi by 0.02 %.
+# Tolerances hold on any CPU, not only the one that wrote the files. Another CPU's BLAS
+# kernels and fused multiply-adds round differently (states 1e-14 apart after a few steps).
+# The interior point stops at a residual of 1e-10, and where the contraction cone's tip is
+# nearly active its answer is only as accurate as the square root of that, so such a step
+# moves the input by up to 7e-7 m/s^2 (measured between the machine that wrote the files
+# and an AMD EPYC one, same package versions; the paths stay the same). 1e-5 m/s^2 is
+# 0.05 % of u_max and still fails on a change of fbar by 0.3 % (inputs 1e-4 apart); x_e's
+# 1e-8 fails on one of a_psi by 0.02 %.
 SOLVER = {"state": 1e-6, "input": 1e-5, "distance": 1e-6}
 # (name, config, overrides, {dataset: absolute tolerance})
 CASES = [
