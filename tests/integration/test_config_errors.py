@@ -29,6 +29,16 @@ CASES = [
       "4 items, 0-3 (valid example: formation.initial_positions_m.3.0)"]),
     ("set-inside-a-field", "", ["--set", "simulation.duration_s.x=5"],
      ["--set simulation.duration_s.x=5: simulation.duration_s is not a section"]),
+    # an item of a field that is no list names its value and how to set it (it gave no example)
+    ("set-item-of-a-number", "", ["--set", "controller.horizon.0=3"],
+     ["--set controller.horizon.0=3: controller.horizon: no list item 0 to set: controller.horizon is 6, not a list "
+      "(valid example: --set controller.horizon=3)"]),
+    # an entry a --set changed inside a list found wrong is the --set's error (it named the
+    # list's line in base.yaml)
+    ("set-item-found-wrong", "", ["--set", "topology.adjacency.1.1=1"],
+     ["--set topology.adjacency.1.1=1: topology.adjacency.1: a_11 = 1 but the diagonal must be 0"]),
+    ("set-row-found-wrong", "", ["--set", "formation.initial_positions_m.3=[0,20,5]"],
+     ["--set 'formation.initial_positions_m.3=[0,20,5]': formation.initial_positions_m: neighbours 3 and 4 start"]),
     # a study's bad value names its own line (it named the file alone) and the run
     ("grid-bad-value", "grid:\n  controller.horizon: [3, 0]\n", [],
      ["bad.yaml:3: runs[horizon-0]: controller.horizon: Input should be greater than or equal to 1 (got 0)"]),

@@ -267,8 +267,14 @@ def set_dotted(data: dict, path: tuple, value: Any, origin: str, sources: dict |
 
     def no_item(n: int, lst) -> ConfigError:
         at = ".".join(map(str, path[:n]))
-        if not isinstance(lst, list) or not lst:
-            return ConfigError(f"{origin}: {at}: no list item {path[n]} to set")
+        if not isinstance(lst, list):  # a value where the --set reaches for an item: set the value
+            whole = None
+            if origin.startswith("--set ") and n == len(path) - 1:  # the same value, typed, for the field
+                whole = set_where("--set", at, value, shlex.split(origin)[1].split("=", 1)[1])
+            return ConfigError(f"{origin}: {at}: no list item {path[n]} to set: {at} is {_short(lst)}, not a list"
+                               + (f" (valid example: {whole})" if whole else ""))
+        if not lst:
+            return ConfigError(f"{origin}: {at}: no list item {path[n]} to set: the list is empty")
         rest = "." + ".".join(map(str, path[n + 1:])) if path[n + 1:] else ""
         return ConfigError(f"{origin}: {at}: no list item {path[n]} to set; the list has {len(lst)} item"
                            f"{'s' * (len(lst) != 1)}, 0-{len(lst) - 1} (valid example: {at}.{len(lst) - 1}{rest})")
@@ -481,7 +487,10 @@ def _where(sources: dict, loc: tuple, fallback: str) -> str:
     """Where the value at ``loc`` was set: its own source or its nearest section's; a section
     no file has (``controler`` of ``--set controler.horizon=5``) is where its entries came from."""
     inside = _set_under(sources, loc) if loc else []
-    for key in [tuple(loc[:n]) for n in range(len(loc), 0, -1)] + inside[:1]:
+    # a --set inside it (topology.adjacency.1.1 of a row found wrong) changed it last, not
+    # the file line the row is on
+    by_caller = [k for k in inside if set_by_caller(sources[k][0])]
+    for key in by_caller[:1] + [tuple(loc[:n]) for n in range(len(loc), 0, -1)] + inside[:1]:
         src = sources.get(key)
         if src is not None:
             file, line = src
