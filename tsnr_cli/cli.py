@@ -473,7 +473,19 @@ def check(
         tighten_pairs,
     )
 
-    specs = load_study(config, set_)
+    from tsnr_cli.errors import ConfigError
+
+    refused = None
+    try:
+        specs = load_study(config, set_)
+    except ConfigError as exc:
+        # a tightening refused for this config (theorem1 where its conditions fail) is what
+        # these checks explain: show them, then the refusal
+        try:
+            specs = load_study(config, [*set_, "safety.tightening=none"])
+        except ConfigError:
+            raise exc from None
+        refused = exc
     cfg = specs[0].config
     if len(specs) > 1:  # a study file: say which of its runs the numbers are of
         typer.echo(f"{config} declares {len(specs)} runs; these are the checks of the first, {cfg.name}", err=True)
@@ -495,6 +507,8 @@ def check(
         typer.echo(format_check_table(results, labels, pairs))
         typer.echo("")
         typer.echo(format_saturation(sat, labels))
+    if refused is not None:
+        raise refused
 
 
 @app.command()

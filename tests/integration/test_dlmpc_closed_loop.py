@@ -186,6 +186,31 @@ def test_check_json_of_a_config_where_theorem1_fails(configs_dir, cli):
     assert data["saturation"]["rho_input"] == [None, None, None] and data["saturation"]["level"] > 0
 
 
+def test_check_of_a_config_whose_theorem1_tightening_is_refused_shows_why(configs_dir, cli):
+    """`tsnr check` is where a user looks when `tightening: theorem1` is refused: it printed
+    only the refusal, not the quantities that fail."""
+    code, out, err = cli("check", configs_dir / "f3.yaml", "--set", "safety.tightening=theorem1")
+    assert code == 2
+    assert "delta1" in out and "DO NOT HOLD" in out
+    assert err.startswith("tsnr: error: --set safety.tightening=theorem1: safety.tightening: theorem1 needs")
+    # ... and the margin it offers instead is one the start meets (it offered 0.2: pair 3-4
+    # starts 10.062 m apart, below R_min + 0.2)
+    assert "e.g. 0.06, at most 0.0623 m here for the start" in err
+    code, out, err = cli("check", configs_dir / "f3.yaml", "--set", "safety.tightening=theorem1",
+                         "--set", "controller.horizn=3")
+    assert code == 2 and out == "" and "controller.horizn: unknown key" in err
+
+
+def test_a_tightening_the_start_does_not_meet_is_a_warning(configs_dir, cli):
+    code, _, err = cli("validate", configs_dir / "f3.yaml", "--set", "safety.tightening=0.2")
+    assert code == 0
+    assert err.strip() == ("tsnr: warning: --set safety.tightening=0.2: safety.tightening: neighbours 3 and 4 start "
+                           "10.062 m apart, outside the tightened band [10.2, 14.8] m: their first plans cannot meet "
+                           "the distance constraints and fall back to the auxiliary law (the run goes on); a margin "
+                           "the start meets: tightening: 0.06")
+    assert cli("validate", configs_dir / "f3.yaml", "--set", "safety.tightening=0.06")[2] == ""
+
+
 def test_theorem1_tightening_is_applied_to_the_constraints(tmp_path, configs_dir):
     path, _ = theorem1_config(tmp_path, configs_dir)
     from tsnr_cli.model.theory import theorem1_results

@@ -172,8 +172,10 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     if s.tightening == "theorem1":
         res = theorem1_results(cfg)[0]
         if not res.feasible:
+            margin = start_margin(cfg)[0]
+            example = f", e.g. {_start_fit(cfg)}, at most {margin:.3g} m here for the start" if margin > 0 else ""
             return "safety.tightening", (f"theorem1 needs Theorem 1's conditions, which fail here: {res.reason}; "
-                                         "valid example: tightening: none (or a margin in metres, e.g. 0.2)")
+                                         f"valid example: tightening: none (or a margin in metres{example})")
         for i, j in neighbour_pairs(a):
             lo, hi = s.r_min_m + 2 * res.rho, s.r_max_m - 2 * res.rho
             if lo >= hi:
@@ -185,8 +187,32 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     elif s.tightening != "none" and s.r_min_m + float(s.tightening) >= s.r_max_m - float(s.tightening):
         return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
                                      f"[R_min + rho_ij, R_max - rho_ij] (or leaves one distance, which no plan can "
-                                     f"keep); valid example: tightening: 0.5")
+                                     f"keep); valid example: tightening: {_start_fit(cfg)}")
     return None
+
+
+def start_margin(cfg: ExperimentConfig) -> tuple[float, tuple[int, int, float] | None]:
+    """The largest tightening rho_ij that the initial positions meet (every neighbour pair
+    within [R_min + rho_ij, R_max - rho_ij]) and the pair that sets it, (i, j, distance)."""
+    s = cfg.safety
+    p0 = np.asarray(cfg.formation.initial_positions_m, dtype=float)
+    best, at = float("inf"), None
+    for i, j in neighbour_pairs(cfg.topology.adjacency):
+        dist = float(np.linalg.norm(p0[i] - p0[j]))
+        room = min(dist - s.r_min_m, s.r_max_m - dist)
+        if room < best:
+            best, at = room, (i, j, dist)
+    return best, at
+
+
+def _start_fit(cfg: ExperimentConfig) -> str:
+    """A tightening the start meets, as an example: the margin of :func:`start_margin`
+    rounded down to one significant digit (0.0623 -> 0.06), or none when there is none."""
+    margin = start_margin(cfg)[0]
+    if not margin > 0:
+        return "none"
+    e = 10.0 ** np.floor(np.log10(margin))
+    return f"{np.floor(margin / e) * e:.1g}"
 
 
 def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
@@ -201,4 +227,14 @@ def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
         out.append(("controller.u_max_mps2,disturbance", f"the disturbance's own bound per axis |f| <= {bound:.4g} m/s^2 exceeds the "
                     f"input bound controller.u_max_mps2 = {u_max:g} m/s^2: the controller may be unable to reject it "
                     "(the run goes on)"))
+    s = cfg.safety
+    if s.tightening not in ("none", "theorem1"):
+        margin, pair = start_margin(cfg)
+        if pair is not None and float(s.tightening) > margin:
+            i, j, dist = pair
+            lo, hi = s.r_min_m + float(s.tightening), s.r_max_m - float(s.tightening)
+            fits = f"tightening: {_start_fit(cfg)}"
+            out.append(("safety.tightening", f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside the "
+                        f"tightened band [{lo:g}, {hi:g}] m: their first plans cannot meet the distance constraints "
+                        f"and fall back to the auxiliary law (the run goes on); a margin the start meets: {fits}"))
     return out
