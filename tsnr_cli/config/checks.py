@@ -79,11 +79,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     p0 = np.asarray(f.initial_positions_m, dtype=float)
 
     def outside(points):  # the first neighbour pair outside the band: (i, j, distance) or None
-        for i, j in neighbour_pairs(a):
-            dist = float(np.linalg.norm(points[i] - points[j]))
-            if not s.r_min_m <= dist <= s.r_max_m:
-                return i, j, dist
-        return None
+        return next(((i, j, d) for i, j, d in pair_distances(a, points) if not s.r_min_m <= d <= s.r_max_m), None)
 
     bad = outside(p0)
     if bad:
@@ -173,7 +169,7 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
         res = theorem1_results(cfg)[0]
         if not res.feasible:
             margin = start_margin(cfg)[0]
-            example = f", e.g. {_start_fit(cfg)}, at most {margin:.3g} m here for the start" if margin > 0 else ""
+            example = f", e.g. {_round_down(margin)}, at most {margin:.3g} m here for the start" if margin > 0 else ""
             return "safety.tightening", (f"theorem1 needs Theorem 1's conditions, which fail here: {res.reason}; "
                                          f"valid example: tightening: none (or a margin in metres{example})")
         for i, j in neighbour_pairs(a):
@@ -187,28 +183,28 @@ def check_scenario(cfg: ExperimentConfig) -> tuple[str, str] | None:
     elif s.tightening != "none" and s.r_min_m + float(s.tightening) >= s.r_max_m - float(s.tightening):
         return "safety.tightening", (f"rho_ij = {float(s.tightening):g} m empties the safe set "
                                      f"[R_min + rho_ij, R_max - rho_ij] (or leaves one distance, which no plan can "
-                                     f"keep); valid example: tightening: {_start_fit(cfg)}")
+                                     f"keep); valid example: tightening: {_round_down(start_margin(cfg)[0])}")
     return None
+
+
+def pair_distances(adjacency, points) -> list[tuple[int, int, float]]:
+    """(i, j, distance) of every neighbour pair (0-based agents) at ``points`` (M x 3)."""
+    p = np.asarray(points, dtype=float)
+    return [(i, j, float(np.linalg.norm(p[i] - p[j]))) for i, j in neighbour_pairs(adjacency)]
 
 
 def start_margin(cfg: ExperimentConfig) -> tuple[float, tuple[int, int, float] | None]:
     """The largest tightening rho_ij that the initial positions meet (every neighbour pair
     within [R_min + rho_ij, R_max - rho_ij]) and the pair that sets it, (i, j, distance)."""
     s = cfg.safety
-    p0 = np.asarray(cfg.formation.initial_positions_m, dtype=float)
-    best, at = float("inf"), None
-    for i, j in neighbour_pairs(cfg.topology.adjacency):
-        dist = float(np.linalg.norm(p0[i] - p0[j]))
-        room = min(dist - s.r_min_m, s.r_max_m - dist)
-        if room < best:
-            best, at = room, (i, j, dist)
-    return best, at
+    rooms = [(min(d - s.r_min_m, s.r_max_m - d), (i, j, d))
+             for i, j, d in pair_distances(cfg.topology.adjacency, cfg.formation.initial_positions_m)]
+    return min(rooms, key=lambda r: r[0], default=(float("inf"), None))
 
 
-def _start_fit(cfg: ExperimentConfig) -> str:
-    """A tightening the start meets, as an example: the margin of :func:`start_margin`
-    rounded down to one significant digit (0.0623 -> 0.06), or none when there is none."""
-    margin = start_margin(cfg)[0]
+def _round_down(margin: float) -> str:
+    """A tightening within ``margin``, as an example: rounded down to one significant digit
+    (0.0623 -> 0.06), or none when there is no room."""
     if not margin > 0:
         return "none"
     e = 10.0 ** np.floor(np.log10(margin))
@@ -233,7 +229,7 @@ def scenario_warnings(cfg: ExperimentConfig) -> list[tuple[str, str]]:
         if pair is not None and float(s.tightening) > margin:
             i, j, dist = pair
             lo, hi = s.r_min_m + float(s.tightening), s.r_max_m - float(s.tightening)
-            fits = f"tightening: {_start_fit(cfg)}"
+            fits = f"tightening: {_round_down(margin)}"
             out.append(("safety.tightening", f"neighbours {i + 1} and {j + 1} start {dist:.3f} m apart, outside the "
                         f"tightened band [{lo:g}, {hi:g}] m: their first plans cannot meet the distance constraints "
                         f"and fall back to the auxiliary law (the run goes on); a margin the start meets: {fits}"))
