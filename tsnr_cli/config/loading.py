@@ -126,10 +126,10 @@ def _syntax_error(exc: yaml.YAMLError, label: str, text: str) -> str:
     tab = "'\\t'" in said
     deeper = said.startswith("mapping values are not allowed")
     if deeper and pm is not None:  # `duration_s 10` then `dt_s: 0.1`: YAML reads on into one text
-        before = [(n, b) for n, b in enumerate(lines[:pm.line]) if b.strip() and not b.lstrip().startswith("#")]
-        bare = re.fullmatch(r"\s*(\w+)\s+([^:#]+?)\s*", before[-1][1]) if before else None
+        n, before = _line_before(lines, pm.line)
+        bare = re.fullmatch(r"\s*(\w+)\s+([^:#]+?)\s*", before) if before else None
         if bare:
-            return (f"{label}:{before[-1][0] + 1}: YAML syntax error: {bare.group(1)!r} has no ': ' after it, so YAML "
+            return (f"{label}:{n + 1}: YAML syntax error: {bare.group(1)!r} has no ': ' after it, so YAML "
                     f"reads on into line {pm.line + 1}; valid example: {bare.group(1)}: {bare.group(2)}")
     if tab:
         said += " (YAML indents with spaces, not tabs)"
@@ -143,11 +143,18 @@ def _syntax_error(exc: yaml.YAMLError, label: str, text: str) -> str:
     if tab and line.strip():
         example = f"`{line.replace(chr(9), '  ')}` (spaces)"
     elif block and line.strip():
-        before = next((b for b in reversed(lines[:at.line]) if b.strip() and not b.lstrip().startswith("#")), "")
+        before = _line_before(lines, at.line)[1]
         example = f"`{before[:len(before) - len(before.lstrip())]}{line.strip()}` (indented as the line before it)"
     else:
         example = (_field_example(key.group(1)) if key else None) or "`  key: value`"
     return f"{where}: YAML syntax error: {said}; valid example: {example}"
+
+
+def _line_before(lines: list[str], n: int) -> tuple[int, str]:
+    """(index, text) of the last line before line ``n`` (0-based) that is neither blank nor a
+    comment, or (-1, "")."""
+    return next(((i, lines[i]) for i in range(n - 1, -1, -1)
+                 if lines[i].strip() and not lines[i].lstrip().startswith("#")), (-1, ""))
 
 
 def _field_example(name: str) -> str | None:
