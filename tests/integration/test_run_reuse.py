@@ -149,3 +149,57 @@ def test_the_run_store_shares_runs_between_commands_by_their_physics(tmp_path, c
         f.attrs["complete"] = False
     assert store.find(specs[0]) is None
     assert plan(specs[:1], [tmp_path / "x.h5"], reuse=True, store=store).computed == [0]
+
+
+FORK_CHECK = """\
+import sys, threading
+from pathlib import Path
+
+
+def main(tmp):
+    import h5py, numpy as np
+    from tsnr_cli.config.loading import load_study
+    from tsnr_cli.experiments.launcher import Launcher, launch, start_method
+    from tsnr_cli.io.results import load_result
+
+    specs = [s for s in load_study(tmp / "reuse.yaml", []) if s.label != "explicit-flags"]
+    here, there = ([tmp / f"{where}-{s.name}.h5" for s in specs] for where in ("here", "pool"))
+    with Launcher(1) as launcher:
+        launch(specs, here, launcher)
+    chosen = [start_method()]
+    with Launcher(2) as launcher:
+        launch(specs, there, launcher)
+    same = all(np.array_equal(load_result(a)["input"], load_result(b)["input"]) for a, b in zip(here, there))
+    with h5py.File(here[0]):
+        chosen.append(start_method())
+    stop = threading.Event()
+    threading.Thread(target=stop.wait).start()
+    chosen.append(start_method())
+    stop.set()
+    print(*chosen, same)
+
+
+if __name__ == "__main__":  # a spawned worker imports this file again
+    main(Path(sys.argv[1]))
+"""
+
+
+def test_pool_workers_are_forked_only_where_safe_with_the_same_results(tmp_path, configs_dir):
+    """Forked workers start with this process's imports (faster); a process with another
+    thread or an open HDF5 file spawns them instead. Forked or not, the results are the
+    in-process ones bit for bit. In a fresh process with one BLAS thread, as the CLI sets
+    it: this one may run threads of its own."""
+    import os
+    import subprocess
+    import sys
+
+    from tsnr_cli.cli import BLAS_THREAD_VARIABLES
+
+    (tmp_path / "reuse.yaml").write_text(STUDY.format(base=configs_dir / "base.yaml"))
+    script = tmp_path / "fork_check.py"
+    script.write_text(FORK_CHECK)
+    env = {**os.environ, **dict.fromkeys(BLAS_THREAD_VARIABLES, "1")}
+    res = subprocess.run([sys.executable, script, tmp_path], capture_output=True, text=True, timeout=300, env=env)
+    assert res.returncode == 0, res.stderr
+    expected = "fork spawn spawn True" if sys.platform.startswith("linux") else "spawn spawn spawn True"
+    assert res.stdout.split() == expected.split()

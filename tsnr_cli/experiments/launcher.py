@@ -52,6 +52,37 @@ def _init_worker(parent_pid: int) -> None:
     warm()
 
 
+def start_method() -> str:
+    """How a local pool starts its workers: ``fork`` where that is safe, else ``spawn``.
+
+    A forked worker starts with this process's imports (0.8 s of numpy, scipy, numba and
+    tsnr that a spawned one repeats on the other core while this one loads the study) and
+    only loads the kernels: the first runs of a ``--jobs 2`` sweep started 0.6-0.8 s sooner
+    (benchmarks/HISTORY.md). Safe means Linux (elsewhere system libraries may not survive a
+    fork), this process running one thread (a lock held by another thread would stay locked
+    in the copy forever) and no HDF5 file open (the copy could flush its stale metadata into
+    it); otherwise a clean ``spawn``. For a fork, what the workers run is imported here first
+    (this process needs it too: it validates the runs)."""
+    import os
+    import sys
+
+    try:
+        if not sys.platform.startswith("linux") or len(os.listdir("/proc/self/task")) != 1:
+            return "spawn"
+    except OSError:  # no /proc to count the threads in
+        return "spawn"
+    if "h5py" in sys.modules:
+        import h5py
+
+        if h5py.h5f.get_obj_count(h5py.h5f.OBJ_ALL, h5py.h5f.OBJ_FILE):
+            return "spawn"
+    from tsnr_cli.experiments import run
+    from tsnr_cli.sim import loop
+
+    del run, loop  # imported for the workers to start with: what each of them runs
+    return "fork"
+
+
 def _no_op() -> None:
     """Submitted once per worker when a pool opens: the pool starts a worker per call."""
 
@@ -130,8 +161,7 @@ class Launcher:
             import os
             from concurrent.futures import ProcessPoolExecutor
 
-            # spawned, not forked: no copy of this process's threads, locks or HDF5 state
-            self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=mp.get_context("spawn"),
+            self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=mp.get_context(start_method()),
                                              initializer=_init_worker, initargs=(os.getpid(),))
             # every worker starts now and warms up while the caller still loads and plans its
             # runs (the pool would start them only at the first submit, one core idle meanwhile)
