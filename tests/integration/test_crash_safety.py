@@ -321,6 +321,34 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
     assert index_rows(out / "index.csv") == expected
 
 
+def test_a_killed_pool_worker_fails_its_runs_in_one_line_each_and_the_sweep_resumes(uninterrupted_sweep, tmp_path):
+    """A worker killed from outside (the out-of-memory killer, say) breaks the local pool:
+    the runs not finished are reported failed, the index is still written, no traceback."""
+    cfg, expected = uninterrupted_sweep
+    out = tmp_path / "out"
+    env = {**os.environ, "TSNR_STORE": str(tmp_path / "store")}
+    proc = subprocess.Popen(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.time() + 120
+    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+    workers = children_of(proc.pid)
+    assert workers, "no worker to kill"
+    os.kill(workers[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr, stderr
+    failed = [line for line in stderr.splitlines() if line.startswith("  failed: ")]
+    assert failed and all(line.endswith("its worker process died before the run ended (BrokenProcessPool); "
+                                        "rerun to compute it") for line in failed), stderr
+    assert re.search(rf"3 runs: \d computed, 0 copied, 0 reused, {len(failed)} failed; index ", stdout), stdout
+    assert (out / "index.csv").exists()
+    res = subprocess.run(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert res.returncode == 0, res.stderr
+    assert index_rows(out / "index.csv") == expected
+
+
 def test_ctrl_c_of_a_dask_local_cluster_sweep_prints_tsnrs_line_only(uninterrupted_sweep, tmp_path):
     """Ctrl-C reaches the terminal's whole process group: the LocalCluster's workers each
     printed Dask's KeyboardInterrupt traceback, and the scheduler its warnings about the

@@ -367,7 +367,13 @@ class Plan:
             done(n, self._copy(source, n))
         for fut in launcher.as_completed(futures):
             n = futures[fut]
-            _, err = fut.result()
+            try:
+                _, err = fut.result()
+            except Exception as exc:
+                # run_to_file returns the run's own errors: this is the end of the process running
+                # it (a pool worker killed, by the out-of-memory killer say, breaks the whole pool,
+                # and every run not finished ends here), to be reported, not raised as a traceback
+                err = f"its worker process died before the run ended ({type(exc).__name__}); rerun to compute it"
             if err is None and self.store is not None:
                 try:
                     self.store.put(self.specs[n], self.paths[n])
