@@ -57,7 +57,7 @@ def start_method() -> str:
 
     A forked worker starts with this process's imports (0.8 s of numpy, scipy, numba and
     tsnr that a spawned one repeats on the other core while this one loads the study) and
-    only loads the kernels: the first runs of a ``--jobs 2`` sweep started 0.6-0.8 s sooner
+    only loads the kernels: the first runs of a ``--jobs 2`` sweep started 0.5-0.9 s sooner
     (benchmarks/HISTORY.md). Safe means Linux (elsewhere system libraries may not survive a
     fork), this process running one thread (a lock held by another thread would stay locked
     in the copy forever) and no HDF5 file open (the copy could flush its stale metadata into
