@@ -2,8 +2,9 @@
 
 A :class:`Launcher` is this process (``jobs=1``), a pool of warm local worker processes
 (``jobs>1``), or a Dask cluster (``scheduler=`` an address, or ``cluster="local"``): the
-callers only ``submit`` and iterate ``as_completed``. A worker is warm: it imports tsnr and
-loads the compiled kernels once (:func:`warm`), then runs many experiments, each of which
+callers only ``submit`` and iterate ``as_completed``. A worker is warm: it imports tsnr (or,
+forked, starts with this process's imports: :func:`start_method`) and loads the compiled
+kernels once (:func:`warm`), then runs many experiments, each of which
 starts its first step within tens of milliseconds instead of the second a fresh process
 pays. :func:`plan` decides which runs are computed, reused or copied (the rule of
 :mod:`tsnr_cli.experiments.cache`); :meth:`Plan.run` computes them on a launcher.
