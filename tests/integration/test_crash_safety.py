@@ -227,6 +227,14 @@ def test_second_writer_is_refused_and_a_killed_writers_lock_blocks_nobody(config
     assert load_result(out).complete and not (tmp_path / "same.h5.lock").exists()
 
 
+def wait_for_two_runs(out: Path, proc, timeout_s: float = 120.0) -> None:
+    """Until two runs of a sweep into ``out`` have more than 10 steps on disk (both workers
+    busy), the sweep ends, or the time is up; the callers assert what they need then."""
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+
+
 def children_of(pid: int) -> list[int]:
     out = []
     for entry in Path("/proc").iterdir():
@@ -295,9 +303,7 @@ def test_sweep_parent_killed_leaves_no_worker_and_resumes(sig, uninterrupted_swe
     env = {**os.environ, "TSNR_STORE": str(tmp_path / "store")}
     proc = subprocess.Popen(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env=env)
-    deadline = time.time() + 120
-    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
-        time.sleep(0.05)
+    wait_for_two_runs(out, proc)
     workers = children_of(proc.pid)
     assert len(workers) >= 2
     started = {p.name for p in out.glob("*.h5")}
@@ -329,9 +335,7 @@ def test_a_killed_pool_worker_fails_its_runs_in_one_line_each_and_the_sweep_resu
     env = {**os.environ, "TSNR_STORE": str(tmp_path / "store")}
     proc = subprocess.Popen(tsnr("sweep", cfg, "--jobs", "2", "-o", out, "-q"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.time() + 120
-    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
-        time.sleep(0.05)
+    wait_for_two_runs(out, proc)
     workers = children_of(proc.pid)
     assert workers, "no worker to kill"
     os.kill(workers[0], signal.SIGKILL)
@@ -360,9 +364,7 @@ def test_ctrl_c_of_a_dask_local_cluster_sweep_prints_tsnrs_line_only(uninterrupt
     proc = subprocess.Popen(tsnr("sweep", cfg, "--cluster", "local", "--jobs", "2", "-o", out, "-q"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)   # a group of its own, as a terminal's job
-    deadline = time.time() + 120
-    while time.time() < deadline and sum(steps_on_disk(p) > 10 for p in out.glob("*.h5")) < 2 and proc.poll() is None:
-        time.sleep(0.05)
+    wait_for_two_runs(out, proc)
     assert proc.poll() is None, "the sweep ended before the signal"
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
